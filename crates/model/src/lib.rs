@@ -1,0 +1,2 @@
+//! Vehicle models.
+#![warn(missing_docs)]

@@ -1,0 +1,2 @@
+//! Simulator.
+#![warn(missing_docs)]

@@ -1,0 +1,2 @@
+//! Track geometry.
+#![warn(missing_docs)]

@@ -1,0 +1,5 @@
+//! Messages and wire format of racecars.
+#![warn(missing_docs)]
+
+pub mod messages;
+pub use messages::*;
