@@ -1,5 +1,155 @@
 //! Messages and wire format of racecars.
+//!
+//! The VPU, the VCU, the car link and the simulator exchange [`Message`]s, one per UDP
+//! datagram. This crate owns the messages ([`messages`]), what makes one valid
+//! ([`Message::validate`]), the datagram format ([`Encoder`], [`decode`]) and the receiving
+//! side's duplicate filter and counters ([`Receiver`]). It does no I/O and neither encoding
+//! nor decoding allocates: lists are [`BoundedVec`]s stored inline.
+//!
+//! ```
+//! use racecars_protocol::{Command, Encoder, Key, MAX_DATAGRAM_LEN, Message, Receiver, Timestamp};
+//!
+//! let key = Key::from_hex("000102030405060708090a0b0c0d0e0f").unwrap();
+//! let mut tx = Encoder::with_random_sender(Some(key.clone()));
+//! let mut rx = Receiver::new(Some(key), 16);
+//!
+//! let cmd = Message::Command(Command {
+//!     seq: 1,
+//!     steering: 0.1,
+//!     duty_cycle: 0.3,
+//!     estimate_seq: 41,
+//!     issue_time: Timestamp(1_000),
+//! });
+//! let mut buf = [0u8; MAX_DATAGRAM_LEN];
+//! let n = tx.encode(&cmd, &mut buf).unwrap(); // then socket.send(&buf[..n])
+//! let (header, msg) = rx.receive(&buf[..n]).unwrap();
+//! assert_eq!((header.sender_id, msg), (tx.sender_id(), cmd));
+//! // The same datagram again is a duplicate, dropped and counted.
+//! assert!(rx.receive(&buf[..n]).is_none());
+//! assert_eq!(rx.counters().duplicates, 1);
+//! ```
+//!
+//! # Datagram format, version 1
+//!
+//! Everything is little-endian. A datagram is a 28-byte header, the payload, and a tag:
+//!
+//! | offset | size | field | value |
+//! |---:|---:|---|---|
+//! | 0 | 4 | magic | ASCII `RCAR`: `52 43 41 52` ([`MAGIC`]) |
+//! | 4 | 1 | version | `01` ([`PROTOCOL_VERSION`]); any other value is rejected |
+//! | 5 | 1 | kind | `01` StateEstimate, `02` Command, `03` Truth ([`MessageKind`]) |
+//! | 6 | 1 | flags | bit 0: tag is HMAC-SHA256 (1) or CRC-32 (0); bits 1–7 must be 0 |
+//! | 7 | 1 | reserved | must be `00` |
+//! | 8 | 8 | sender id | `u64`, random per process start ([`Encoder::with_random_sender`]) |
+//! | 16 | 8 | sequence | `u64`: 0 for the sender's first datagram, +1 per datagram of any kind |
+//! | 24 | 4 | payload length *n* | `u32`, at most 1412 ([`MAX_PAYLOAD_LEN`]) |
+//! | 28 | *n* | payload | the message, bincode (below) |
+//! | 28 + *n* | 4 or 32 | tag | over bytes 0 .. 28 + *n* (header and payload) |
+//!
+//! The datagram is exactly 28 + *n* + tag length bytes, and at most 1472 bytes
+//! ([`MAX_DATAGRAM_LEN`]: a 1500-byte Ethernet MTU less the IPv4 and UDP headers, so no IP
+//! fragmentation). The largest valid messages are far below it: a [`StateEstimate`] with
+//! [`MAX_OBSTACLES`] obstacles has a payload of at most 1106 bytes, a [`Truth`] with
+//! [`MAX_CARS`] cars at most 1183 bytes (1243 bytes with header and HMAC tag).
+//!
+//! **Tag.** Without a key: CRC-32 (IEEE 802.3, the zlib/PNG one: reflected polynomial
+//! `0xEDB88320`, initial value and final xor `0xFFFFFFFF`; check value of `"123456789"` is
+//! `0xCBF43926`), written as a little-endian `u32`. With a pre-shared [`Key`]: HMAC-SHA256
+//! (RFC 2104) of the same bytes, the full 32 bytes in the order SHA-256 outputs them, and
+//! flags bit 0 set. Because the flags byte is inside the authenticated bytes, an attacker
+//! cannot downgrade a datagram to CRC-32 without being caught.
+//!
+//! **Policy.** A receiver with a key accepts only HMAC-SHA256 datagrams made with that key:
+//! a CRC-32 datagram is [`DecodeError::MissingTag`], a wrong tag [`DecodeError::BadTag`]. A
+//! receiver without a key accepts only CRC-32 datagrams: an HMAC datagram is
+//! [`DecodeError::NoKey`], since its tag cannot be checked and trusting it unchecked would
+//! hide a configuration mistake. CRC-32 only detects damage; anyone on the network can
+//! forge such a datagram.
+//!
+//! **Checks**, in this order (the first failing one is the error): length at most 1472
+//! ([`DecodeError::TooLarge`]); at least 28 bytes ([`DecodeError::Truncated`]); magic
+//! ([`DecodeError::BadMagic`]); version ([`DecodeError::UnsupportedVersion`]); kind
+//! ([`DecodeError::UnknownKind`]); flags ([`DecodeError::UnknownFlags`]); reserved byte
+//! ([`DecodeError::ReservedNotZero`]); payload length at most 1412
+//! ([`DecodeError::PayloadTooLarge`]); datagram length exactly 28 + *n* + tag
+//! ([`DecodeError::Truncated`] or [`DecodeError::TrailingBytes`]); tag policy
+//! ([`DecodeError::MissingTag`], [`DecodeError::NoKey`]); tag ([`DecodeError::BadChecksum`],
+//! [`DecodeError::BadTag`]); payload decodes as the kind and uses exactly *n* bytes, and the
+//! message passes [`Message::validate`] ([`DecodeError::Malformed`]).
+//!
+//! **Sequence.** One counter per [`Encoder`], that is per sender, shared by all kinds. A
+//! receiver accepts a datagram whose sequence number is above the newest it accepted from
+//! that sender, and drops the others as duplicates (equal) or stale (older); a sender id it
+//! does not know starts afresh ([`SequenceFilter`]).
+//!
+//! ## Payload
+//!
+//! The payload is the message struct alone (the kind byte says which), encoded by bincode
+//! 2.0 with `bincode::config::standard()` ([`PAYLOAD_CONFIG`]), which is:
+//!
+//! - **struct**: its fields in declaration order, nothing between them (no names, no padding);
+//!   a one-field tuple struct such as [`Timestamp`] is just its field.
+//! - **`f64`**: 8 bytes, IEEE 754 binary64, little-endian.
+//! - **`u32`, `u64`** and list lengths: a varint. A value up to 250 is one byte, the value.
+//!   Otherwise a prefix byte and the value little-endian: `FB` + 2 bytes (up to `0xFFFF`),
+//!   `FC` + 4 bytes (up to `0xFFFF_FFFF`), `FD` + 8 bytes (a `u64` field only). Write the
+//!   shortest form; a decoder also accepts a longer one if it fits the field (`FD` in a
+//!   `u32` field is malformed), and rejects prefix bytes `FE` and `FF`.
+//! - **enum**: the variant index (from 0, in declaration order) as a `u32` varint, then the
+//!   variant's fields.
+//! - **array `[T; N]`**: its N items, no length.
+//! - **list** ([`ObstacleList`], [`CarList`]): the number of items as a `u64` varint, then the
+//!   items. A length over the list's capacity is malformed.
+//!
+//! So the three payloads are (varint sizes are 1 to 9 bytes, see above):
+//!
+//! | message | fields, in order |
+//! |---|---|
+//! | [`StateEstimate`] | `frame_seq` u64, `capture_time` u64 ns, `send_time` u64 ns, `pose` (x, y, yaw: 3 × f64), `vx` f64, `vy` f64, `yaw_rate` f64, `variances` 6 × f64, `status` ([`TrackingStatus`]: `00` Tracking, `01` + u32 Coasting(frames), `02` Lost), `obstacles` list of ≤ 16 [`Obstacle`] |
+//! | [`Obstacle`] | `id` u32, `pose` 3 × f64, `vx` f64, `vy` f64, `length` f64, `width` f64 |
+//! | [`Command`] | `seq` u64, `steering` f64, `duty_cycle` f64, `estimate_seq` u64, `issue_time` u64 ns |
+//! | [`Truth`] | `sim_time` u64 ns, `cars` list of ≤ 17 [`CarTruth`] |
+//! | [`CarTruth`] | `id` u32, `pose` 3 × f64, `vx` f64, `vy` f64, `yaw_rate` f64, `length` f64, `width` f64 |
+//!
+//! A decoded message must also be valid: every float finite, variances ≥ 0, obstacle and car
+//! length and width > 0 ([`Message::validate`]).
+//!
+//! ## Example
+//!
+//! Sender `0x0123456789ABCDEF`, sequence 5, no key,
+//! `Command { seq: 7, steering: 0.25, duty_cycle: 0.5, estimate_seq: 300, issue_time:
+//! Timestamp(1_000_000_000) }` is this 57-byte datagram (the test `golden_command_datagram`
+//! checks it):
+//!
+//! ```text
+//! 52 43 41 52 01 02 00 00                          magic, version 1, kind 2, flags 0, reserved
+//! ef cd ab 89 67 45 23 01                          sender id
+//! 05 00 00 00 00 00 00 00                          sequence 5
+//! 19 00 00 00                                      payload length 25
+//! 07                                               seq 7
+//! 00 00 00 00 00 00 d0 3f                          steering 0.25
+//! 00 00 00 00 00 00 e0 3f                          duty_cycle 0.5
+//! fb 2c 01                                         estimate_seq 300
+//! fc 00 ca 9a 3b                                   issue_time 1 000 000 000
+//! d0 f4 5f b9                                      CRC-32
+//! ```
 #![warn(missing_docs)]
 
+mod bounded;
+mod datagram;
+mod error;
+mod key;
 pub mod messages;
+mod receive;
+mod validate;
+
+pub use bounded::{BoundedVec, CapacityError, OVER_CAPACITY};
+pub use datagram::{
+    CRC_TAG_LEN, Encoder, FLAG_HMAC, HEADER_LEN, HMAC_TAG_LEN, Header, MAGIC, MAX_DATAGRAM_LEN,
+    MAX_PAYLOAD_LEN, PAYLOAD_CONFIG, PAYLOAD_DECODE_LIMIT, PROTOCOL_VERSION, TagKind, decode,
+};
+pub use error::{DecodeError, EncodeError};
+pub use key::{Key, KeyError};
 pub use messages::*;
+pub use receive::{Acceptance, ReceiveCounters, Receiver, Rejection, SequenceFilter};
+pub use validate::ValidationError;

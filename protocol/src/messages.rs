@@ -12,8 +12,24 @@
 use bincode::{Decode, Encode};
 use serde::{Deserialize, Serialize};
 
+use crate::BoundedVec;
+
 /// Nanoseconds on the sender's clock (see the module documentation).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Encode, Decode, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    Default,
+    Encode,
+    Decode,
+    Serialize,
+    Deserialize,
+)]
 pub struct Timestamp(pub u64);
 
 impl Timestamp {
@@ -58,7 +74,9 @@ pub enum TrackingStatus {
 }
 
 /// Another car (an obstacle) seen by the VPU.
-#[derive(Debug, Clone, Copy, PartialEq, Encode, Decode, Serialize, Deserialize)]
+///
+/// `Default` (all zeros) only fills unused list storage: a zero length is not a valid obstacle.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Encode, Decode, Serialize, Deserialize)]
 pub struct Obstacle {
     /// Identifier, stable while the obstacle is tracked.
     pub id: u32,
@@ -76,6 +94,15 @@ pub struct Obstacle {
 
 /// Largest number of obstacles one [`StateEstimate`] may carry.
 pub const MAX_OBSTACLES: usize = 16;
+
+/// Largest number of cars one [`Truth`] may carry: the controlled car and the obstacles.
+pub const MAX_CARS: usize = MAX_OBSTACLES + 1;
+
+/// The obstacles of a [`StateEstimate`], at most [`MAX_OBSTACLES`], stored inline.
+pub type ObstacleList = BoundedVec<Obstacle, MAX_OBSTACLES>;
+
+/// The cars of a [`Truth`], at most [`MAX_CARS`], stored inline.
+pub type CarList = BoundedVec<CarTruth, MAX_CARS>;
 
 /// VPU -> VCU: the filtered state of the controlled car and what else is on the track.
 #[derive(Debug, Clone, PartialEq, Encode, Decode, Serialize, Deserialize)]
@@ -99,7 +126,7 @@ pub struct StateEstimate {
     /// Whether the car was seen.
     pub status: TrackingStatus,
     /// The other cars, at most [`MAX_OBSTACLES`].
-    pub obstacles: Vec<Obstacle>,
+    pub obstacles: ObstacleList,
 }
 
 /// VCU -> car link: what the car must do now.
@@ -118,7 +145,9 @@ pub struct Command {
 }
 
 /// The pose of one simulated car, as the synthetic camera needs it.
-#[derive(Debug, Clone, Copy, PartialEq, Encode, Decode, Serialize, Deserialize)]
+///
+/// `Default` (all zeros) only fills unused list storage: a zero length is not a valid car.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Encode, Decode, Serialize, Deserialize)]
 pub struct CarTruth {
     /// 0 is the controlled car; obstacles count from 1.
     pub id: u32,
@@ -141,11 +170,14 @@ pub struct CarTruth {
 pub struct Truth {
     /// Simulation time of the snapshot.
     pub sim_time: Timestamp,
-    /// Every car, the controlled one first; at most [`MAX_OBSTACLES`] + 1.
-    pub cars: Vec<CarTruth>,
+    /// Every car, the controlled one first; at most [`MAX_CARS`].
+    pub cars: CarList,
 }
 
 /// Any message the datagram format carries.
+///
+/// In a datagram the variant is the header's kind byte and the payload is the inner struct
+/// alone (see the crate documentation).
 #[derive(Debug, Clone, PartialEq, Encode, Decode, Serialize, Deserialize)]
 pub enum Message {
     /// See [`StateEstimate`].
@@ -154,4 +186,69 @@ pub enum Message {
     Command(Command),
     /// See [`Truth`].
     Truth(Truth),
+}
+
+/// The kind byte of a datagram: which [`Message`] variant the payload holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[repr(u8)]
+pub enum MessageKind {
+    /// [`Message::StateEstimate`], byte 1.
+    StateEstimate = 1,
+    /// [`Message::Command`], byte 2.
+    Command = 2,
+    /// [`Message::Truth`], byte 3.
+    Truth = 3,
+}
+
+impl MessageKind {
+    /// Every kind, in byte order.
+    pub const ALL: [MessageKind; 3] = [
+        MessageKind::StateEstimate,
+        MessageKind::Command,
+        MessageKind::Truth,
+    ];
+
+    /// The kind for a header byte, if there is one.
+    pub fn from_byte(b: u8) -> Option<Self> {
+        match b {
+            1 => Some(MessageKind::StateEstimate),
+            2 => Some(MessageKind::Command),
+            3 => Some(MessageKind::Truth),
+            _ => None,
+        }
+    }
+
+    /// The header byte.
+    pub fn as_byte(self) -> u8 {
+        self as u8
+    }
+}
+
+impl Message {
+    /// Which kind of message this is.
+    pub fn kind(&self) -> MessageKind {
+        match self {
+            Message::StateEstimate(_) => MessageKind::StateEstimate,
+            Message::Command(_) => MessageKind::Command,
+            Message::Truth(_) => MessageKind::Truth,
+        }
+    }
+}
+
+impl From<StateEstimate> for Message {
+    fn from(m: StateEstimate) -> Self {
+        Message::StateEstimate(m)
+    }
+}
+
+impl From<Command> for Message {
+    fn from(m: Command) -> Self {
+        Message::Command(m)
+    }
+}
+
+impl From<Truth> for Message {
+    fn from(m: Truth) -> Self {
+        Message::Truth(m)
+    }
 }

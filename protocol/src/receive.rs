@@ -1,0 +1,334 @@
+//! The receiving side: [`SequenceFilter`] drops duplicated and reordered datagrams per sender,
+//! [`ReceiveCounters`] counts what came in, and [`Receiver`] combines them with [`decode`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::{DecodeError, Header, Key, Message, decode};
+
+/// What [`SequenceFilter::accept`] decided about a datagram.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Acceptance {
+    /// Newer than anything accepted from its sender: use it.
+    Accepted,
+    /// The first datagram of a sender not in the table (a new process, or one evicted
+    /// earlier): use it. When the table was full, `evicted` is the sender dropped to make room.
+    NewSender {
+        /// The sender that was dropped from the table, if one was.
+        evicted: Option<u64>,
+    },
+    /// The same sequence number as the newest accepted from its sender: drop it.
+    Duplicate,
+    /// Older than the newest accepted from its sender (reordered or replayed): drop it.
+    Stale,
+}
+
+impl Acceptance {
+    /// Whether the datagram is to be used ([`Acceptance::Accepted`] or
+    /// [`Acceptance::NewSender`]).
+    pub fn is_accepted(self) -> bool {
+        matches!(self, Acceptance::Accepted | Acceptance::NewSender { .. })
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    sender_id: u64,
+    newest_seq: u64,
+    /// Value of the filter's tick when this sender last had a datagram accepted.
+    last_accepted: u64,
+}
+
+/// Keeps, for each of the most recent senders, the newest sequence number accepted, and
+/// accepts a datagram only when it is newer.
+///
+/// Sequence numbers are per sender (one counter per [`crate::Encoder`], shared by all kinds).
+/// The table has a fixed number of slots, allocated by [`SequenceFilter::new`]; nothing is
+/// allocated afterwards. When a new sender arrives and the table is full, the sender whose
+/// last accepted datagram is the oldest is evicted (least recently heard from). An evicted
+/// sender that comes back is a [`Acceptance::NewSender`] again, so its next datagram is
+/// accepted whatever its sequence number: give the table more slots than there are live
+/// senders (a restarted process leaves its old id behind until it is evicted).
+#[derive(Debug, Clone)]
+pub struct SequenceFilter {
+    slots: Vec<Slot>,
+    capacity: usize,
+    tick: u64,
+}
+
+impl SequenceFilter {
+    /// Slots of [`SequenceFilter::default`].
+    pub const DEFAULT_SENDERS: usize = 16;
+
+    /// A filter that remembers up to `max_senders` senders (at least 1).
+    pub fn new(max_senders: usize) -> Self {
+        let capacity = max_senders.max(1);
+        Self {
+            slots: Vec::with_capacity(capacity),
+            capacity,
+            tick: 0,
+        }
+    }
+
+    /// Decides about the datagram with this header and remembers it when accepted.
+    pub fn accept(&mut self, header: &Header) -> Acceptance {
+        self.tick += 1;
+        let tick = self.tick;
+        if let Some(slot) = self
+            .slots
+            .iter_mut()
+            .find(|s| s.sender_id == header.sender_id)
+        {
+            return match header.seq.cmp(&slot.newest_seq) {
+                core::cmp::Ordering::Greater => {
+                    slot.newest_seq = header.seq;
+                    slot.last_accepted = tick;
+                    Acceptance::Accepted
+                }
+                core::cmp::Ordering::Equal => Acceptance::Duplicate,
+                core::cmp::Ordering::Less => Acceptance::Stale,
+            };
+        }
+        let new = Slot {
+            sender_id: header.sender_id,
+            newest_seq: header.seq,
+            last_accepted: tick,
+        };
+        if self.slots.len() < self.capacity {
+            // Within the capacity reserved by `new`: no allocation.
+            self.slots.push(new);
+            return Acceptance::NewSender { evicted: None };
+        }
+        // Full (and so not empty, since capacity >= 1): replace the least recently heard from.
+        let evicted = self
+            .slots
+            .iter_mut()
+            .min_by_key(|s| s.last_accepted)
+            .map(|oldest| core::mem::replace(oldest, new).sender_id);
+        Acceptance::NewSender { evicted }
+    }
+
+    /// The newest sequence number accepted from `sender_id`, if it is in the table.
+    pub fn newest_seq(&self, sender_id: u64) -> Option<u64> {
+        self.slots
+            .iter()
+            .find(|s| s.sender_id == sender_id)
+            .map(|s| s.newest_seq)
+    }
+
+    /// Number of senders in the table.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Whether no sender is in the table.
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// Number of slots.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Forgets every sender.
+    pub fn clear(&mut self) {
+        self.slots.clear();
+    }
+}
+
+impl Default for SequenceFilter {
+    fn default() -> Self {
+        Self::new(Self::DEFAULT_SENDERS)
+    }
+}
+
+/// Counts of what a receiver did with its datagrams, one counter per outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct ReceiveCounters {
+    /// Datagrams handed on: [`Acceptance::Accepted`] and [`Acceptance::NewSender`].
+    pub accepted: u64,
+    /// Of `accepted`, those from a sender not in the table.
+    pub new_senders: u64,
+    /// Senders evicted from a full table.
+    pub evicted_senders: u64,
+    /// Dropped as [`Acceptance::Duplicate`].
+    pub duplicates: u64,
+    /// Dropped as [`Acceptance::Stale`].
+    pub stale: u64,
+    /// [`DecodeError::TooLarge`].
+    pub too_large: u64,
+    /// [`DecodeError::Truncated`].
+    pub truncated: u64,
+    /// [`DecodeError::TrailingBytes`].
+    pub trailing_bytes: u64,
+    /// [`DecodeError::BadMagic`].
+    pub bad_magic: u64,
+    /// [`DecodeError::UnsupportedVersion`].
+    pub unsupported_version: u64,
+    /// [`DecodeError::UnknownKind`].
+    pub unknown_kind: u64,
+    /// [`DecodeError::UnknownFlags`].
+    pub unknown_flags: u64,
+    /// [`DecodeError::ReservedNotZero`].
+    pub reserved_not_zero: u64,
+    /// [`DecodeError::PayloadTooLarge`].
+    pub payload_too_large: u64,
+    /// [`DecodeError::BadChecksum`].
+    pub bad_checksum: u64,
+    /// [`DecodeError::BadTag`].
+    pub bad_tag: u64,
+    /// [`DecodeError::MissingTag`].
+    pub missing_tag: u64,
+    /// [`DecodeError::NoKey`].
+    pub no_key: u64,
+    /// [`DecodeError::Malformed`].
+    pub malformed: u64,
+}
+
+impl ReceiveCounters {
+    /// Counts one rejected datagram under its error.
+    pub fn count_error(&mut self, e: &DecodeError) {
+        let c = match e {
+            DecodeError::TooLarge { .. } => &mut self.too_large,
+            DecodeError::Truncated { .. } => &mut self.truncated,
+            DecodeError::TrailingBytes { .. } => &mut self.trailing_bytes,
+            DecodeError::BadMagic { .. } => &mut self.bad_magic,
+            DecodeError::UnsupportedVersion(_) => &mut self.unsupported_version,
+            DecodeError::UnknownKind(_) => &mut self.unknown_kind,
+            DecodeError::UnknownFlags(_) => &mut self.unknown_flags,
+            DecodeError::ReservedNotZero(_) => &mut self.reserved_not_zero,
+            DecodeError::PayloadTooLarge { .. } => &mut self.payload_too_large,
+            DecodeError::BadChecksum => &mut self.bad_checksum,
+            DecodeError::BadTag => &mut self.bad_tag,
+            DecodeError::MissingTag => &mut self.missing_tag,
+            DecodeError::NoKey => &mut self.no_key,
+            DecodeError::Malformed(_) => &mut self.malformed,
+        };
+        *c += 1;
+    }
+
+    /// Counts one decoded datagram under the filter's decision.
+    pub fn count_acceptance(&mut self, a: Acceptance) {
+        match a {
+            Acceptance::Accepted => self.accepted += 1,
+            Acceptance::NewSender { evicted } => {
+                self.accepted += 1;
+                self.new_senders += 1;
+                if evicted.is_some() {
+                    self.evicted_senders += 1;
+                }
+            }
+            Acceptance::Duplicate => self.duplicates += 1,
+            Acceptance::Stale => self.stale += 1,
+        }
+    }
+
+    /// Datagrams rejected by the decoder, all errors together.
+    pub fn decode_errors(&self) -> u64 {
+        self.too_large
+            + self.truncated
+            + self.trailing_bytes
+            + self.bad_magic
+            + self.unsupported_version
+            + self.unknown_kind
+            + self.unknown_flags
+            + self.reserved_not_zero
+            + self.payload_too_large
+            + self.bad_checksum
+            + self.bad_tag
+            + self.missing_tag
+            + self.no_key
+            + self.malformed
+    }
+
+    /// Every datagram counted: accepted, dropped by the filter, or rejected by the decoder.
+    pub fn received(&self) -> u64 {
+        self.accepted + self.duplicates + self.stale + self.decode_errors()
+    }
+}
+
+/// Why [`Receiver::try_receive`] did not hand a datagram on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Rejection {
+    /// The decoder rejected it.
+    #[error(transparent)]
+    Decode(#[from] DecodeError),
+    /// A duplicate of the newest datagram from its sender.
+    #[error("duplicate datagram")]
+    Duplicate,
+    /// Older than the newest datagram from its sender.
+    #[error("stale datagram (older than the newest from its sender)")]
+    Stale,
+}
+
+/// Decoder, sequence filter and counters together: the usual receiving end of a socket.
+#[derive(Debug, Clone)]
+pub struct Receiver {
+    key: Option<Key>,
+    filter: SequenceFilter,
+    counters: ReceiveCounters,
+    last_rejection: Option<Rejection>,
+}
+
+impl Receiver {
+    /// A receiver that checks tags with `key` (see [`decode`] for what is accepted with and
+    /// without one) and remembers up to `max_senders` senders.
+    pub fn new(key: Option<Key>, max_senders: usize) -> Self {
+        Self {
+            key,
+            filter: SequenceFilter::new(max_senders),
+            counters: ReceiveCounters::default(),
+            last_rejection: None,
+        }
+    }
+
+    /// Decodes and filters one datagram and counts the outcome; says why when it is dropped.
+    pub fn try_receive(
+        &mut self,
+        datagram: &[u8],
+    ) -> Result<(Header, Message, Acceptance), Rejection> {
+        let r = self.decide(datagram);
+        if let Err(rej) = r {
+            self.last_rejection = Some(rej);
+        }
+        r
+    }
+
+    fn decide(&mut self, datagram: &[u8]) -> Result<(Header, Message, Acceptance), Rejection> {
+        let (header, msg) = match decode(datagram, self.key.as_ref()) {
+            Ok(d) => d,
+            Err(e) => {
+                self.counters.count_error(&e);
+                return Err(Rejection::Decode(e));
+            }
+        };
+        let a = self.filter.accept(&header);
+        self.counters.count_acceptance(a);
+        match a {
+            Acceptance::Duplicate => Err(Rejection::Duplicate),
+            Acceptance::Stale => Err(Rejection::Stale),
+            Acceptance::Accepted | Acceptance::NewSender { .. } => Ok((header, msg, a)),
+        }
+    }
+
+    /// Like [`Receiver::try_receive`], for callers that only want the accepted messages
+    /// (the reason of the last drop stays in [`Receiver::last_rejection`]).
+    pub fn receive(&mut self, datagram: &[u8]) -> Option<(Header, Message)> {
+        self.try_receive(datagram).ok().map(|(h, m, _)| (h, m))
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> &ReceiveCounters {
+        &self.counters
+    }
+
+    /// Why the most recent dropped datagram was dropped.
+    pub fn last_rejection(&self) -> Option<Rejection> {
+        self.last_rejection
+    }
+
+    /// The sequence filter.
+    pub fn filter(&self) -> &SequenceFilter {
+        &self.filter
+    }
+}

@@ -1,0 +1,186 @@
+//! The byte layout of the crate documentation, checked against the encoder, and the size
+//! limits.
+
+mod common;
+
+use common::{KEY_A, RawHeader, frame, payload};
+use racecars_protocol::{
+    CarList, CarTruth, Command, Encoder, HEADER_LEN, HMAC_TAG_LEN, Key, MAX_CARS, MAX_DATAGRAM_LEN,
+    MAX_OBSTACLES, MAX_PAYLOAD_LEN, Message, MessageKind, Obstacle, ObstacleList, Pose,
+    StateEstimate, TagKind, Timestamp, TrackingStatus, Truth, decode,
+};
+
+fn doc_command() -> Message {
+    Message::Command(Command {
+        seq: 7,
+        steering: 0.25,
+        duty_cycle: 0.5,
+        estimate_seq: 300,
+        issue_time: Timestamp(1_000_000_000),
+    })
+}
+
+/// The example datagram of the crate documentation, byte by byte.
+#[test]
+fn golden_command_datagram() {
+    #[rustfmt::skip]
+    let body: Vec<u8> = vec![
+        0x52, 0x43, 0x41, 0x52, 0x01, 0x02, 0x00, 0x00,
+        0xef, 0xcd, 0xab, 0x89, 0x67, 0x45, 0x23, 0x01,
+        0x05, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
+        0x19, 0x00, 0x00, 0x00,
+        0x07,
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xd0, 0x3f,
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xe0, 0x3f,
+        0xfb, 0x2c, 0x01,
+        0xfc, 0x00, 0xca, 0x9a, 0x3b,
+    ];
+    let mut enc = Encoder::new(0x0123_4567_89ab_cdef, None);
+    // Sequence 5: five datagrams before this one.
+    let mut out = [0u8; MAX_DATAGRAM_LEN];
+    for _ in 0..5 {
+        enc.encode(&doc_command(), &mut out).unwrap();
+    }
+    let n = enc.encode(&doc_command(), &mut out).unwrap();
+    assert_eq!(n, 57);
+    assert_eq!(&out[..body.len()], &body[..]);
+    let crc = crc32fast::hash(&body).to_le_bytes();
+    assert_eq!(&out[body.len()..n], &crc);
+    let hex: Vec<String> = crc.iter().map(|b| format!("{b:02x}")).collect();
+    println!("CRC bytes of the documented example: {}", hex.join(" "));
+    // The documentation prints the CRC bytes; keep it in step.
+    let doc = include_str!("../src/lib.rs");
+    assert!(
+        doc.contains(&format!("//! {}", hex.join(" "))),
+        "lib.rs example must show CRC bytes {}",
+        hex.join(" ")
+    );
+}
+
+/// The CRC is the IEEE/zlib one the documentation names (its standard check value).
+#[test]
+fn crc_is_the_ieee_crc32() {
+    assert_eq!(crc32fast::hash(b"123456789"), 0xCBF4_3926);
+}
+
+/// HMAC datagrams: flags bit 0 set, 32-byte HMAC-SHA256 over header and payload.
+#[test]
+fn hmac_datagram_layout() {
+    let key = Key::from_bytes(&KEY_A).unwrap();
+    let mut enc = Encoder::new(0x0123_4567_89ab_cdef, Some(key.clone()));
+    for _ in 0..5 {
+        enc.encode(&doc_command(), &mut [0u8; MAX_DATAGRAM_LEN])
+            .unwrap();
+    }
+    let mut out = [0u8; MAX_DATAGRAM_LEN];
+    let n = enc.encode(&doc_command(), &mut out).unwrap();
+    let expected = frame(RawHeader::new(2, 1), &payload(&doc_command()), Some(&KEY_A));
+    assert_eq!(&out[..n], &expected[..]);
+    let (h, m) = decode(&out[..n], Some(&key)).unwrap();
+    assert_eq!(h.tag, TagKind::HmacSha256);
+    assert_eq!(h.kind, MessageKind::Command);
+    assert_eq!(
+        (h.sender_id, h.seq, h.payload_len),
+        (0x0123_4567_89ab_cdef, 5, 25)
+    );
+    assert_eq!(m, doc_command());
+}
+
+/// Every kind's payload is the bincode standard encoding of the inner struct.
+#[test]
+fn payload_is_bincode_standard_of_the_inner_struct() {
+    let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(7);
+    let mut enc = Encoder::new(42, None);
+    let mut out = [0u8; MAX_DATAGRAM_LEN];
+    for _ in 0..200 {
+        let m = common::random_message(&mut rng);
+        let n = enc.encode(&m, &mut out).unwrap();
+        let p = payload(&m);
+        assert_eq!(&out[HEADER_LEN..HEADER_LEN + p.len()], &p[..]);
+        assert_eq!(n, HEADER_LEN + p.len() + 4);
+        assert_eq!(out[5], m.kind().as_byte());
+    }
+}
+
+fn max_estimate() -> StateEstimate {
+    let o = Obstacle {
+        id: u32::MAX,
+        pose: Pose {
+            x: 1.0,
+            y: 2.0,
+            yaw: 3.0,
+        },
+        vx: 1.0,
+        vy: 1.0,
+        length: 1.0,
+        width: 1.0,
+    };
+    StateEstimate {
+        frame_seq: u64::MAX,
+        capture_time: Timestamp(u64::MAX),
+        send_time: Timestamp(u64::MAX),
+        pose: Pose::default(),
+        vx: 1.0,
+        vy: 1.0,
+        yaw_rate: 1.0,
+        variances: [1.0; 6],
+        status: TrackingStatus::Coasting(u32::MAX),
+        obstacles: ObstacleList::try_from_slice(&[o; MAX_OBSTACLES]).unwrap(),
+    }
+}
+
+fn max_truth() -> Truth {
+    let c = CarTruth {
+        id: u32::MAX,
+        pose: Pose::default(),
+        vx: 1.0,
+        vy: 1.0,
+        yaw_rate: 1.0,
+        length: 1.0,
+        width: 1.0,
+    };
+    Truth {
+        sim_time: Timestamp(u64::MAX),
+        cars: CarList::try_from_slice(&[c; MAX_CARS]).unwrap(),
+    }
+}
+
+/// The largest valid messages (full lists, every varint at its widest) fit one datagram with
+/// the longer tag, and their sizes are those the documentation states.
+#[test]
+fn largest_messages_fit_one_datagram() {
+    // Sizes from the documented layout: varint u64 max 9 bytes, u32 max 5, f64 8.
+    let estimate_payload =
+        3 * 9 + 3 * 8 + 3 * 8 + 6 * 8 + (1 + 5) + 1 + MAX_OBSTACLES * (5 + 7 * 8);
+    let truth_payload = 9 + 1 + MAX_CARS * (5 + 8 * 8);
+    assert_eq!(estimate_payload, 1106);
+    assert_eq!(truth_payload, 1183);
+    let key = Key::from_bytes(&KEY_A).unwrap();
+    let mut enc = Encoder::new(1, Some(key.clone()));
+    for (m, p) in [
+        (Message::StateEstimate(max_estimate()), estimate_payload),
+        (Message::Truth(max_truth()), truth_payload),
+    ] {
+        let mut out = [0u8; MAX_DATAGRAM_LEN];
+        let n = enc.encode(&m, &mut out).unwrap();
+        assert_eq!(n, HEADER_LEN + p + HMAC_TAG_LEN);
+        assert!(p <= MAX_PAYLOAD_LEN && n <= MAX_DATAGRAM_LEN);
+        let (_, back) = decode(&out[..n], Some(&key)).unwrap();
+        assert_eq!(back, m);
+    }
+    // The headroom: even Truth leaves this much for future fields.
+    assert!(MAX_PAYLOAD_LEN - truth_payload >= 200);
+}
+
+/// Messages also serialize to JSON (other tools log them), lists as arrays.
+#[test]
+fn json_round_trip() {
+    let m = Message::Truth(Truth {
+        sim_time: Timestamp(5),
+        cars: CarList::try_from_slice(&max_truth().cars[..2]).unwrap(),
+    });
+    let json = serde_json::to_string(&m).unwrap();
+    assert!(json.contains("\"cars\":[{"), "{json}");
+    let back: Message = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, m);
+}
