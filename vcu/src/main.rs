@@ -1,1 +1,20 @@
-fn main() {}
+//! `vcu`: the vehicle control unit of the RaceCars testbed (planner, NMPC and
+//! car link) and its tools, one subcommand each (see `cli.rs`).
+
+mod cli;
+mod commands;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let cli = cli::Cli::parse();
+    match commands::run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

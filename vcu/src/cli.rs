@@ -1,0 +1,24 @@
+//! Command-line interface: one subcommand per tool. To add one (`plan`,
+//! `simulate`, `run`, `bench`, ...): write `commands/<name>.rs` with an
+//! `Args` struct (clap `Args` derive) and a `run(&Args) -> anyhow::Result<()>`,
+//! add a variant here and a match arm in `commands::run`.
+
+use clap::{Parser, Subcommand};
+
+use crate::commands;
+
+/// RaceCars vehicle control unit.
+#[derive(Debug, Parser)]
+#[command(name = "vcu", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Load a track file, check it and print its figures.
+    TrackInfo(commands::track_info::Args),
+}

@@ -1,0 +1,12 @@
+//! One module per subcommand.
+
+pub mod track_info;
+
+use crate::cli::Command;
+
+/// Runs a subcommand.
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::TrackInfo(args) => track_info::run(&args, &mut std::io::stdout().lock()),
+    }
+}
