@@ -21,6 +21,26 @@ pub enum SmoothingMode {
 }
 
 /// Tolerances for building a track.
+///
+/// The fold measure is |kappa| w on the inside of a turn: the inner border
+/// r0 -/+ w n0 moves at the speed 1 - |kappa| w along s, so it shrinks to a
+/// point at 1 and runs backwards (folds) above 1. The defaults:
+/// - `touch_ratio` 0.95: within 5 % of touching is worth a warning (the
+///   Norisring hairpin of the TUM database, 1.0006, and the ORCA corners).
+/// - `fold_ratio` 1.15: a spline cannot follow a border that is a sharp
+///   point exactly; on the ORCA S-bend (two arcs of radius = half-width
+///   back to back) any smooth centre line that keeps the borders reaches
+///   1.07-1.13 unless it moves by a centimetre. Up to 1.15 the border's
+///   backward loop is a few millimetres (3.1 mm on ORCA at 1.094), less
+///   than half a 1:43 car's width, so a planner that keeps the car inside
+///   the corridor never uses it.
+///   Above it the corridor is undrivable (the ORCA interpolating spline:
+///   1.50, radius 0.124 m for a 0.185 m width).
+/// - `smoothing_target` 1.10: smooth until every turn is below this (a
+///   margin under `fold_ratio`); do not chase 1.0, which would move the
+///   centre line by ~1 cm at the ORCA S-bend for no gain in the corridor.
+/// - `max_shift_fraction` 0.05: no data point moves by more than 5 % of the
+///   narrowest track width (18.5 mm on ORCA; it moves 0.49 mm).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackOptions {
     /// Smoothing policy.
