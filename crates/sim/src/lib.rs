@@ -1,2 +1,17 @@
-//! Simulator.
+//! The simulated plant of racecars: the car behind its actuators, the other cars, the contacts
+//! with the borders and between cars, and a fake VPU. Pure computation on an injected clock:
+//! the `racecars-sim` binary adds the sockets and decides how simulation time follows the wall
+//! clock (real time, or lock-step as fast as the controller answers).
 #![warn(missing_docs)]
+
+pub mod config;
+pub mod delay;
+pub mod fake_vpu;
+pub mod geometry;
+pub mod noise;
+pub mod plant;
+pub mod world;
+
+pub use config::SimConfig;
+pub use plant::{CarState, CommandOutcome, Plant};
+pub use world::{ObstacleCar, SimError, SimStats, World};

@@ -1,0 +1,300 @@
+//! Simulator settings: plant, start, fake VPU, obstacles. Read from TOML
+//! (`configs/sim/*.toml`); every key has a default, so an empty file is a valid one.
+
+use serde::Deserialize;
+use std::path::Path;
+
+/// A settings error: the file and the key, or the line of a syntax error.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: {source}")]
+    Io {
+        /// The file.
+        file: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// TOML syntax, an unknown key or a wrong type.
+    #[error("{file}: {message}")]
+    Parse {
+        /// The file.
+        file: String,
+        /// toml's message, with line and column.
+        message: String,
+    },
+    /// A value out of its range.
+    #[error("{file}: key `{key}`: {reason}")]
+    Invalid {
+        /// The file.
+        file: String,
+        /// The dotted key.
+        key: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Plant settings.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantConfig {
+    /// Integration rate of the vehicle model, Hz (at least 1000).
+    pub rate_hz: f64,
+    /// Dead time between a command's arrival and its effect on the actuators, s.
+    pub input_delay_s: f64,
+    /// Battery factor in (0, 1]: scales the motor's voltage term Cm1 (a flat battery gives
+    /// less force at the same duty cycle); the back-EMF term Cm2 is the motor's own.
+    pub battery: f64,
+    /// Without a command for this long the car's receiver cuts the motor (D = 0), s.
+    pub failsafe_timeout_s: f64,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        PlantConfig {
+            rate_hz: 1000.0,
+            input_delay_s: 0.0,
+            battery: 1.0,
+            failsafe_timeout_s: 0.2,
+        }
+    }
+}
+
+/// Where the controlled car starts.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StartConfig {
+    /// Arc length on the centre line, m.
+    pub s_m: f64,
+    /// Offset to the right of the centre line, m.
+    pub offset_m: f64,
+    /// Heading relative to the track tangent, rad (positive to the left).
+    pub heading_rad: f64,
+    /// Initial forward speed, m/s.
+    pub speed_mps: f64,
+}
+
+impl Default for StartConfig {
+    fn default() -> Self {
+        StartConfig {
+            s_m: 0.0,
+            offset_m: 0.0,
+            heading_rad: 0.0,
+            speed_mps: 0.0,
+        }
+    }
+}
+
+/// The fake VPU: what a camera and Kalman filter would deliver, made from the true state.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FakeVpuConfig {
+    /// Estimates per second (100 by default; the thesis's camera ran at 40).
+    pub rate_hz: f64,
+    /// Capture-to-send latency, s.
+    pub latency_s: f64,
+    /// Probability that a frame is dropped (no estimate sent for it).
+    pub dropout: f64,
+    /// Noise standard deviation of X and Y, m.
+    pub position_std_m: f64,
+    /// Noise standard deviation of the yaw, rad.
+    pub yaw_std_rad: f64,
+    /// Noise standard deviation of v_x and v_y, m/s.
+    pub velocity_std_mps: f64,
+    /// Noise standard deviation of the yaw rate, rad/s.
+    pub yaw_rate_std_radps: f64,
+    /// Seed of the noise and dropouts.
+    pub seed: u64,
+}
+
+impl Default for FakeVpuConfig {
+    fn default() -> Self {
+        FakeVpuConfig {
+            rate_hz: 100.0,
+            latency_s: 0.0,
+            dropout: 0.0,
+            position_std_m: 0.0,
+            yaw_std_rad: 0.0,
+            velocity_std_mps: 0.0,
+            yaw_rate_std_radps: 0.0,
+            seed: 1,
+        }
+    }
+}
+
+/// Another car on the track: parked, or driving along the centre line at a set speed.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObstacleConfig {
+    /// Starting arc length, m.
+    pub s_m: f64,
+    /// Offset to the right of the centre line, m.
+    pub offset_m: f64,
+    /// Speed along the track, m/s (0: parked; the thesis used 0.25 m/s).
+    pub speed_mps: f64,
+    /// Body length, m.
+    pub length_m: f64,
+    /// Body width, m.
+    pub width_m: f64,
+}
+
+impl Default for ObstacleConfig {
+    fn default() -> Self {
+        ObstacleConfig {
+            s_m: 0.0,
+            offset_m: 0.0,
+            speed_mps: 0.0,
+            length_m: 0.1,
+            width_m: 0.05,
+        }
+    }
+}
+
+/// All simulator settings.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// See [`PlantConfig`].
+    pub plant: PlantConfig,
+    /// See [`StartConfig`].
+    pub start: StartConfig,
+    /// See [`FakeVpuConfig`].
+    pub fake_vpu: FakeVpuConfig,
+    /// See [`ObstacleConfig`]; at most `racecars_protocol::MAX_OBSTACLES`.
+    pub obstacles: Vec<ObstacleConfig>,
+}
+
+impl SimConfig {
+    /// Parse and validate; `file` names the source in errors.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let cfg: SimConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    /// Read, parse and validate a file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &file)
+    }
+
+    /// Check every value's range; the error names the key.
+    pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, reason: String| ConfigError::Invalid {
+            file: file.to_string(),
+            key: key.to_string(),
+            reason,
+        };
+        let check = |key: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(bad(key, format!("must be in [{lo}, {hi}], got {v}")))
+            }
+        };
+        let p = &self.plant;
+        check("plant.rate_hz", p.rate_hz, 1000.0, 100_000.0)?;
+        check("plant.input_delay_s", p.input_delay_s, 0.0, 1.0)?;
+        if !(p.battery > 0.0 && p.battery <= 1.0) {
+            return Err(bad(
+                "plant.battery",
+                format!("must be in (0, 1], got {}", p.battery),
+            ));
+        }
+        check(
+            "plant.failsafe_timeout_s",
+            p.failsafe_timeout_s,
+            0.001,
+            60.0,
+        )?;
+        let s = &self.start;
+        check("start.s_m", s.s_m, -1e6, 1e6)?;
+        check("start.offset_m", s.offset_m, -10.0, 10.0)?;
+        check(
+            "start.heading_rad",
+            s.heading_rad,
+            -std::f64::consts::PI,
+            std::f64::consts::PI,
+        )?;
+        check("start.speed_mps", s.speed_mps, 0.0, 20.0)?;
+        let f = &self.fake_vpu;
+        check("fake_vpu.rate_hz", f.rate_hz, 1.0, p.rate_hz)?;
+        check("fake_vpu.latency_s", f.latency_s, 0.0, 1.0)?;
+        check("fake_vpu.dropout", f.dropout, 0.0, 1.0)?;
+        check("fake_vpu.position_std_m", f.position_std_m, 0.0, 1.0)?;
+        check("fake_vpu.yaw_std_rad", f.yaw_std_rad, 0.0, 1.0)?;
+        check("fake_vpu.velocity_std_mps", f.velocity_std_mps, 0.0, 10.0)?;
+        check(
+            "fake_vpu.yaw_rate_std_radps",
+            f.yaw_rate_std_radps,
+            0.0,
+            10.0,
+        )?;
+        if self.obstacles.len() > racecars_protocol::MAX_OBSTACLES {
+            return Err(bad(
+                "obstacles",
+                format!(
+                    "at most {} obstacles, got {}",
+                    racecars_protocol::MAX_OBSTACLES,
+                    self.obstacles.len()
+                ),
+            ));
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            check(&format!("obstacles[{i}].s_m"), o.s_m, -1e6, 1e6)?;
+            check(&format!("obstacles[{i}].offset_m"), o.offset_m, -10.0, 10.0)?;
+            check(&format!("obstacles[{i}].speed_mps"), o.speed_mps, 0.0, 20.0)?;
+            check(&format!("obstacles[{i}].length_m"), o.length_m, 0.001, 10.0)?;
+            check(&format!("obstacles[{i}].width_m"), o.width_m, 0.001, 10.0)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_gives_the_defaults() {
+        let c = SimConfig::from_toml_str("", "x.toml").unwrap();
+        assert_eq!(c, SimConfig::default());
+        assert_eq!(c.fake_vpu.rate_hz, 100.0);
+    }
+
+    #[test]
+    fn errors_name_file_and_key_or_line() {
+        let e = SimConfig::from_toml_str("[plant]\nbattery = 1.5\n", "a.toml").unwrap_err();
+        let m = e.to_string();
+        assert!(m.contains("a.toml") && m.contains("plant.battery"), "{m}");
+
+        let e = SimConfig::from_toml_str("[[obstacles]]\nspeed_mps = -1\n", "b.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("obstacles[0].speed_mps"), "{e}");
+
+        let e = SimConfig::from_toml_str("[plant]\nrate = 5\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.toml") && e.contains("rate"),
+            "unknown key named: {e}"
+        );
+
+        let e = SimConfig::from_toml_str("[plant]\n\nbattery = = 1\n", "d.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("d.toml") && e.contains("line 3"),
+            "syntax error names line: {e}"
+        );
+    }
+}

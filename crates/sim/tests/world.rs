@@ -1,0 +1,203 @@
+//! The simulated scene on the default track with the ORCA car: actuators, failsafe, battery,
+//! contacts and laps, on the simulation clock (no sockets, no sleeps).
+
+use racecars_model::CarParams;
+use racecars_protocol::{Command, Timestamp};
+use racecars_simulator::config::ObstacleConfig;
+use racecars_simulator::{SimConfig, World};
+
+fn track() -> racecars_track::Track {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/tracks/default.csv"
+    );
+    racecars_track::from_file(path)
+        .expect("default track")
+        .track
+}
+
+fn cmd(steering: f64, duty_cycle: f64) -> Command {
+    Command {
+        seq: 0,
+        steering,
+        duty_cycle,
+        estimate_seq: 0,
+        issue_time: Timestamp(0),
+    }
+}
+
+/// Drive with a fixed command, repeated every 10 ms (the VCU's rate), until `t_end`.
+fn drive(w: &mut World, steering: f64, duty: f64, t_end: f64) {
+    while w.time() < t_end - 1e-9 {
+        w.command(&cmd(steering, duty));
+        let t = w.time() + 0.01;
+        w.advance_to(t);
+    }
+}
+
+#[test]
+fn at_rest_without_commands_the_car_stays() {
+    let mut w = World::new(&CarParams::orca(), track(), &SimConfig::default()).unwrap();
+    w.advance_to(1.0);
+    let c = w.car();
+    assert_eq!((c.x, c.y, c.vx), (0.0, 0.0, 0.0));
+    assert_eq!(c.duty_cycle, 0.0);
+    assert!((w.time() - 1.0).abs() < 1e-9);
+    assert_eq!(w.stats().plant_steps, 1000, "1 kHz plant");
+}
+
+#[test]
+fn full_throttle_reaches_the_force_balance_speed_scaled_by_the_battery() {
+    for battery in [1.0, 0.7] {
+        let mut cfg = SimConfig::default();
+        cfg.plant.battery = battery;
+        let car = CarParams::orca();
+        let mut w = World::new(&car, track(), &cfg).unwrap();
+        // The straight is 2.4 m long: drive 1.2 s and compare with the model's own speed over
+        // the same time (from the force balance it approaches with time constant ~0.6 s);
+        // what must hold is that a weaker battery is slower, by the voltage term Cm1.
+        drive(&mut w, 0.0, 1.0, 1.2);
+        let v = w.car().vx;
+        let mut scaled = car.clone();
+        scaled.drivetrain.cm1 *= battery;
+        let top = scaled.max_speed(1.0);
+        assert!(
+            v > 0.6 * top && v < top,
+            "battery {battery}: {v} m/s vs top {top}"
+        );
+        if battery < 1.0 {
+            // Top speeds: 4.20 m/s at 1.0 and about 2.9 m/s at 0.7.
+            assert!(top < 0.75 * car.max_speed(1.0));
+        }
+        assert!(!w.is_off_track(), "still on the straight");
+    }
+}
+
+#[test]
+fn steering_servo_is_rate_limited_and_commands_are_clamped() {
+    let car = CarParams::orca();
+    let mut w = World::new(&car, track(), &SimConfig::default()).unwrap();
+    w.command(&cmd(1.0, 0.2)); // beyond the 0.35 rad bound
+    w.advance_to(0.01);
+    let rate = car.limits.steering_rate_radps;
+    // 10 plant steps of 1 ms at the servo's rate.
+    assert!(
+        (w.car().steering - rate * 0.01).abs() < 1e-12,
+        "{}",
+        w.car().steering
+    );
+    w.advance_to(0.2);
+    assert_eq!(
+        w.car().steering,
+        car.limits.steering_rad.hi,
+        "clamped to the car's bound"
+    );
+    // A non-finite command is refused and the last one stays (the refresh keeps the
+    // failsafe, 0.2 s, from cutting in: a refused command does not count as one).
+    w.command(&cmd(1.0, 0.2));
+    w.command(&cmd(f64::NAN, 0.5));
+    w.advance_to(0.3);
+    assert_eq!(w.stats().commands_rejected, 1);
+    assert_eq!(w.car().duty_cycle, 0.2);
+}
+
+#[test]
+fn input_delay_holds_the_command_back() {
+    let mut cfg = SimConfig::default();
+    cfg.plant.input_delay_s = 0.05;
+    let mut w = World::new(&CarParams::orca(), track(), &cfg).unwrap();
+    w.command(&cmd(0.0, 0.5));
+    w.advance_to(0.045);
+    assert_eq!(w.car().duty_cycle, 0.0, "not yet");
+    w.advance_to(0.06);
+    assert_eq!(w.car().duty_cycle, 0.5, "after 50 ms");
+}
+
+#[test]
+fn failsafe_cuts_the_motor_after_the_timeout() {
+    let mut w = World::new(&CarParams::orca(), track(), &SimConfig::default()).unwrap();
+    drive(&mut w, 0.0, 0.5, 0.5);
+    assert_eq!(w.car().duty_cycle, 0.5);
+    let v = w.car().vx;
+    // Last command at 0.49 s; the timeout is 0.2 s.
+    w.advance_to(0.68);
+    assert_eq!(w.car().duty_cycle, 0.5, "within the timeout");
+    w.advance_to(0.70);
+    assert_eq!(w.car().duty_cycle, 0.0, "failsafe");
+    assert_eq!(w.stats().failsafe_events, 1);
+    w.advance_to(1.5);
+    assert!(w.car().vx < v, "coasting down");
+    // Commands again: the motor comes back.
+    drive(&mut w, 0.0, 0.5, 1.6);
+    assert_eq!(w.car().duty_cycle, 0.5);
+}
+
+#[test]
+fn off_track_when_a_body_corner_crosses_the_border() {
+    let car = CarParams::orca();
+    let half = 0.19; // the default track's half-width
+    // The body is 0.06 x 0.03 m: at an offset of half - 0.01 m the outer corners stick out.
+    for (offset, off) in [
+        (0.0, false),
+        (half - 0.02, false),
+        (half - 0.01, true),
+        (-half, true),
+    ] {
+        let mut cfg = SimConfig::default();
+        cfg.start.s_m = 1.0;
+        cfg.start.offset_m = offset;
+        let w = World::new(&car, track(), &cfg).unwrap();
+        assert_eq!(w.is_off_track(), off, "offset {offset}");
+    }
+}
+
+#[test]
+fn driving_into_a_parked_car_is_one_collision() {
+    let mut cfg = SimConfig::default();
+    cfg.obstacles.push(ObstacleConfig {
+        s_m: 1.0,
+        ..Default::default()
+    });
+    let mut w = World::new(&CarParams::orca(), track(), &cfg).unwrap();
+    assert!(!w.is_colliding());
+    drive(&mut w, 0.0, 0.3, 3.0);
+    assert_eq!(
+        w.stats().collisions,
+        1,
+        "one contact begins; the plant drives through it"
+    );
+    // The cars' boxes overlap once the centres are closer than (0.06 + 0.10) / 2 = 0.08 m.
+    let truth = w.truth();
+    assert_eq!(truth.cars.len(), 2);
+}
+
+#[test]
+fn a_moving_obstacle_drives_along_the_track_and_laps_are_counted() {
+    let mut cfg = SimConfig::default();
+    cfg.obstacles.push(ObstacleConfig {
+        s_m: 0.5,
+        speed_mps: 0.25,
+        ..Default::default()
+    });
+    let mut w = World::new(&CarParams::orca(), track(), &cfg).unwrap();
+    w.advance_to(2.0);
+    let o = w.obstacles()[0];
+    assert!(
+        (o.s - 1.0).abs() < 1e-9,
+        "0.25 m/s for 2 s from 0.5 m: {}",
+        o.s
+    );
+    let len = w.track().length();
+    // Place the car just before the line at speed and let it cross: one lap.
+    let mut cfg = SimConfig::default();
+    cfg.start.s_m = len - 0.2;
+    cfg.start.speed_mps = 1.0;
+    let mut w = World::new(&CarParams::orca(), track(), &cfg).unwrap();
+    drive(&mut w, 0.0, 0.4, 0.6);
+    assert_eq!(w.stats().lap_times_s.len(), 1);
+    assert!(
+        w.progress() > 1.0 && w.progress() < 1.1,
+        "progress {}",
+        w.progress()
+    );
+}
