@@ -1,1 +1,141 @@
-fn main() {}
+//! `racecars-sim`: the simulated car as a UDP service.
+//!
+//! It receives [`Command`]s (the simulated car link) and publishes either [`StateEstimate`]s
+//! straight to a VCU (`--mode fake-vpu`) or [`Truth`] for a VPU's synthetic camera
+//! (`--mode truth`). Simulation time follows the wall clock (`--clock realtime`), or runs in
+//! lock-step (`--clock lockstep`): after each publication the simulator waits for the next
+//! command (at most `--lockstep-timeout-ms` of wall time) and then goes on, so a run takes as
+//! long as the controller needs and no longer, and repeats exactly.
+//!
+//! [`Command`]: racecars_protocol::Command
+//! [`StateEstimate`]: racecars_protocol::StateEstimate
+//! [`Truth`]: racecars_protocol::Truth
+
+mod service;
+
+use anyhow::{Context, Result};
+use clap::{Parser, ValueEnum};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+/// What the simulator publishes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Mode {
+    /// StateEstimates straight to a VCU, as a VPU would send them (noise, latency, dropouts
+    /// from the `[fake_vpu]` settings).
+    FakeVpu,
+    /// Truth (all cars' poses) for a VPU's synthetic camera.
+    Truth,
+}
+
+/// How simulation time relates to the wall clock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ClockMode {
+    /// Simulation time is the wall time since start.
+    Realtime,
+    /// Publish, wait for the controller's command, advance: as fast as the controller answers.
+    Lockstep,
+}
+
+/// The simulated 1:43 car over UDP.
+#[derive(Debug, Parser)]
+#[command(name = "racecars-sim", version, about)]
+pub struct Args {
+    /// Car parameter file (configs/cars/*.toml).
+    #[arg(long, default_value = "configs/cars/orca.toml")]
+    pub car: PathBuf,
+    /// Track file (TUM CSV or ORCA JSON).
+    #[arg(long, default_value = "configs/tracks/default.csv")]
+    pub track: PathBuf,
+    /// Simulator settings (configs/sim/*.toml); defaults for every key when absent.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// What to publish.
+    #[arg(long, value_enum, default_value = "fake-vpu")]
+    pub mode: Mode,
+    /// How simulation time follows the wall clock.
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub clock: ClockMode,
+    /// Where Commands arrive (port 0: any free port, printed on stderr).
+    #[arg(long, default_value = "127.0.0.1:7701")]
+    pub listen: SocketAddr,
+    /// Where StateEstimates (fake-vpu) or Truth (truth) go.
+    #[arg(long, default_value = "127.0.0.1:7702")]
+    pub send_to: SocketAddr,
+    /// Fake VPU rate, Hz (overrides `fake_vpu.rate_hz`).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Truth publication rate, Hz (truth mode).
+    #[arg(long, default_value_t = 100.0)]
+    pub truth_rate: f64,
+    /// Stop after this much simulation time, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Stop after this many completed laps.
+    #[arg(long)]
+    pub laps: Option<u32>,
+    /// Lock-step: how long to wait for a command after a publication, ms of wall time.
+    #[arg(long, default_value_t = 1000)]
+    pub lockstep_timeout_ms: u64,
+    /// Pre-shared key file (hex) for HMAC-SHA256 datagrams; CRC-32 without.
+    #[arg(long)]
+    pub key_file: Option<PathBuf>,
+    /// Write the true state at every publication to this CSV file.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Print the summary as JSON on stdout (nothing else goes to stdout).
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn main() {
+    let args = Args::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    if let Err(e) = run(args) {
+        eprintln!("racecars-sim: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    let car = racecars_model::CarParams::from_file(&args.car)?;
+    let racecars_track::LoadedTrack { track, warnings } = racecars_track::from_file(&args.track)?;
+    for w in &warnings {
+        tracing::warn!("{}: {w}", args.track.display());
+    }
+    let mut cfg = match &args.config {
+        Some(p) => racecars_simulator::SimConfig::from_file(p)?,
+        None => racecars_simulator::SimConfig::default(),
+    };
+    if let Some(r) = args.rate {
+        cfg.fake_vpu.rate_hz = r;
+        cfg.validate("--rate").context("--rate")?;
+    }
+    if !(args.truth_rate.is_finite() && args.truth_rate > 0.0 && args.truth_rate <= 1000.0) {
+        anyhow::bail!(
+            "--truth-rate must be in (0, 1000] Hz, got {}",
+            args.truth_rate
+        );
+    }
+    let key = match &args.key_file {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading key file {}", p.display()))?;
+            Some(
+                racecars_protocol::Key::from_hex(text.trim())
+                    .with_context(|| format!("key file {}", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    let world = racecars_simulator::World::new(&car, track, &cfg)?;
+    let summary = service::Service::new(&args, world, key)?.run()?;
+    summary.print(args.json)?;
+    Ok(())
+}
