@@ -1,1 +1,133 @@
-//! Helpers for the integration tests: finding the binaries that `cargo test --workspace` built.
+//! Helpers for the integration tests: the binaries that `cargo test --workspace` built, started
+//! as separate processes on loopback with ephemeral ports.
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A file of the repository, by its path from the root.
+pub fn repo_file(rel: &str) -> PathBuf {
+    repo_root().join(rel)
+}
+
+/// Path of a workspace binary in the target directory the tests were built into
+/// (`cargo test --workspace` builds every binary of the workspace before it runs tests).
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("current test executable");
+    // target/<profile>/deps/<test> -> target/<profile>/<name>
+    let dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target directory");
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} not found: build the workspace binaries first (cargo test --workspace does)",
+        path.display()
+    );
+    path
+}
+
+/// A child process that is killed when dropped (a failing test leaves nothing running).
+pub struct Service {
+    /// The process.
+    pub child: Child,
+    /// Lines it printed on stderr so far (read by a thread).
+    pub stderr: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+}
+
+impl Drop for Service {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Service {
+    /// Start `binary(name)` with `args` from the repository root, stdout piped.
+    pub fn start(name: &str, args: &[&str]) -> Service {
+        let mut child = Command::new(binary(name))
+            .args(args)
+            .current_dir(repo_root())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {name}: {e}"));
+        let stderr = child.stderr.take().expect("stderr piped");
+        let lines = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = lines.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                sink.lock().expect("stderr lines").push(line);
+            }
+        });
+        Service {
+            child,
+            stderr: lines,
+        }
+    }
+
+    /// Wait (up to `timeout`) for a stderr line containing `marker`, and return the text after
+    /// the marker up to the next comma or the end of the line.
+    pub fn wait_for_stderr(&self, marker: &str, timeout: Duration) -> String {
+        let until = Instant::now() + timeout;
+        loop {
+            if let Some(v) = self
+                .stderr
+                .lock()
+                .expect("stderr lines")
+                .iter()
+                .find_map(|l| {
+                    l.find(marker).map(|i| {
+                        let rest = &l[i + marker.len()..];
+                        rest.split(',').next().unwrap_or("").trim().to_string()
+                    })
+                })
+            {
+                return v;
+            }
+            assert!(
+                Instant::now() < until,
+                "no stderr line with {marker:?}: {:?}",
+                self.stderr
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// The address the simulator (or another service) printed as `listening on ADDR`.
+    pub fn listening_addr(&self) -> SocketAddr {
+        self.wait_for_stderr("listening on ", Duration::from_secs(20))
+            .parse()
+            .expect("a socket address after `listening on`")
+    }
+
+    /// Wait for exit (up to `timeout`) and return stdout; panics on a non-zero exit.
+    pub fn finish(mut self, timeout: Duration) -> String {
+        let until = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("waiting") {
+                let mut out = String::new();
+                if let Some(mut s) = self.child.stdout.take() {
+                    use std::io::Read;
+                    let _ = s.read_to_string(&mut out);
+                }
+                assert!(status.success(), "exit {status}; stderr: {:?}", self.stderr);
+                return out;
+            }
+            assert!(
+                Instant::now() < until,
+                "process did not finish in {timeout:?}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
