@@ -17,8 +17,9 @@ pub fn repo_file(rel: &str) -> PathBuf {
     repo_root().join(rel)
 }
 
-/// Path of a workspace binary in the target directory the tests were built into
-/// (`cargo test --workspace` builds every binary of the workspace before it runs tests).
+/// Path of a workspace binary in the target directory the tests were built into. Cargo does
+/// not build other packages' binaries for a test, so `scripts/test` runs
+/// `cargo build --workspace --bins` first; do the same when running these tests by hand.
 pub fn binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("current test executable");
     // target/<profile>/deps/<test> -> target/<profile>/<name>
@@ -29,7 +30,7 @@ pub fn binary(name: &str) -> PathBuf {
     let path = dir.join(name);
     assert!(
         path.exists(),
-        "{} not found: build the workspace binaries first (cargo test --workspace does)",
+        "{} not found: run `cargo build --workspace --bins` first (scripts/test does)",
         path.display()
     );
     path
