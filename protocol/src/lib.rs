@@ -135,6 +135,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod carlink;
 mod bounded;
 mod datagram;
 mod error;
