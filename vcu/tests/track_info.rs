@@ -164,3 +164,46 @@ fn invalid_track_reports_valid_false_and_exits_non_zero() {
         "{err}"
     );
 }
+
+/// The peer tracks in ../shared/anchors/tracks/ with the figures of its README (polyline
+/// lengths, shoelace direction). The spline's length exceeds the polyline's by a fraction of a
+/// per mille on these (the track crate measures +0.01 to +0.03 %), so 0.1 % is the tolerance.
+#[test]
+fn json_report_of_the_anchor_tracks() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/anchors/tracks");
+    if !dir.is_dir() {
+        eprintln!(
+            "note: {} not present; anchor tracks not checked",
+            dir.display()
+        );
+        return;
+    }
+    for (file, length, direction) in [
+        ("tumftm_Spielberg.csv", 4315.0, "cw"),
+        ("tumftm_Norisring.csv", 2296.0, "ccw"),
+        ("tumftm_Monza.csv", 5790.0, "cw"),
+        ("liniger_orca_1to43.csv", 17.84, "ccw"),
+        ("tumftm_gro_berlin_2018.csv", 2327.0, "ccw"),
+    ] {
+        let path = dir.join(file);
+        let out = vcu(&[
+            "track-info",
+            "--track",
+            path.to_str().expect("utf-8"),
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{file}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v = json_of(&out);
+        let l = v["length_m"].as_f64().expect("number");
+        assert!(
+            (l - length).abs() < 1e-3 * length,
+            "{file}: length {l} vs {length}"
+        );
+        assert_eq!(v["direction"], direction, "{file}");
+        assert_eq!(v["valid"], true, "{file}");
+    }
+}
