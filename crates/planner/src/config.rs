@@ -1,0 +1,532 @@
+//! Planner settings: `configs/planner/*.toml` (schema and defaults in
+//! `configs/planner/default.toml`). Every key is optional (a missing one takes the default
+//! below); unknown keys are errors; errors name the file, the line and the key.
+
+use std::path::Path;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use crate::qp::SolverKind;
+
+/// Why a planner file was rejected.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The path.
+        file: String,
+        /// The system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// TOML syntax, a wrong type or an unknown key.
+    #[error("{file}:{line}:{column}: {message}")]
+    Parse {
+        /// The file.
+        file: String,
+        /// 1-based line (0 when the parser did not locate it).
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The parser's message (names the key).
+        message: String,
+    },
+    /// A value out of range.
+    #[error("{file}:{line}: key `{key}`: {problem}")]
+    Invalid {
+        /// The file.
+        file: String,
+        /// 1-based line of the value.
+        line: usize,
+        /// Dotted key, e.g. `geometry.lambda`.
+        key: String,
+        /// What is wrong, with the value.
+        problem: String,
+    },
+}
+
+/// lambda of the geometry QP: a number in [0, 1] or chosen automatically.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Lambda {
+    /// This value.
+    Fixed(f64),
+    /// The value whose global plan has the shortest minimum-time lap (a 1-D search).
+    Auto,
+}
+
+/// `[geometry]`: the global geometry QP (section 3.2.1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GeometryConfig {
+    /// Mix of curvature (1) and length (0).
+    pub lambda: Lambda,
+    /// Distance kept from each border beyond half the car's width, metres.
+    pub safety_margin_m: f64,
+    /// Sample spacing along the centre line, metres.
+    pub spacing_m: f64,
+    /// Largest number of QPs (Gauss-Newton / Levenberg-Marquardt steps).
+    pub max_qps: u32,
+    /// Stop when no alpha moves by more than this (fraction of the width).
+    pub step_tolerance: f64,
+    /// Solver of the closed-lap QPs (Clarabel; the banded solver takes open QPs only).
+    pub solver: SolverKind,
+}
+
+/// `[horizon]`: the receding-horizon geometry QP.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HorizonConfig {
+    /// Samples in the horizon (4..=1000).
+    pub samples: usize,
+    /// Spacing, metres.
+    pub spacing_m: f64,
+    /// Weight of the heading match at the start (1: as much as a kink at an interior sample).
+    pub heading_weight: f64,
+    /// A car outside the shrunk corridor is led back within this distance, metres.
+    pub reentry_m: f64,
+    /// QPs per plan (1 = one real-time Gauss-Newton step from the global line).
+    pub max_qps: u32,
+    /// Solver of the horizon QPs.
+    pub solver: SolverKind,
+}
+
+/// What the speed profile is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpeedMode {
+    /// The velocity-profile QP of eq 3.29.
+    Qp,
+    /// A constant speed (section 3.2.2).
+    Constant,
+    /// The forward/backward-pass minimum-time profile with the friction ellipse.
+    Limit,
+}
+
+impl SpeedMode {
+    /// "qp", "constant" or "limit".
+    pub fn name(self) -> &'static str {
+        match self {
+            SpeedMode::Qp => "qp",
+            SpeedMode::Constant => "constant",
+            SpeedMode::Limit => "limit",
+        }
+    }
+}
+
+/// `[speed]`: velocity profile (section 3.2.2) and the limits (see [`crate::VehicleLimits`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpeedConfig {
+    /// Which profile the plan carries.
+    pub mode: SpeedMode,
+    /// V_limit, m/s; None: the car's top speed at full duty.
+    pub v_limit_mps: Option<f64>,
+    /// Speed of the constant mode, m/s.
+    pub constant_speed_mps: f64,
+    /// a_y,max as a fraction of the car's tyre limit.
+    pub a_y_scale: f64,
+    /// a_y,max in m/s^2 (overrides `a_y_scale`).
+    pub a_y_max_mps2: Option<f64>,
+    /// Scale of the motor force in the acceleration limit.
+    pub accel_scale: f64,
+    /// Scale of the deceleration limit.
+    pub decel_scale: f64,
+    /// W_DeltaV of eq 3.29, per metre: the QP minimises `W_dv int (dV/ds)^2 ds`.
+    pub w_dv: f64,
+    /// W_V of eq 3.29: `W_v int (V - V_limit)^2 ds`.
+    pub w_v: f64,
+    /// Speeds below this are raised to it when times are computed, m/s.
+    pub v_min_mps: f64,
+    /// Solver of the closed-lap velocity QP.
+    pub solver: SolverKind,
+}
+
+/// All planner settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannerConfig {
+    /// `[geometry]`.
+    pub geometry: GeometryConfig,
+    /// `[horizon]`.
+    pub horizon: HorizonConfig,
+    /// `[speed]`.
+    pub speed: SpeedConfig,
+}
+
+/// The shipped `configs/planner/default.toml` (must equal [`PlannerConfig::default`]; tested).
+pub const DEFAULT_TOML: &str = include_str!("../../../configs/planner/default.toml");
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            geometry: GeometryConfig {
+                lambda: Lambda::Fixed(0.5),
+                safety_margin_m: 0.01,
+                spacing_m: 0.02,
+                max_qps: 30,
+                step_tolerance: 1e-4,
+                solver: SolverKind::Clarabel,
+            },
+            horizon: HorizonConfig {
+                samples: 100,
+                spacing_m: 0.02,
+                heading_weight: 1.0,
+                reentry_m: 0.3,
+                max_qps: 2,
+                solver: SolverKind::Banded,
+            },
+            speed: SpeedConfig {
+                mode: SpeedMode::Qp,
+                v_limit_mps: None,
+                constant_speed_mps: 1.0,
+                a_y_scale: 1.0,
+                a_y_max_mps2: None,
+                accel_scale: 1.0,
+                decel_scale: 1.0,
+                w_dv: 1e-3,
+                w_v: 1.0,
+                v_min_mps: 0.05,
+                solver: SolverKind::Clarabel,
+            },
+        }
+    }
+}
+
+type Num = Spanned<f64>;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFile {
+    geometry: Option<RawGeometry>,
+    horizon: Option<RawHorizon>,
+    speed: Option<RawSpeed>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawLambda {
+    Number(f64),
+    Text(String),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGeometry {
+    lambda: Option<Spanned<RawLambda>>,
+    safety_margin_m: Option<Num>,
+    spacing_m: Option<Num>,
+    max_qps: Option<Spanned<i64>>,
+    step_tolerance: Option<Num>,
+    solver: Option<Spanned<SolverKind>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHorizon {
+    samples: Option<Spanned<i64>>,
+    spacing_m: Option<Num>,
+    heading_weight: Option<Num>,
+    reentry_m: Option<Num>,
+    max_qps: Option<Spanned<i64>>,
+    solver: Option<Spanned<SolverKind>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSpeed {
+    mode: Option<SpeedMode>,
+    v_limit_mps: Option<Num>,
+    constant_speed_mps: Option<Num>,
+    a_y_scale: Option<Num>,
+    a_y_max_mps2: Option<Num>,
+    accel_scale: Option<Num>,
+    decel_scale: Option<Num>,
+    w_dv: Option<Num>,
+    w_v: Option<Num>,
+    v_min_mps: Option<Num>,
+    solver: Option<Spanned<SolverKind>>,
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = text.get(..offset).unwrap_or(text);
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+struct Checker<'a> {
+    file: &'a str,
+    text: &'a str,
+}
+
+impl Checker<'_> {
+    fn err(&self, key: &str, span: std::ops::Range<usize>, problem: String) -> ConfigError {
+        ConfigError::Invalid {
+            file: self.file.to_string(),
+            line: line_col(self.text, span.start).0,
+            key: key.to_string(),
+            problem,
+        }
+    }
+
+    /// A finite number with `lo <= x` (or `lo < x` when `strict`) and `x <= hi`.
+    fn num(
+        &self,
+        key: &str,
+        v: &Option<Num>,
+        default: f64,
+        lo: f64,
+        strict: bool,
+        hi: f64,
+    ) -> Result<f64, ConfigError> {
+        let Some(v) = v else { return Ok(default) };
+        let x = *v.get_ref();
+        let above = if strict { x > lo } else { x >= lo };
+        if !(x.is_finite() && above && x <= hi) {
+            let range = if strict {
+                format!("({lo}, {hi}]")
+            } else {
+                format!("[{lo}, {hi}]")
+            };
+            return Err(self.err(key, v.span(), format!("must be in {range}, got {x}")));
+        }
+        Ok(x)
+    }
+
+    fn count(
+        &self,
+        key: &str,
+        v: &Option<Spanned<i64>>,
+        default: u64,
+        lo: i64,
+        hi: i64,
+    ) -> Result<u64, ConfigError> {
+        let Some(v) = v else { return Ok(default) };
+        let x = *v.get_ref();
+        if !(lo..=hi).contains(&x) {
+            return Err(self.err(key, v.span(), format!("must be in {lo}..={hi}, got {x}")));
+        }
+        Ok(x as u64)
+    }
+}
+
+impl PlannerConfig {
+    /// Parses a planner file; `source_name` names it in errors.
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ConfigError> {
+        let raw: RawFile = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map_or((0, 0), |s| line_col(text, s.start));
+            ConfigError::Parse {
+                file: source_name.to_string(),
+                line,
+                column,
+                message: e.message().trim().to_string(),
+            }
+        })?;
+        let c = Checker {
+            file: source_name,
+            text,
+        };
+        let d = PlannerConfig::default();
+        let inf = f64::INFINITY;
+
+        let geometry = match raw.geometry {
+            None => d.geometry.clone(),
+            Some(g) => {
+                let lambda = match &g.lambda {
+                    None => d.geometry.lambda,
+                    Some(l) => match l.get_ref() {
+                        RawLambda::Number(x) if (0.0..=1.0).contains(x) => Lambda::Fixed(*x),
+                        RawLambda::Text(t) if t == "auto" => Lambda::Auto,
+                        RawLambda::Number(x) => {
+                            return Err(c.err(
+                                "geometry.lambda",
+                                l.span(),
+                                format!("must be in [0, 1] or \"auto\", got {x}"),
+                            ));
+                        }
+                        RawLambda::Text(t) => {
+                            return Err(c.err(
+                                "geometry.lambda",
+                                l.span(),
+                                format!("must be in [0, 1] or \"auto\", got {t:?}"),
+                            ));
+                        }
+                    },
+                };
+                GeometryConfig {
+                    lambda,
+                    safety_margin_m: c.num(
+                        "geometry.safety_margin_m",
+                        &g.safety_margin_m,
+                        d.geometry.safety_margin_m,
+                        0.0,
+                        false,
+                        inf,
+                    )?,
+                    spacing_m: c.num(
+                        "geometry.spacing_m",
+                        &g.spacing_m,
+                        d.geometry.spacing_m,
+                        0.0,
+                        true,
+                        inf,
+                    )?,
+                    max_qps: c.count(
+                        "geometry.max_qps",
+                        &g.max_qps,
+                        d.geometry.max_qps as u64,
+                        1,
+                        1000,
+                    )? as u32,
+                    step_tolerance: c.num(
+                        "geometry.step_tolerance",
+                        &g.step_tolerance,
+                        d.geometry.step_tolerance,
+                        0.0,
+                        true,
+                        1.0,
+                    )?,
+                    solver: match &g.solver {
+                        None => d.geometry.solver,
+                        Some(s) if *s.get_ref() == SolverKind::Banded => {
+                            return Err(c.err(
+                                "geometry.solver",
+                                s.span(),
+                                "the closed lap is periodic: only \"clarabel\" solves it".into(),
+                            ));
+                        }
+                        Some(s) => *s.get_ref(),
+                    },
+                }
+            }
+        };
+        let horizon = match raw.horizon {
+            None => d.horizon.clone(),
+            Some(h) => HorizonConfig {
+                samples: c.count(
+                    "horizon.samples",
+                    &h.samples,
+                    d.horizon.samples as u64,
+                    4,
+                    1000,
+                )? as usize,
+                spacing_m: c.num(
+                    "horizon.spacing_m",
+                    &h.spacing_m,
+                    d.horizon.spacing_m,
+                    0.0,
+                    true,
+                    inf,
+                )?,
+                heading_weight: c.num(
+                    "horizon.heading_weight",
+                    &h.heading_weight,
+                    d.horizon.heading_weight,
+                    0.0,
+                    false,
+                    inf,
+                )?,
+                reentry_m: c.num(
+                    "horizon.reentry_m",
+                    &h.reentry_m,
+                    d.horizon.reentry_m,
+                    0.0,
+                    true,
+                    inf,
+                )?,
+                max_qps: c.count(
+                    "horizon.max_qps",
+                    &h.max_qps,
+                    d.horizon.max_qps as u64,
+                    1,
+                    100,
+                )? as u32,
+                solver: h.solver.map_or(d.horizon.solver, |s| *s.get_ref()),
+            },
+        };
+        let speed = match raw.speed {
+            None => d.speed.clone(),
+            Some(s) => {
+                let opt = |key: &str, v: &Option<Num>| -> Result<Option<f64>, ConfigError> {
+                    match v {
+                        None => Ok(None),
+                        Some(_) => c.num(key, v, 0.0, 0.0, true, inf).map(Some),
+                    }
+                };
+                SpeedConfig {
+                    mode: s.mode.unwrap_or(d.speed.mode),
+                    v_limit_mps: opt("speed.v_limit_mps", &s.v_limit_mps)?,
+                    constant_speed_mps: c.num(
+                        "speed.constant_speed_mps",
+                        &s.constant_speed_mps,
+                        d.speed.constant_speed_mps,
+                        0.0,
+                        true,
+                        inf,
+                    )?,
+                    a_y_scale: c.num(
+                        "speed.a_y_scale",
+                        &s.a_y_scale,
+                        d.speed.a_y_scale,
+                        0.0,
+                        true,
+                        inf,
+                    )?,
+                    a_y_max_mps2: opt("speed.a_y_max_mps2", &s.a_y_max_mps2)?,
+                    accel_scale: c.num(
+                        "speed.accel_scale",
+                        &s.accel_scale,
+                        d.speed.accel_scale,
+                        0.0,
+                        true,
+                        inf,
+                    )?,
+                    decel_scale: c.num(
+                        "speed.decel_scale",
+                        &s.decel_scale,
+                        d.speed.decel_scale,
+                        0.0,
+                        true,
+                        inf,
+                    )?,
+                    w_dv: c.num("speed.w_dv", &s.w_dv, d.speed.w_dv, 0.0, false, inf)?,
+                    w_v: c.num("speed.w_v", &s.w_v, d.speed.w_v, 0.0, true, inf)?,
+                    v_min_mps: c.num(
+                        "speed.v_min_mps",
+                        &s.v_min_mps,
+                        d.speed.v_min_mps,
+                        0.0,
+                        true,
+                        inf,
+                    )?,
+                    solver: match &s.solver {
+                        None => d.speed.solver,
+                        Some(v) if *v.get_ref() == SolverKind::Banded => {
+                            return Err(c.err(
+                                "speed.solver",
+                                v.span(),
+                                "the closed lap is periodic: only \"clarabel\" solves it".into(),
+                            ));
+                        }
+                        Some(v) => *v.get_ref(),
+                    },
+                }
+            }
+        };
+        Ok(PlannerConfig {
+            geometry,
+            horizon,
+            speed,
+        })
+    }
+
+    /// Reads and parses a planner file; errors name `path`.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: name.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &name)
+    }
+}

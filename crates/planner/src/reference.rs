@@ -1,0 +1,266 @@
+//! The reference the NMPC tracks: a plan sampled in time at the NMPC's Ts.
+//!
+//! Time along a plan: each segment is driven at constant acceleration from `v_i` to
+//! `v_(i+1)` (speeds below `v_min` count as `v_min`), so it takes `2 dl / (v_i + v_(i+1))`
+//! and the distance after `tau` is `v_i tau + a tau^2 / 2`. Positions, heading, curvature and s
+//! are linear in that distance within the segment. A closed plan repeats every lap: past the
+//! lap time the time wraps, s grows by the track length and phi by the heading change of one
+//! lap (+-2 pi), so both stay continuous across the seam. An open plan (the receding
+//! horizon) is extended past its end along its last heading at its last speed, and
+//! [`Reference::sample_into`] says how many points were on the plan.
+
+use crate::error::PlanError;
+use crate::plan::Plan;
+
+/// One point of the reference.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrajectoryPoint {
+    /// Time, seconds (the caller's clock: `t_start + k Ts`).
+    pub t: f64,
+    /// Centre-line arc length, unwrapped (continuous; track queries wrap it), metres.
+    pub s: f64,
+    /// Position, metres.
+    pub x: f64,
+    /// Position, metres.
+    pub y: f64,
+    /// Heading from the x axis, unwrapped (continuous along the path), rad.
+    pub phi: f64,
+    /// Forward speed, m/s.
+    pub vx: f64,
+    /// Path curvature (positive left), 1/m.
+    pub kappa: f64,
+}
+
+/// A plan prepared for sampling in time (buffers reused by [`Reference::update`]).
+#[derive(Debug, Clone, Default)]
+pub struct Reference {
+    t: Vec<f64>,
+    s: Vec<f64>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    phi: Vec<f64>,
+    v: Vec<f64>,
+    kappa: Vec<f64>,
+    dl: Vec<f64>,
+    closed: bool,
+    /// Lap time (closed) or the time to the last vertex (open).
+    duration: f64,
+    track_length: f64,
+    phi_per_lap: f64,
+    v_min: f64,
+}
+
+impl Reference {
+    /// A reference from a plan; speeds below `v_min` (> 0) count as `v_min`.
+    pub fn new(plan: &Plan, v_min: f64) -> Result<Self, PlanError> {
+        let mut r = Reference::default();
+        r.update(plan, v_min)?;
+        Ok(r)
+    }
+
+    /// Refills from a plan without allocating when the capacity suffices (the horizon's).
+    pub fn update(&mut self, plan: &Plan, v_min: f64) -> Result<(), PlanError> {
+        if !(v_min.is_finite() && v_min > 0.0) {
+            return Err(PlanError::invalid(
+                "v_min",
+                format!("must be > 0, got {v_min}"),
+            ));
+        }
+        let n = plan.points.len();
+        if n < 2 {
+            return Err(PlanError::invalid(
+                "reference",
+                format!("{n} points, need 2"),
+            ));
+        }
+        for v in [
+            &mut self.t,
+            &mut self.s,
+            &mut self.x,
+            &mut self.y,
+            &mut self.phi,
+            &mut self.v,
+            &mut self.kappa,
+            &mut self.dl,
+        ] {
+            v.clear();
+        }
+        self.closed = plan.closed;
+        self.v_min = v_min;
+        self.track_length = plan.track_length;
+        let mut t = 0.0;
+        for (i, p) in plan.points.iter().enumerate() {
+            for (what, v) in [("plan x", p.x), ("plan y", p.y), ("plan speed", p.vx)] {
+                PlanError::check_finite(what, v)?;
+            }
+            self.t.push(t);
+            self.s.push(p.s);
+            self.x.push(p.x);
+            self.y.push(p.y);
+            self.phi.push(p.psi);
+            self.v.push(p.vx.max(v_min));
+            self.kappa.push(p.kappa);
+            let d = plan.segment_length(i);
+            self.dl.push(d);
+            let next = if i + 1 < n { i + 1 } else { 0 };
+            if i + 1 < n || plan.closed {
+                t += 2.0 * d / (p.vx.max(v_min) + plan.points[next].vx.max(v_min));
+            }
+        }
+        self.duration = t;
+        if plan.closed {
+            let first = &plan.points[0];
+            let last = &plan.points[n - 1];
+            // Heading change over a lap: the last vertex's psi plus the turn to the first.
+            let close = crate::plan::wrap_pi(first.psi - last.psi);
+            self.phi_per_lap = last.psi + close - first.psi;
+        } else {
+            self.phi_per_lap = 0.0;
+        }
+        Ok(())
+    }
+
+    /// Lap time (closed) or the time to the end of the plan (open), seconds.
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+
+    /// True when the plan is a closed lap.
+    pub fn closed(&self) -> bool {
+        self.closed
+    }
+
+    /// Time along the plan at centre-line arc length `s` (closed: in [0, lap time); open:
+    /// clamped to the plan).
+    pub fn time_at_s(&self, s: f64) -> f64 {
+        let n = self.s.len();
+        let (i, f) = if self.closed {
+            let l = self.track_length;
+            let u = (s - self.s[0]).rem_euclid(l) + self.s[0];
+            let i = self.s.partition_point(|&x| x <= u).clamp(1, n) - 1;
+            let end = if i + 1 < n {
+                self.s[i + 1]
+            } else {
+                self.s[0] + l
+            };
+            (i, ((u - self.s[i]) / (end - self.s[i])).clamp(0.0, 1.0))
+        } else {
+            if s <= self.s[0] {
+                return 0.0;
+            }
+            if s >= self.s[n - 1] {
+                return self.duration;
+            }
+            let i = self.s.partition_point(|&x| x <= s).clamp(1, n - 1) - 1;
+            (
+                i,
+                ((s - self.s[i]) / (self.s[i + 1] - self.s[i])).clamp(0.0, 1.0),
+            )
+        };
+        let j = if i + 1 < n { i + 1 } else { 0 };
+        let (v0, v1, d) = (self.v[i], self.v[j], self.dl[i]);
+        // Speed after f of the segment at constant acceleration, then the time to get there.
+        let vf = (v0 * v0 + f * (v1 * v1 - v0 * v0)).max(0.0).sqrt();
+        self.t[i] + 2.0 * f * d / (v0 + vf)
+    }
+
+    /// The point at plan time `tau` (closed: any tau; open: extrapolated past the end).
+    pub fn at_time(&self, tau: f64) -> TrajectoryPoint {
+        let n = self.t.len();
+        let (tau, laps) = if self.closed && self.duration > 0.0 {
+            let laps = (tau / self.duration).floor();
+            (tau - laps * self.duration, laps)
+        } else {
+            (tau, 0.0)
+        };
+        if !self.closed && tau >= self.duration {
+            // Past the end of an open plan: straight on at the last speed.
+            let k = n - 1;
+            let extra = (tau - self.duration) * self.v[k];
+            let (c, s) = (self.phi[k].cos(), self.phi[k].sin());
+            return TrajectoryPoint {
+                t: tau,
+                s: self.s[k] + extra,
+                x: self.x[k] + extra * c,
+                y: self.y[k] + extra * s,
+                phi: self.phi[k],
+                vx: self.v[k],
+                kappa: 0.0,
+            };
+        }
+        let tau = tau.max(0.0);
+        let i = self.t.partition_point(|&x| x <= tau).clamp(1, n) - 1;
+        let j = if i + 1 < n { i + 1 } else { 0 };
+        let (v0, v1, d) = (self.v[i], self.v[j], self.dl[i]);
+        let a = if d > 0.0 {
+            (v1 * v1 - v0 * v0) / (2.0 * d)
+        } else {
+            0.0
+        };
+        let dt = tau - self.t[i];
+        let dist = (v0 * dt + 0.5 * a * dt * dt).clamp(0.0, d);
+        let f = if d > 0.0 { dist / d } else { 0.0 };
+        let v = (v0 + a * dt).clamp(v0.min(v1), v0.max(v1));
+        // Values of the next vertex, continued across the seam of a closed lap.
+        let (s1, phi1) = if j == 0 {
+            (
+                self.s[0] + self.track_length,
+                self.phi[0] + self.phi_per_lap,
+            )
+        } else {
+            (self.s[j], self.phi[j])
+        };
+        let lerp = |a: f64, b: f64| a + f * (b - a);
+        TrajectoryPoint {
+            t: tau,
+            s: lerp(self.s[i], s1) + laps * self.track_length,
+            x: lerp(self.x[i], self.x[j]),
+            y: lerp(self.y[i], self.y[j]),
+            phi: lerp(self.phi[i], phi1) + laps * self.phi_per_lap,
+            vx: v,
+            kappa: lerp(self.kappa[i], self.kappa[j]),
+        }
+    }
+
+    /// Samples `count` points at `t_start + k ts`, starting where the plan passes the
+    /// centre-line arc length `s_start`, into `out` (cleared; no allocation within its
+    /// capacity). Each point's `t` is the caller's time `t_start + k ts`. s and phi are
+    /// continuous, also across the lap seam. Returns how many points lie on the plan (all of
+    /// them for a closed lap).
+    pub fn sample_into(
+        &self,
+        s_start: f64,
+        t_start: f64,
+        ts: f64,
+        count: usize,
+        out: &mut Vec<TrajectoryPoint>,
+    ) -> Result<usize, PlanError> {
+        PlanError::check_finite("reference start s", s_start)?;
+        PlanError::check_finite("reference start time", t_start)?;
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(PlanError::invalid("Ts", format!("must be > 0, got {ts}")));
+        }
+        out.clear();
+        let tau0 = self.time_at_s(s_start);
+        // The closed plan's s at tau0 lies on the lap that contains s_start: shift it there.
+        let base = self.at_time(tau0);
+        let s_shift = if self.closed {
+            let l = self.track_length;
+            ((s_start - base.s) / l).round() * l
+        } else {
+            0.0
+        };
+        let mut on_plan = 0;
+        for k in 0..count {
+            let tau = tau0 + k as f64 * ts;
+            let mut p = self.at_time(tau);
+            if self.closed || tau <= self.duration {
+                on_plan += 1;
+            }
+            p.t = t_start + k as f64 * ts;
+            p.s += s_shift;
+            out.push(p);
+        }
+        Ok(on_plan)
+    }
+}
