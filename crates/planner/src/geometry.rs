@@ -29,8 +29,8 @@
 //!
 //! # The iteration
 //! Each step solves one convex QP in alpha: the Gauss-Newton model of the curvature sum
-//! (`kappa_i` linearised around the current path, exact derivatives), the exact second-order
-//! model of the length (convex: the Hessian of `|d|` is `(I - u u') / |d|`), and a
+//! (`kappa_i` linearised around the current path, exact derivatives), the quadratic
+//! majorizer of the length (`|d| <= (|d|^2 + |d_k|^2) / (2 |d_k|)`, Hessian `I / |d_k|`), and a
 //! Levenberg damping `mu` (the cost of moving the whole line by one width). A step that does not lower J is retried with a
 //! larger mu. It stops when no alpha moves by more than `step_tolerance` (as a fraction of the
 //! width), when a step lowers J by less than [`OBJECTIVE_TOLERANCE`], or at `max_qps` QPs. The global plan starts from the middle of the corridor;
@@ -387,7 +387,7 @@ pub struct GeometryReport {
     pub converged: bool,
 }
 
-/// The iteration also stops when an accepted step lowers J by less than this fraction: the
+/// The planners also stop when an accepted step lowers J by less than this fraction: the
 /// Gauss-Newton model neglects `kappa d2kappa`, so the last digits come slowly (linear
 /// convergence); on the default track at lambda = 1 the line has then settled to about 0.1 mm
 /// (measured: the next steps move it by 0.25 mm, 0.11 mm, 0.05 mm while J changes in the 7th
@@ -401,6 +401,9 @@ pub struct IterationSettings {
     pub max_qps: u32,
     /// Stop when no alpha moves by more than this fraction of its width.
     pub step_tolerance: f64,
+    /// Stop when a step lowers J by less than this fraction ([`OBJECTIVE_TOLERANCE`] in the
+    /// planners).
+    pub objective_tolerance: f64,
 }
 
 /// Workspace of the geometry optimisation (reused: no allocation once sized).
@@ -542,14 +545,14 @@ impl GeometryOptimizer {
                     accepted = true;
                     report.iterations += 1;
                     if step < settings.step_tolerance
-                        || j_prev - jt <= OBJECTIVE_TOLERANCE * jt.abs()
+                        || j_prev - jt <= settings.objective_tolerance * jt.abs()
                     {
                         report.converged = true;
                     }
                     break;
                 }
                 self.trial = trial;
-                if jt - j <= OBJECTIVE_TOLERANCE * j.abs() {
+                if jt - j <= settings.objective_tolerance * j.abs() {
                     // Rejected by a hair: the model has nothing left to give (the QP's own
                     // accuracy is of this order), so stop rather than damp and retry.
                     report.converged = true;
@@ -668,7 +671,14 @@ impl GeometryOptimizer {
                 let v = Vec2::new(-u.y, u.x);
                 self.grad[i] -= cl * u.dot(&self.delta[i]);
                 self.grad[b] += cl * u.dot(&self.delta[b]);
+                // Majorizer of |d| at d_k: (|d|^2 + |d_k|^2) / (2 |d_k|), Hessian I / |d_k| =
+                // (v v' + u u') / |d_k|. Newton's (v v') / |d_k| alone overshoots on steep
+                // segments (Newton on sqrt(1 + x^2) diverges for |x| >= 1); the u u' part
+                // vanishes for lateral moves of a tangential segment, so near the optimum it
+                // costs little.
                 let c = [-v.dot(&self.delta[i]), v.dot(&self.delta[b])];
+                self.qp.add_outer(&[i, b], &c, cl / len);
+                let c = [-u.dot(&self.delta[i]), u.dot(&self.delta[b])];
                 self.qp.add_outer(&[i, b], &c, cl / len);
             }
         }
@@ -699,7 +709,10 @@ impl GeometryOptimizer {
         let w = self.qp.bandwidth() + 1;
         let dmax = (0..n).map(|i| self.h0[i * w]).fold(0.0_f64, f64::max);
         let dmax = if dmax > 0.0 { dmax } else { 1.0 };
-        let scale = 1.0 / dmax;
+        // No rescaling: J is O(1) by its normalisation, and both solvers measure their
+        // tolerances relative to it (rescaling to a unit diagonal made the gradient of the
+        // smooth modes, 1e-7 of the bending stiffness, vanish under Clarabel's 1e-8).
+        let scale = 1.0;
         for (dst, src) in self.qp.band_values_mut().iter_mut().zip(&self.h0) {
             *dst = src * scale;
         }

@@ -199,6 +199,7 @@ impl HorizonPlanner {
         let settings = IterationSettings {
             max_qps: self.config.horizon.max_qps,
             step_tolerance: self.config.geometry.step_tolerance,
+            objective_tolerance: crate::geometry::OBJECTIVE_TOLERANCE,
         };
         let geometry = self.optimizer.optimize(
             &self.corridor,

@@ -368,6 +368,7 @@ impl GlobalPlanner {
         let settings = IterationSettings {
             max_qps: self.config.geometry.max_qps,
             step_tolerance: self.config.geometry.step_tolerance,
+            objective_tolerance: crate::geometry::OBJECTIVE_TOLERANCE,
         };
         if init.is_none() && n >= COARSE_FACTOR * COARSE_MIN_SAMPLES {
             // Coarse start: the same problem on every COARSE_FACTOR-th sample, interpolated.

@@ -13,7 +13,7 @@
 //!
 //! Stops when the residuals are below `tolerance` relative to the data and the duality gap
 //! `s'z` is below `tolerance` relative to the objective, the accuracy of Clarabel's defaults
-//! (1e-8) or better: the default tolerance is 1e-10.
+//! (1e-8) or better: the default tolerance is 1e-11.
 
 use std::time::Instant;
 
@@ -33,7 +33,7 @@ struct Ineq {
 /// once it has seen the largest problem).
 #[derive(Debug, Clone)]
 pub struct BandedIpm {
-    /// Convergence tolerance (relative residuals and gap), default 1e-10.
+    /// Convergence tolerance (relative residuals and gap), default 1e-11.
     pub tolerance: f64,
     /// Iteration limit, default 60.
     pub max_iterations: u32,
@@ -51,6 +51,8 @@ pub struct BandedIpm {
     rhs: Vec<f64>,
     /// Band of the Newton matrix, then of its Cholesky factor U (A = U'U), same layout as H.
     m: Vec<f64>,
+    /// The iterate with the smallest residuals so far.
+    best_x: Vec<f64>,
 }
 
 impl Default for BandedIpm {
@@ -63,7 +65,7 @@ impl BandedIpm {
     /// A solver with the default tolerance.
     pub fn new() -> Self {
         BandedIpm {
-            tolerance: 1e-10,
+            tolerance: 1e-11,
             max_iterations: 60,
             ineq: Vec::new(),
             fixed: Vec::new(),
@@ -78,6 +80,7 @@ impl BandedIpm {
             dx: Vec::new(),
             rhs: Vec::new(),
             m: Vec::new(),
+            best_x: Vec::new(),
         }
     }
 
@@ -221,6 +224,7 @@ impl BandedIpm {
         }
 
         let tol = self.tolerance;
+        let mut best_metric = f64::INFINITY;
         for iteration in 1..=self.max_iterations {
             // Residuals.
             qp.hess_mul(x, &mut self.rd);
@@ -246,10 +250,28 @@ impl BandedIpm {
                 rd_norm = rd_norm.max(self.rd[i].abs());
             }
             let obj = qp_objective_light(qp, x, &mut self.dx);
-            if rp_norm <= tol * (1.0 + h_norm)
-                && rd_norm <= tol * (1.0 + g_norm)
-                && gap <= tol * (1.0 + obj.abs())
-            {
+            let metric = (rp_norm / (1.0 + h_norm))
+                .max(rd_norm / (1.0 + g_norm))
+                .max(gap / (1.0 + obj.abs()));
+            // Rounding can stall the last digits (huge z/s on pair rows): at the iteration
+            // limit a point within 1e-8 is accepted (reduced accuracy, then polished).
+            if metric < best_metric {
+                best_metric = metric;
+                self.best_x.clear();
+                self.best_x.extend_from_slice(x);
+            }
+            // Once the gap has closed, rounding can stall the dual residual near 1e-10 and
+            // then, with z/s at 1e20 and more, make it grow: stop at the best point when it
+            // is within 1e-8 (reduced accuracy; polishing then makes it exact).
+            let stalled = best_metric <= 1e-8
+                && (iteration == self.max_iterations || metric > 100.0 * best_metric);
+            if stalled {
+                x.copy_from_slice(&self.best_x);
+            }
+            if metric <= tol || stalled {
+                if m > 0 {
+                    self.polish(qp, x);
+                }
                 return Ok(QpReport {
                     iterations: iteration - 1,
                     seconds: t0.elapsed().as_secs_f64(),
@@ -304,6 +326,80 @@ impl BandedIpm {
             iterations: self.max_iterations,
             status: "iteration limit",
         })
+    }
+
+    /// Polishing (as OSQP does): guess the active set from the interior point (z > s), solve
+    /// the QP with those constraints as equalities by the method of multipliers on the same
+    /// banded matrix `H + rho G_A' G_A`, and keep the result if it is primal and dual feasible
+    /// and no worse. An interior point stops at a small but finite gap, which on
+    /// ill-conditioned instances still leaves x off by ~1e-6; the polished x is exact to
+    /// rounding when the active set is right.
+    fn polish(&mut self, qp: &BandQp, x: &mut [f64]) {
+        let n = qp.n();
+        let m = self.ineq.len();
+        let p = qp.bandwidth();
+        let dmax = (0..n).map(|i| qp.band(i, 0).abs()).fold(1e-12, f64::max);
+        let rho = 1e6 * dmax;
+        // y (in z's slot) starts at the interior multipliers of the active rows, 0 elsewhere.
+        for k in 0..m {
+            let active = self.z[k] > self.s[k];
+            self.w[k] = if active { rho } else { 0.0 };
+            self.ds[k] = if active { self.z[k] } else { 0.0 };
+        }
+        if self.factor(qp).is_err() {
+            // Too ill-conditioned to polish: keep the interior point.
+            return;
+        }
+        // dx holds the trial point.
+        self.dx[..n].copy_from_slice(&x[..n]);
+        for _ in 0..6 {
+            // r = -(H x + g + G_A'(y + rho (G_A x - h_A))).
+            qp.hess_mul(&self.dx, &mut self.rhs);
+            for i in 0..n {
+                self.rhs[i] = -(self.rhs[i] + qp.gradient()[i]);
+            }
+            for (k, c) in self.ineq.iter().enumerate() {
+                if self.w[k] == 0.0 {
+                    continue;
+                }
+                let r = c.ca * self.dx[c.i] + c.cb * self.dx[c.j] - c.h;
+                let t = self.ds[k] + rho * r;
+                self.rhs[c.i] -= c.ca * t;
+                if c.cb != 0.0 {
+                    self.rhs[c.j] -= c.cb * t;
+                }
+            }
+            for i in 0..n {
+                if self.fixed[i] {
+                    self.rhs[i] = 0.0;
+                }
+            }
+            self.back_solve(p);
+            for i in 0..n {
+                self.dx[i] += self.rhs[i];
+            }
+            for (k, c) in self.ineq.iter().enumerate() {
+                if self.w[k] != 0.0 {
+                    let r = c.ca * self.dx[c.i] + c.cb * self.dx[c.j] - c.h;
+                    self.ds[k] += rho * r;
+                }
+            }
+        }
+        // Accept only a feasible, dual-feasible, no-worse point.
+        let scale = 1.0 + self.ineq.iter().fold(0.0_f64, |a, c| a.max(c.h.abs()));
+        for (k, c) in self.ineq.iter().enumerate() {
+            let r = c.ca * self.dx[c.i] + c.cb * self.dx[c.j] - c.h;
+            if r > 1e-9 * scale || (self.w[k] != 0.0 && self.ds[k] < -1e-9 * (1.0 + self.z[k])) {
+                return;
+            }
+        }
+        let before = qp_objective_light(qp, x, &mut self.rhs);
+        let trial = std::mem::take(&mut self.dx);
+        let after = qp_objective_light(qp, &trial, &mut self.rhs);
+        if after <= before + 1e-12 * (1.0 + before.abs()) {
+            x[..n].copy_from_slice(&trial[..n]);
+        }
+        self.dx = trial;
     }
 
     /// dx, ds, dz for the current r_d, r_p, r_c (the factorisation is in `m`).
@@ -391,9 +487,21 @@ impl BandedIpm {
                     sum -= self.m[l * wd + (i - l)] * self.m[l * wd + (j - l)];
                 }
                 if k == 0 {
-                    if sum.is_nan() || sum <= 0.0 || !sum.is_finite() {
+                    // Late interior-point iterations make some weights z/s huge (1e12 and
+                    // more); on a pair row their rank-one block cancels in the pivots, which
+                    // can then come out at rounding level or slightly negative. Such a pivot
+                    // is replaced by 1e-14 of the diagonal entry (a modified Cholesky: the
+                    // Newton step is barely changed). Only a non-positive diagonal entry, a
+                    // free direction with no curvature, is an error.
+                    let diag = self.m[i * wd];
+                    if !(diag > 0.0 && sum.is_finite()) {
                         return Err(QpError::NotPositiveDefinite { index: i });
                     }
+                    let sum = if sum > 1e-14 * diag {
+                        sum
+                    } else {
+                        1e-14 * diag
+                    };
                     self.m[i * wd] = sum.sqrt();
                 } else {
                     self.m[i * wd + k] = sum / self.m[i * wd];
