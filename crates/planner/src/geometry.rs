@@ -7,12 +7,16 @@
 //! borders shrunk by the margin (half the car's width plus a safety margin), see [`Corridor`].
 //!
 //! # The objective
-//! `J(alpha) = lambda / K_ref * sum_i h kappa_i^2 + (1 - lambda) / L_ref * sum_i |p_(i+1) - p_i|`
+//! `J(alpha) = lambda / K_ref * sum_i kappa_i^2 L_i + (1 - lambda) / L_ref * sum_i |p_(i+1) - p_i|`
 //! (+ the receding horizon's heading term). The first sum is the squared curvature of eq 3.27
-//! with the square of eq 3.28's simplification, integrated over the centre-line spacing h; the
-//! second is the path length of eq 3.25. `kappa_i = theta_i / L_i` is the curvature of the
-//! polygon at vertex i (its turning angle over the mean of the two adjacent segment lengths),
-//! the true curvature of the path, not the second derivative of its parametrisation.
+//! (squared, as section 3.2.1 says, to penalise large values) integrated along the path,
+//! `integral kappa^2 dl`; the second is the path length of eq 3.25. `kappa_i = theta_i / L_i`
+//! is the curvature of the polygon at vertex i (its turning angle over `L_i`, the mean of the
+//! two adjacent segment lengths): the true curvature of the path, not the second derivative of
+//! its parametrisation, and weighted by the path's own length. (Weighting by the centre-line
+//! spacing instead, `integral kappa^2 ds`, counts curvature on the inside of a corner, where
+//! the path is shorter than the centre line, too much and pushes lines outward: on Spielberg
+//! that line had 23 % more `integral kappa^2 dl` than TUM's.)
 //!
 //! Why not eq 3.28 as printed (`kappa ~ |r''(s)|` with s the centre line's arc length, which is
 //! what TUM's minimum-curvature QP linearises): a path offset by e from a centre line of radius
@@ -411,8 +415,9 @@ pub struct IterationSettings {
 pub struct GeometryOptimizer {
     points: Vec<Vec2>,
     delta: Vec<Vec2>,
-    /// kappa_i and d kappa_i / d alpha_(i-1, i, i+1).
+    /// kappa_i, the residual r_i = kappa_i sqrt(L_i) and d r_i / d alpha_(i-1, i, i+1).
     kappa: Vec<f64>,
+    residual: Vec<f64>,
     dkappa: Vec<[f64; 3]>,
     grad: Vec<f64>,
     trial: Vec<f64>,
@@ -430,6 +435,7 @@ impl GeometryOptimizer {
             points: Vec::with_capacity(n),
             delta: Vec::with_capacity(n),
             kappa: Vec::with_capacity(n),
+            residual: Vec::with_capacity(n),
             dkappa: Vec::with_capacity(n),
             grad: Vec::with_capacity(n),
             trial: Vec::with_capacity(n),
@@ -592,26 +598,29 @@ impl GeometryOptimizer {
         let cl = weights.length_weight();
         let mut j = 0.0;
         self.kappa.clear();
+        self.residual.clear();
         self.dkappa.clear();
         for i in 0..n {
             let interior = closed || (i > 0 && i + 1 < n);
             if !interior {
                 self.kappa.push(0.0);
+                self.residual.push(0.0);
                 self.dkappa.push([0.0; 3]);
                 continue;
             }
             let a = if i == 0 { n - 1 } else { i - 1 };
             let b = if i + 1 == n { 0 } else { i + 1 };
-            let (k, dk) = vertex_curvature(
+            let (k, r, dr) = vertex_curvature(
                 self.points[a],
                 self.points[i],
                 self.points[b],
                 [self.delta[a], self.delta[i], self.delta[b]],
                 derivatives,
             );
-            j += ck * h * k * k;
+            j += ck * r * r;
             self.kappa.push(k);
-            self.dkappa.push(dk);
+            self.residual.push(r);
+            self.dkappa.push(dr);
         }
         let segments = if closed { n } else { n - 1 };
         for i in 0..segments {
@@ -650,11 +659,11 @@ impl GeometryOptimizer {
                 let a = if i == 0 { n - 1 } else { i - 1 };
                 let b = if i + 1 == n { 0 } else { i + 1 };
                 let idx = [a, i, b];
-                let dk = self.dkappa[i];
-                let w = 2.0 * ck * h;
-                self.qp.add_outer(&idx, &dk, w);
-                for (&ix, &d) in idx.iter().zip(&dk) {
-                    self.grad[ix] += w * self.kappa[i] * d;
+                let dr = self.dkappa[i];
+                let w = 2.0 * ck;
+                self.qp.add_outer(&idx, &dr, w);
+                for (&ix, &d) in idx.iter().zip(&dr) {
+                    self.grad[ix] += w * self.residual[i] * d;
                 }
             }
         }
@@ -756,8 +765,10 @@ fn perp(d: Vec2) -> Vec2 {
     Vec2::new(-d.y, d.x)
 }
 
-/// Signed curvature `theta / L` of the polygon at `p` between `pa` and `pb`, and (if asked)
-/// its derivatives with respect to the three alphas whose directions are `delta`.
+/// At vertex `p` between `pa` and `pb` of the polygon: the signed curvature `theta / L`
+/// (turning angle over the mean of the two segment lengths), the residual `r = theta / sqrt(L)`
+/// (so that `r^2 = kappa^2 L`, the vertex's share of `integral kappa^2 dl`), and (if asked)
+/// the derivatives of r with respect to the three alphas whose directions are `delta`.
 #[inline]
 pub(crate) fn vertex_curvature(
     pa: Vec2,
@@ -765,7 +776,7 @@ pub(crate) fn vertex_curvature(
     pb: Vec2,
     delta: [Vec2; 3],
     derivatives: bool,
-) -> (f64, [f64; 3]) {
+) -> (f64, f64, [f64; 3]) {
     let d1 = p - pa;
     let d2 = pb - p;
     let l1s = d1.norm_squared();
@@ -773,25 +784,28 @@ pub(crate) fn vertex_curvature(
     let (l1, l2) = (l1s.sqrt(), l2s.sqrt());
     let len = 0.5 * (l1 + l2);
     if !(l1 > 0.0 && l2 > 0.0) {
-        return (0.0, [0.0; 3]);
+        return (0.0, 0.0, [0.0; 3]);
     }
     let theta = cross(d1, d2).atan2(d1.dot(&d2));
     let k = theta / len;
+    let sq = len.sqrt();
+    let r = theta / sq;
     if !derivatives {
-        return (k, [0.0; 3]);
+        return (k, r, [0.0; 3]);
     }
     let t1 = perp(d1) / l1s;
     let t2 = perp(d2) / l2s;
     let u1 = d1 / (2.0 * l1);
     let u2 = d2 / (2.0 * l2);
-    // d theta / d p and d L / d p for pa, p, pb.
+    // d theta / d p and d L / d p for pa, p, pb; dr = (dtheta - theta / (2L) dL) / sqrt(L).
     let dtheta = [t1, -t1 - t2, t2];
     let dlen = [-u1, u1 - u2, u2];
-    let mut dk = [0.0; 3];
+    let c = 0.5 * theta / len;
+    let mut dr = [0.0; 3];
     for m in 0..3 {
-        dk[m] = (dtheta[m] - k * dlen[m]).dot(&delta[m]) / len;
+        dr[m] = (dtheta[m] - c * dlen[m]).dot(&delta[m]) / sq;
     }
-    (k, dk)
+    (k, r, dr)
 }
 
 #[cfg(test)]
