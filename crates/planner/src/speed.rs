@@ -8,9 +8,9 @@
 //!   with the motor, a backward pass decelerates with drag and rolling resistance (and motor
 //!   braking where the duty cycle may go negative), each step `v'^2 = v^2 + 2 a dl`. With the
 //!   friction ellipse, the motor's force is scaled by `sqrt(1 - (a_y / a_y,max)^2)`,
-//!   `a_y = v^2 |kappa|`. On a closed lap both passes start at the vertex with the lowest cap,
-//!   where the speed is that cap, so the profile closes on itself. This is the "limit lap
-//!   time" that closed-loop laps are compared with.
+//!   `a_y = v^2 |kappa|`. On a closed lap the passes go round from the vertex with the lowest
+//!   cap and are repeated until the profile closes on itself. This is the "limit lap time"
+//!   that closed-loop laps are compared with.
 //! - [`SpeedProfiler::qp_profile`]: the velocity-profile QP of eq 3.29,
 //!   `min W_dv sum (V_(i+1) - V_i)^2 / dl_i + W_v sum ds_i (V_i - V_ss)^2`, `V_ss = V_limit`
 //!   (the spacing-independent form of `|DeltaV|^2_W + |V - V_ss|^2_W`), subject to
@@ -27,6 +27,9 @@ use crate::config::SpeedConfig;
 use crate::error::PlanError;
 use crate::limits::VehicleLimits;
 use crate::qp::{BandQp, PairRow, QpReport, QpSolver};
+
+/// Largest number of backward/forward lap pairs of a closed [`limit_profile`].
+pub const MAX_LAPS: usize = 200;
 
 /// Minimum-time profile into `out` (see the module documentation). `start`: the speed at
 /// vertex 0 of an open path (None: the cap); `end_cap`: a cap on the last vertex of an open
@@ -70,22 +73,31 @@ pub fn limit_profile(
         let i0 = (0..n)
             .min_by(|&a, &b| out[a].total_cmp(&out[b]))
             .unwrap_or(0);
-        // Backward pass (a vertex can be no faster than what the next one can be reached
-        // from), then forward (no faster than what the previous one accelerates to), both
-        // from the slowest cap, where the speed is the cap itself.
-        let mut v = out[i0];
-        for k in 1..n {
-            let i = (i0 + n - k) % n;
-            let next = (i + 1) % n;
-            v = out[i].min(decel_step(v, kappa[next], dl[i]));
-            out[i] = v;
-        }
-        let mut v = out[i0];
-        for k in 1..n {
-            let i = (i0 + k) % n;
-            let prev = (i + n - 1) % n;
-            v = out[i].min(accel_step(v, kappa[prev], dl[prev]));
-            out[i] = v;
+        // Backward laps (a vertex can be no faster than what lets it slow down to the next
+        // one) and forward laps (no faster than what the previous one accelerates to), from
+        // the slowest cap, repeated until nothing changes: the speed can only go down, so
+        // this ends at the fastest profile that satisfies both everywhere, the seam included.
+        // (One lap each is not enough where the car cannot hold the cap: on a ring at the
+        // cornering limit the ellipse leaves the motor no grip and drag slows it down.)
+        for _ in 0..MAX_LAPS {
+            let mut changed = 0.0_f64;
+            for k in 1..=n {
+                let i = (i0 + n - k) % n;
+                let next = (i + 1) % n;
+                let v = out[i].min(decel_step(out[next], kappa[next], dl[i]));
+                changed = changed.max(out[i] - v);
+                out[i] = v;
+            }
+            for k in 1..=n {
+                let i = (i0 + k) % n;
+                let prev = (i + n - 1) % n;
+                let v = out[i].min(accel_step(out[prev], kappa[prev], dl[prev]));
+                changed = changed.max(out[i] - v);
+                out[i] = v;
+            }
+            if changed <= 1e-12 * limits.v_limit {
+                break;
+            }
         }
     } else {
         for i in (0..n - 1).rev() {
