@@ -1,0 +1,474 @@
+//! Controller presets (`configs/controllers/*.toml`): horizon, sample time, weights, speed
+//! mode, rate bounds, fallback, QP settings. A preset is independent of the car: the input
+//! bounds come from the car's parameter set when the controller is built.
+
+use std::ops::Range;
+use std::path::Path;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use crate::qp::QpSettings;
+
+/// Why a preset (or a preset and car pair) was rejected. Every variant names the file (or
+/// the preset's name for a preset built in code) and, where there is one, the key and line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {message}")]
+    Io {
+        /// The path as given.
+        file: String,
+        /// The operating system's message.
+        message: String,
+    },
+    /// TOML syntax, a wrong type, an unknown key (a typo) or a missing key.
+    #[error("{file}{}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Parse {
+        /// The file.
+        file: String,
+        /// 1-based line of the offending text, when the parser located it.
+        line: Option<usize>,
+        /// The parser's message (it names the key).
+        message: String,
+    },
+    /// A value that parses but is not acceptable.
+    #[error("{file}{}: key `{key}`: {problem}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Invalid {
+        /// The file.
+        file: String,
+        /// 1-based line of the value, when known.
+        line: Option<usize>,
+        /// Dotted key, e.g. `weights.Q`.
+        key: String,
+        /// What is wrong, with the value found.
+        problem: String,
+    },
+}
+
+/// Where the speed reference comes from (thesis section 3.2.2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SpeedProfile {
+    /// The planner's velocity profile (eq 3.29-3.30), limited to `limit_mps` (`V_limit`);
+    /// `None`: the car's own top speed.
+    Optimal {
+        /// `V_limit` \[m/s\], or the car's top speed.
+        limit_mps: Option<f64>,
+    },
+    /// A constant target speed \[m/s\] (`V_const` of section 4.3-4.4).
+    Constant {
+        /// The target \[m/s\].
+        target_mps: f64,
+    },
+}
+
+/// What the steering and duty-cycle states are pulled towards.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActuatorReference {
+    /// Zero, as the thesis does (section 3.3): the weights on delta and D then pull the car
+    /// off the path in a steady turn.
+    Zero,
+    /// The steady-state values of the reference: the no-slip steering for its curvature and
+    /// the duty cycle that holds its speed on a straight (this crate's default).
+    Feedforward,
+}
+
+/// Bounds on the input rates (the augmented model's inputs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RateBounds {
+    /// Largest `|d delta / dt|` \[rad/s\].
+    pub steering_radps: f64,
+    /// Largest `|dD / dt|` \[1/s\].
+    pub duty_per_s: f64,
+}
+
+/// A controller preset.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Preset {
+    /// Short name (`constant_low`, ...).
+    pub name: String,
+    /// Where the values come from (thesis section and tables).
+    pub source: String,
+    /// Horizon N (stages).
+    pub horizon: usize,
+    /// Sample time Ts \[s\].
+    pub sample_time_s: f64,
+    /// Stage weights Q on `[X, Y, phi, v_x, v_y, omega, delta, D]` (eq 3.47).
+    pub q: [f64; 8],
+    /// Input weights R on `[d delta, d D]`.
+    pub r: [f64; 2],
+    /// Terminal weights W on the states.
+    pub w: [f64; 8],
+    /// Multiplies Q, R and W (1 for the thesis's values as printed).
+    pub weight_scale: f64,
+    /// The steering and duty-cycle references.
+    pub actuator_reference: ActuatorReference,
+    /// Speed reference mode.
+    pub speed: SpeedProfile,
+    /// Input-rate bounds; `None`: the car's `limits.steering_rate_radps` and
+    /// `limits.duty_rate_per_s`.
+    pub rates: Option<RateBounds>,
+    /// Steps of the shifted previous solution applied after a failed QP before the motor is
+    /// cut (k).
+    pub fallback_steps: u32,
+    /// QP solver settings.
+    pub qp: QpSettings,
+}
+
+// ---------------------------------------------------------------------------------------------
+// File layout.
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPreset {
+    name: String,
+    source: String,
+    #[serde(rename = "N")]
+    horizon: Spanned<i64>,
+    #[serde(rename = "Ts")]
+    sample_time_s: Spanned<f64>,
+    speed: RawSpeed,
+    weights: RawWeights,
+    rates: Option<RawRates>,
+    fallback: Option<RawFallback>,
+    solver: Option<RawSolver>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSpeed {
+    profile: Spanned<String>,
+    target_mps: Option<Spanned<f64>>,
+    limit_mps: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWeights {
+    // Vecs, not fixed arrays: serde's arrays ignore extra elements.
+    #[serde(rename = "Q")]
+    q: Spanned<Vec<f64>>,
+    #[serde(rename = "R")]
+    r: Spanned<Vec<f64>>,
+    #[serde(rename = "W")]
+    w: Spanned<Vec<f64>>,
+    scale: Option<Spanned<f64>>,
+    actuator_reference: Option<Spanned<String>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRates {
+    steering_radps: Spanned<f64>,
+    duty_per_s: Spanned<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFallback {
+    steps: Spanned<i64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSolver {
+    max_iterations: Option<Spanned<i64>>,
+    tolerance: Option<Spanned<f64>>,
+}
+
+/// 1-based line of byte `offset` in `text`.
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+struct Ctx<'a> {
+    text: &'a str,
+    file: &'a str,
+}
+
+impl Ctx<'_> {
+    fn invalid(&self, span: Range<usize>, key: &str, problem: String) -> ConfigError {
+        ConfigError::Invalid {
+            file: self.file.to_string(),
+            line: Some(line_of(self.text, span.start)),
+            key: key.to_string(),
+            problem,
+        }
+    }
+
+    fn array<const N: usize>(
+        &self,
+        v: &Spanned<Vec<f64>>,
+        key: &str,
+        positive: bool,
+    ) -> Result<[f64; N], ConfigError> {
+        let vals = v.get_ref();
+        if vals.len() != N {
+            return Err(self.invalid(
+                v.span(),
+                key,
+                format!("expected {N} values, found {}", vals.len()),
+            ));
+        }
+        let mut out = [0.0; N];
+        for (i, &x) in vals.iter().enumerate() {
+            let ok = x.is_finite() && if positive { x > 0.0 } else { x >= 0.0 };
+            if !ok {
+                let want = if positive { "positive" } else { "nonnegative" };
+                return Err(self.invalid(
+                    v.span(),
+                    key,
+                    format!("value {} is {x}, expected a finite {want} number", i + 1),
+                ));
+            }
+            out[i] = x;
+        }
+        Ok(out)
+    }
+
+    fn positive(&self, v: &Spanned<f64>, key: &str) -> Result<f64, ConfigError> {
+        let x = *v.get_ref();
+        if x.is_finite() && x > 0.0 {
+            Ok(x)
+        } else {
+            Err(self.invalid(
+                v.span(),
+                key,
+                format!("{x} is not a finite positive number"),
+            ))
+        }
+    }
+}
+
+impl Preset {
+    /// Parses a preset from TOML text; `source_name` (usually the path) names it in errors.
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Preset, ConfigError> {
+        let raw: RawPreset = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: source_name.to_string(),
+            line: e.span().map(|s| line_of(text, s.start)),
+            message: e.message().to_string(),
+        })?;
+        let cx = Ctx {
+            text,
+            file: source_name,
+        };
+        let n = *raw.horizon.get_ref();
+        if !(1..=1000).contains(&n) {
+            return Err(cx.invalid(raw.horizon.span(), "N", format!("{n} is not in 1..=1000")));
+        }
+        let ts = cx.positive(&raw.sample_time_s, "Ts")?;
+        let speed = match raw.speed.profile.get_ref().as_str() {
+            "constant" => {
+                let Some(t) = &raw.speed.target_mps else {
+                    return Err(cx.invalid(
+                        raw.speed.profile.span(),
+                        "speed.target_mps",
+                        "missing: a constant profile needs a target".to_string(),
+                    ));
+                };
+                if let Some(l) = &raw.speed.limit_mps {
+                    return Err(cx.invalid(
+                        l.span(),
+                        "speed.limit_mps",
+                        "only for profile = \"optimal\"".to_string(),
+                    ));
+                }
+                SpeedProfile::Constant {
+                    target_mps: cx.positive(t, "speed.target_mps")?,
+                }
+            }
+            "optimal" => {
+                if let Some(t) = &raw.speed.target_mps {
+                    return Err(cx.invalid(
+                        t.span(),
+                        "speed.target_mps",
+                        "only for profile = \"constant\"".to_string(),
+                    ));
+                }
+                SpeedProfile::Optimal {
+                    limit_mps: match &raw.speed.limit_mps {
+                        Some(l) => Some(cx.positive(l, "speed.limit_mps")?),
+                        None => None,
+                    },
+                }
+            }
+            other => {
+                return Err(cx.invalid(
+                    raw.speed.profile.span(),
+                    "speed.profile",
+                    format!("\"{other}\" is neither \"optimal\" nor \"constant\""),
+                ));
+            }
+        };
+        let wts = &raw.weights;
+        let q = cx.array::<8>(&wts.q, "weights.Q", false)?;
+        let r = cx.array::<2>(&wts.r, "weights.R", true)?;
+        let w = cx.array::<8>(&wts.w, "weights.W", false)?;
+        let weight_scale = match &wts.scale {
+            Some(s) => cx.positive(s, "weights.scale")?,
+            None => 1.0,
+        };
+        let actuator_reference = match &wts.actuator_reference {
+            None => ActuatorReference::Feedforward,
+            Some(a) => match a.get_ref().as_str() {
+                "zero" => ActuatorReference::Zero,
+                "feedforward" => ActuatorReference::Feedforward,
+                other => {
+                    return Err(cx.invalid(
+                        a.span(),
+                        "weights.actuator_reference",
+                        format!("\"{other}\" is neither \"zero\" nor \"feedforward\""),
+                    ));
+                }
+            },
+        };
+        let rates = match &raw.rates {
+            None => None,
+            Some(rr) => Some(RateBounds {
+                steering_radps: cx.positive(&rr.steering_radps, "rates.steering_radps")?,
+                duty_per_s: cx.positive(&rr.duty_per_s, "rates.duty_per_s")?,
+            }),
+        };
+        let fallback_steps = match &raw.fallback {
+            None => DEFAULT_FALLBACK_STEPS,
+            Some(f) => {
+                let k = *f.steps.get_ref();
+                if !(0..=1000).contains(&k) {
+                    return Err(cx.invalid(
+                        f.steps.span(),
+                        "fallback.steps",
+                        format!("{k} is not in 0..=1000"),
+                    ));
+                }
+                k as u32
+            }
+        };
+        let mut qp = default_qp_settings();
+        if let Some(s) = &raw.solver {
+            if let Some(m) = &s.max_iterations {
+                let v = *m.get_ref();
+                if !(1..=1000).contains(&v) {
+                    return Err(cx.invalid(
+                        m.span(),
+                        "solver.max_iterations",
+                        format!("{v} is not in 1..=1000"),
+                    ));
+                }
+                qp.max_iterations = v as u32;
+            }
+            if let Some(t) = &s.tolerance {
+                let v = cx.positive(t, "solver.tolerance")?;
+                qp.tol_stationarity = v;
+                qp.tol_equality = v;
+                qp.tol_complementarity = v;
+            }
+        }
+        Ok(Preset {
+            name: raw.name,
+            source: raw.source,
+            horizon: n as usize,
+            sample_time_s: ts,
+            q,
+            r,
+            w,
+            weight_scale,
+            actuator_reference,
+            speed,
+            rates,
+            fallback_steps,
+            qp,
+        })
+    }
+
+    /// Reads and parses a preset file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Preset, ConfigError> {
+        let path = path.as_ref();
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+            file: name.clone(),
+            message: e.to_string(),
+        })?;
+        Preset::from_toml_str(&text, &name)
+    }
+
+    /// The checks of [`Preset::from_toml_str`] on a preset built or changed in code (the
+    /// errors name the preset, without lines).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |key: &str, problem: String| ConfigError::Invalid {
+            file: format!("preset `{}`", self.name),
+            line: None,
+            key: key.to_string(),
+            problem,
+        };
+        if !(1..=1000).contains(&self.horizon) {
+            return Err(bad("N", format!("{} is not in 1..=1000", self.horizon)));
+        }
+        if !(self.sample_time_s.is_finite() && self.sample_time_s > 0.0) {
+            return Err(bad("Ts", format!("{} is not positive", self.sample_time_s)));
+        }
+        let nonneg = |v: &[f64]| v.iter().all(|x| x.is_finite() && *x >= 0.0);
+        if !nonneg(&self.q) {
+            return Err(bad(
+                "weights.Q",
+                format!("{:?} has a negative or non-finite value", self.q),
+            ));
+        }
+        if !nonneg(&self.w) {
+            return Err(bad(
+                "weights.W",
+                format!("{:?} has a negative or non-finite value", self.w),
+            ));
+        }
+        if !self.r.iter().all(|x| x.is_finite() && *x > 0.0) {
+            return Err(bad("weights.R", format!("{:?} must be positive", self.r)));
+        }
+        if !(self.weight_scale.is_finite() && self.weight_scale > 0.0) {
+            return Err(bad(
+                "weights.scale",
+                format!("{} is not positive", self.weight_scale),
+            ));
+        }
+        if let Some(r) = &self.rates {
+            for (key, v) in [
+                ("rates.steering_radps", r.steering_radps),
+                ("rates.duty_per_s", r.duty_per_s),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(key, format!("{v} is not positive")));
+                }
+            }
+        }
+        match self.speed {
+            SpeedProfile::Constant { target_mps: v }
+            | SpeedProfile::Optimal { limit_mps: Some(v) }
+                if !(v.is_finite() && v > 0.0) =>
+            {
+                return Err(bad("speed", format!("{v} m/s is not positive")));
+            }
+            _ => {}
+        }
+        let s = &self.qp;
+        if s.max_iterations > 1000
+            || !(s.tol_stationarity > 0.0 && s.tol_equality > 0.0 && s.tol_complementarity > 0.0)
+        {
+            return Err(bad("solver", format!("{s:?} is out of range")));
+        }
+        Ok(())
+    }
+}
+
+/// Fallback steps when a preset does not set `[fallback] steps`: 10 steps (0.1 s at the
+/// thesis's Ts) of the previous plan, about what the car travels in its own length at 1 m/s.
+pub const DEFAULT_FALLBACK_STEPS: u32 = 10;
+
+/// The QP settings of a preset without a `[solver]` table: a tolerance of 1e-6 (one SQP step
+/// per sample is far less exact than that) and at most 30 interior-point iterations.
+pub fn default_qp_settings() -> QpSettings {
+    QpSettings {
+        max_iterations: 30,
+        tol_stationarity: 1e-6,
+        tol_equality: 1e-6,
+        tol_complementarity: 1e-6,
+        ..QpSettings::default()
+    }
+}

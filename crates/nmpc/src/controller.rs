@@ -1,0 +1,564 @@
+//! The real-time iteration NMPC (thesis section 3.1.6 and 3.3): direct multiple shooting,
+//! Gauss-Newton Hessian, RK4 with exact sensitivities, one SQP iteration per sample, split
+//! into a preparation and a feedback phase.
+
+use std::f64::consts::TAU;
+use std::time::{Duration, Instant};
+
+use nalgebra::SVector;
+use racecars_model::{Bounds, CarParams, rk4_substeps, rk4_substeps_with_sensitivities};
+
+use crate::config::{ActuatorReference, ConfigError, Preset};
+use crate::model::{KinematicTracking, Measurement, SlipModel, TrackingModel};
+use crate::qp::{LqProblem, QpStatus, RiccatiIpm};
+use crate::reference::Reference;
+
+/// What the car is told: steering angle \[rad\] and duty cycle, always finite and inside the
+/// car's bounds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Command {
+    /// Steering angle \[rad\], positive left.
+    pub steering: f64,
+    /// Duty cycle \[-\].
+    pub duty_cycle: f64,
+}
+
+/// How a control step ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepStatus {
+    /// The QP was solved and its first input applied.
+    Solved,
+    /// The QP failed (or the state or the result was not finite): the shifted previous
+    /// solution is applied, for the `step`-th consecutive sample (`step <= k`).
+    Fallback {
+        /// Consecutive failed samples, 1-based.
+        step: u32,
+    },
+    /// More than `k` consecutive failures (or no plan at all): the motor is cut (D = 0) and
+    /// the steering held. The VCU must report this.
+    Stopped,
+}
+
+/// Wall-clock times of one control step's two phases.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Timings {
+    /// Preparation phase (shift, linearisation, QP set-up), before the state arrives.
+    pub preparation: Duration,
+    /// Feedback phase (embed the state, solve the QP, form the command).
+    pub feedback: Duration,
+}
+
+impl Timings {
+    /// Preparation plus feedback.
+    pub fn total(&self) -> Duration {
+        self.preparation + self.feedback
+    }
+}
+
+/// The outcome of one control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepReport {
+    /// How the step ended.
+    pub status: StepStatus,
+    /// The command to send (finite, inside the car's bounds).
+    pub command: Command,
+    /// The first input of the plan `[d delta / dt, dD / dt]` (of the fallback plan when
+    /// not solved).
+    pub rates: [f64; 2],
+    /// How the QP ended (`None`: not run, the state was not finite or there was no plan).
+    pub qp_status: Option<QpStatus>,
+    /// Interior-point iterations of the QP.
+    pub qp_iterations: u32,
+    /// Phase times.
+    pub timings: Timings,
+}
+
+/// Why a reference was refused by [`Nmpc::prepare`] (the previous one, shifted, is used).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ReferenceError {
+    /// The buffer is for another horizon.
+    #[error("reference for horizon {found}, the controller's is {expected}")]
+    WrongHorizon {
+        /// The controller's N.
+        expected: usize,
+        /// The reference's N.
+        found: usize,
+    },
+    /// A value is NaN or infinite.
+    #[error("reference has a non-finite value")]
+    NonFinite,
+}
+
+/// The NMPC tracker on a [`TrackingModel`] with `NX` states: the thesis's controller on the
+/// lateral-slip model ([`SlipNmpc`]) and the no-slip baseline ([`KinematicNmpc`]).
+///
+/// The optimal control problem (eq 3.47, discretised by direct multiple shooting):
+///
+/// ```text
+/// minimise   sum_(k<N) |xi_k - xi_r,k|^2_Q + |u_k|^2_R  +  |xi_N - xi_r,N|^2_W
+/// subject to xi_0 = measured state,  xi_(k+1) = RK4(xi_k, u_k, Ts),
+///            delta_L <= delta_k <= delta_U,  D_L <= D_k <= D_U        (eq 3.45-3.46)
+///            |u_k| <= rate bounds
+/// ```
+///
+/// (weights as printed, without the factor 1/2 of the QP's convention). One Gauss-Newton
+/// SQP step per sample (real-time iteration, section 3.1.6): [`Nmpc::prepare`] shifts the
+/// previous solution by one sample, integrates and linearises every stage around it and
+/// builds the QP in the deviations; [`Nmpc::feedback`] fixes the deviation of the first
+/// state, solves the QP with [`RiccatiIpm`], updates the trajectory and returns the command:
+/// the steering and duty cycle the plan reaches at the end of the first sample
+/// (`delta_0 + Ts u_0`, clamped into the car's bounds). Headings are unwrapped: the
+/// measured heading onto the branch of the prediction, the reference's onto the prediction's
+/// and then stage by stage.
+///
+/// Robustness: a QP that fails (or a non-finite state, reference or result) applies the
+/// shifted previous solution for up to `k` samples ([`StepStatus::Fallback`]), then cuts
+/// the motor ([`StepStatus::Stopped`]) and restarts the plan from the measured state; the
+/// command is always finite and clamped. Nothing allocates after [`Nmpc::new`].
+#[derive(Clone, Debug)]
+pub struct Nmpc<M: TrackingModel<NX>, const NX: usize> {
+    model: M,
+    n: usize,
+    ts: f64,
+    substeps: usize,
+    steering: Bounds,
+    duty: Bounds,
+    rate: [f64; 2],
+    actuators: ActuatorReference,
+    fallback_steps: u32,
+    q: [f64; NX],
+    w: [f64; NX],
+    r: [f64; 2],
+    /// Linearisation trajectory, then (after feedback) the solution.
+    xs: Vec<SVector<f64, NX>>,
+    us: Vec<SVector<f64, 2>>,
+    /// Reference states of the current QP.
+    xref: Vec<SVector<f64, NX>>,
+    reference: Reference,
+    qp: LqProblem<NX, 2>,
+    solver: RiccatiIpm<NX, 2>,
+    has_reference: bool,
+    initialised: bool,
+    prepared: bool,
+    failures: u32,
+    command: Command,
+    preparation: Duration,
+}
+
+/// The thesis's NMPC on the lateral-slip model (8 states).
+pub type SlipNmpc = Nmpc<SlipModel, 8>;
+/// The baseline NMPC on the no-slip model (6 states with the actuators).
+pub type KinematicNmpc = Nmpc<KinematicTracking, 6>;
+
+impl Nmpc<SlipModel, 8> {
+    /// The slip-model controller for a car and a preset.
+    pub fn new(car: &CarParams, preset: &Preset) -> Result<Self, ConfigError> {
+        Self::with_model(SlipModel::new(car), car, preset)
+    }
+}
+
+impl Nmpc<KinematicTracking, 6> {
+    /// The no-slip baseline for a car and a preset.
+    pub fn new(car: &CarParams, preset: &Preset) -> Result<Self, ConfigError> {
+        Self::with_model(KinematicTracking::new(car), car, preset)
+    }
+}
+
+/// `a` moved by whole turns to within half a turn of `target`.
+#[inline]
+fn unwrap_near(a: f64, target: f64) -> f64 {
+    a - TAU * ((a - target) / TAU).round()
+}
+
+impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
+    const PHI: usize = 2;
+    const STEERING: usize = NX - 2;
+    const DUTY: usize = NX - 1;
+
+    /// A controller on `model` (built for `car`) with `preset`'s horizon, weights and
+    /// bounds; the input bounds are the car's (`limits.steering_rad`, `limits.duty_cycle`),
+    /// the rate bounds the preset's or else the car's.
+    pub fn with_model(model: M, car: &CarParams, preset: &Preset) -> Result<Self, ConfigError> {
+        preset.validate()?;
+        let bad = |key: &str, problem: String| ConfigError::Invalid {
+            file: format!("car `{}`", car.name),
+            line: None,
+            key: key.to_string(),
+            problem,
+        };
+        let lim = &car.limits;
+        if !(lim.steering_rad.lo < lim.steering_rad.hi && lim.steering_rad.lo.is_finite()) {
+            return Err(bad(
+                "limits.steering_rad",
+                format!("{:?}", lim.steering_rad),
+            ));
+        }
+        if !(lim.duty_cycle.lo <= 0.0 && 0.0 < lim.duty_cycle.hi) {
+            return Err(bad(
+                "limits.duty_cycle",
+                format!("{:?} must contain 0 (the fallback's D)", lim.duty_cycle),
+            ));
+        }
+        let rate = match preset.rates {
+            Some(r) => [r.steering_radps, r.duty_per_s],
+            None => [lim.steering_rate_radps, lim.duty_rate_per_s],
+        };
+        if !rate.iter().all(|r| r.is_finite() && *r > 0.0) {
+            return Err(bad(
+                "limits.*_rate",
+                format!("rates {rate:?} must be positive"),
+            ));
+        }
+        let n = preset.horizon;
+        let ts = preset.sample_time_s;
+        let scale = preset.weight_scale;
+        let q = M::weights(&preset.q).map(|v| v * scale);
+        let w = M::weights(&preset.w).map(|v| v * scale);
+        let r = preset.r.map(|v| v * scale);
+        // The model crate's RK4 is stable for 10 ms steps at every speed (its docs).
+        let substeps = (ts / 0.01 - 1e-9).ceil().max(1.0) as usize;
+        let mut qp = LqProblem::<NX, 2>::new(n);
+        for st in &mut qp.stages {
+            st.q = SVector::from(q);
+            st.r = SVector::from(r);
+        }
+        qp.terminal.q = SVector::from(w);
+        let mut nmpc = Self {
+            model,
+            n,
+            ts,
+            substeps,
+            steering: lim.steering_rad,
+            duty: lim.duty_cycle,
+            rate,
+            actuators: preset.actuator_reference,
+            fallback_steps: preset.fallback_steps,
+            q,
+            w,
+            r,
+            xs: vec![SVector::zeros(); n + 1],
+            us: vec![SVector::zeros(); n],
+            xref: vec![SVector::zeros(); n + 1],
+            reference: Reference::new(n),
+            qp,
+            solver: RiccatiIpm::new(n, preset.qp),
+            has_reference: false,
+            initialised: false,
+            prepared: false,
+            failures: 0,
+            command: Command::default(),
+            preparation: Duration::ZERO,
+        };
+        nmpc.command.duty_cycle = nmpc.duty.clamp(0.0);
+        Ok(nmpc)
+    }
+
+    /// The horizon N.
+    pub fn horizon(&self) -> usize {
+        self.n
+    }
+
+    /// The sample time Ts \[s\].
+    pub fn sample_time(&self) -> f64 {
+        self.ts
+    }
+
+    /// The model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+
+    /// The last command issued (the actuator state the next measurement is combined with).
+    pub fn last_command(&self) -> Command {
+        self.command
+    }
+
+    /// The predicted state of stage `k = 0..=N`: after [`Self::feedback`] the plan of that
+    /// sample (stage 0 is the measured state), after [`Self::prepare`] the shifted plan the
+    /// QP is linearised around.
+    pub fn predicted_state(&self, k: usize) -> &SVector<f64, NX> {
+        &self.xs[k]
+    }
+
+    /// The planned input of stage `k = 0..N`.
+    pub fn predicted_input(&self, k: usize) -> &SVector<f64, 2> {
+        &self.us[k]
+    }
+
+    /// The reference state of stage `k` of the current QP (with the unwrapped heading).
+    pub fn reference_state(&self, k: usize) -> &SVector<f64, NX> {
+        &self.xref[k]
+    }
+
+    /// The QP of the last preparation (for inspection and tests).
+    pub fn qp(&self) -> &LqProblem<NX, 2> {
+        &self.qp
+    }
+
+    /// The QP solver (its settings can be changed, e.g. to inject failures in tests).
+    pub fn solver_mut(&mut self) -> &mut RiccatiIpm<NX, 2> {
+        &mut self.solver
+    }
+
+    /// Forgets the plan: the next preparation starts from its reference again.
+    pub fn reset(&mut self) {
+        self.initialised = false;
+        self.prepared = false;
+        self.failures = 0;
+    }
+
+    /// Preparation phase, before the state of the coming sample arrives: takes the reference
+    /// of that sample (stage k at `t_0 + k Ts`), shifts the previous solution by one sample,
+    /// integrates and linearises every stage around it and builds the QP. A refused
+    /// reference leaves the previous one in place, shifted by one sample.
+    pub fn prepare(&mut self, reference: &Reference) -> Result<(), ReferenceError> {
+        let t0 = Instant::now();
+        let result = if reference.horizon() != self.n {
+            Err(ReferenceError::WrongHorizon {
+                expected: self.n,
+                found: reference.horizon(),
+            })
+        } else if !reference.is_finite() {
+            Err(ReferenceError::NonFinite)
+        } else {
+            self.reference
+                .stages_mut()
+                .copy_from_slice(reference.stages());
+            self.has_reference = true;
+            Ok(())
+        };
+        if result.is_err() {
+            self.reference.shift();
+        }
+        if self.has_reference {
+            self.prepare_qp();
+            self.prepared = true;
+        }
+        self.preparation = t0.elapsed();
+        result
+    }
+
+    /// Shift, reference states, linearisation, QP data.
+    fn prepare_qp(&mut self) {
+        let n = self.n;
+        if !self.initialised {
+            // First plan: the reference itself (multiple shooting accepts an infeasible
+            // initial trajectory), actuators clamped, no input.
+            for k in 0..=n {
+                let mut x = self
+                    .model
+                    .reference_state(&self.reference.stages()[k], self.actuators);
+                if k > 0 {
+                    x[Self::PHI] = unwrap_near(x[Self::PHI], self.xs[k - 1][Self::PHI]);
+                }
+                x[Self::STEERING] = self.steering.clamp(x[Self::STEERING]);
+                x[Self::DUTY] = self.duty.clamp(x[Self::DUTY]);
+                self.xs[k] = x;
+            }
+            for u in &mut self.us {
+                *u = SVector::zeros();
+            }
+            self.initialised = true;
+        } else {
+            self.xs.rotate_left(1);
+            self.us.rotate_left(1);
+            if n >= 2 {
+                self.us[n - 1] = self.us[n - 2];
+            }
+            // xs[n] is recomputed below from xs[n - 1] and us[n - 1].
+        }
+        for k in 0..=n {
+            let mut x = self
+                .model
+                .reference_state(&self.reference.stages()[k], self.actuators);
+            let near = if k == 0 {
+                self.xs[0][Self::PHI]
+            } else {
+                self.xref[k - 1][Self::PHI]
+            };
+            x[Self::PHI] = unwrap_near(x[Self::PHI], near);
+            self.xref[k] = x;
+        }
+        let (slo, shi) = (self.steering.lo, self.steering.hi);
+        let (dlo, dhi) = (self.duty.lo, self.duty.hi);
+        for k in 0..n {
+            let (xn, a, b) = rk4_substeps_with_sensitivities(
+                &self.model,
+                &self.xs[k],
+                &self.us[k],
+                self.ts,
+                self.substeps,
+            );
+            if k == n - 1 {
+                // The new last stage: the shifted plan continued with its last input.
+                self.xs[n] = xn;
+            }
+            let xk = &self.xs[k];
+            let uk = &self.us[k];
+            let st = &mut self.qp.stages[k];
+            st.a = a;
+            st.b = b;
+            st.c = xn - self.xs[k + 1];
+            let dx = xk - self.xref[k];
+            for i in 0..NX {
+                st.q_lin[i] = self.q[i] * dx[i];
+            }
+            for j in 0..2 {
+                st.r_lin[j] = self.r[j] * uk[j];
+                st.u_lo[j] = -self.rate[j] - uk[j];
+                st.u_hi[j] = self.rate[j] - uk[j];
+            }
+            if k > 0 {
+                st.x_lo[Self::STEERING] = slo - xk[Self::STEERING];
+                st.x_hi[Self::STEERING] = shi - xk[Self::STEERING];
+                st.x_lo[Self::DUTY] = dlo - xk[Self::DUTY];
+                st.x_hi[Self::DUTY] = dhi - xk[Self::DUTY];
+            }
+        }
+        let xn = &self.xs[n];
+        let t = &mut self.qp.terminal;
+        let dx = xn - self.xref[n];
+        for i in 0..NX {
+            t.q_lin[i] = self.w[i] * dx[i];
+        }
+        t.x_lo[Self::STEERING] = slo - xn[Self::STEERING];
+        t.x_hi[Self::STEERING] = shi - xn[Self::STEERING];
+        t.x_lo[Self::DUTY] = dlo - xn[Self::DUTY];
+        t.x_hi[Self::DUTY] = dhi - xn[Self::DUTY];
+    }
+
+    /// Feedback phase for a measurement: its state combined with the last command as the
+    /// actuator state.
+    pub fn feedback(&mut self, measured: &Measurement) -> StepReport {
+        let x0 = self
+            .model
+            .state_from(measured, (self.command.steering, self.command.duty_cycle));
+        self.feedback_state(&x0)
+    }
+
+    /// Feedback phase for a full model state (actuator states included, clamped into the
+    /// car's bounds). Without a [`Self::prepare`] since the last feedback the previous
+    /// reference is used, shifted by one sample.
+    pub fn feedback_state(&mut self, x0: &SVector<f64, NX>) -> StepReport {
+        if !self.prepared && self.has_reference {
+            let tp = Instant::now();
+            self.reference.shift();
+            self.prepare_qp();
+            self.preparation = tp.elapsed();
+        }
+        let t_fb = Instant::now();
+        let preparation = if self.has_reference {
+            self.preparation
+        } else {
+            Duration::ZERO
+        };
+        let planned = self.has_reference;
+        self.prepared = false;
+
+        let finite = x0.iter().all(|v| v.is_finite());
+        let mut qp_status = None;
+        let mut qp_iterations = 0;
+        let mut solved = None;
+        if finite && planned {
+            let mut x = *x0;
+            x[Self::STEERING] = self.steering.clamp(x[Self::STEERING]);
+            x[Self::DUTY] = self.duty.clamp(x[Self::DUTY]);
+            x[Self::PHI] = unwrap_near(x[Self::PHI], self.xs[0][Self::PHI]);
+            self.qp.x0 = x - self.xs[0];
+            let out = self.solver.solve(&self.qp);
+            qp_status = Some(out.status);
+            qp_iterations = out.iterations;
+            if out.status == QpStatus::Solved {
+                let u0 = self.us[0] + self.solver.u(0);
+                let steering = x[Self::STEERING] + self.ts * u0[0];
+                let duty = x[Self::DUTY] + self.ts * u0[1];
+                if steering.is_finite() && duty.is_finite() && u0.iter().all(|v| v.is_finite()) {
+                    solved = Some((steering, duty, u0));
+                }
+            }
+        }
+        let (status, rates) = match solved {
+            Some((steering, duty, u0)) => {
+                for k in 0..=self.n {
+                    self.xs[k] += self.solver.x(k);
+                }
+                for k in 0..self.n {
+                    self.us[k] += self.solver.u(k);
+                }
+                self.failures = 0;
+                self.command = Command {
+                    steering: self.steering.clamp(steering),
+                    duty_cycle: self.duty.clamp(duty),
+                };
+                (StepStatus::Solved, [u0[0], u0[1]])
+            }
+            None => {
+                self.failures = self.failures.saturating_add(1);
+                let next = self.xs.get(1).copied().unwrap_or_else(SVector::zeros);
+                let plan_ok = self.initialised && next.iter().all(|v| v.is_finite());
+                if planned && plan_ok && self.failures <= self.fallback_steps {
+                    // The shifted previous solution: its actuator states one sample on.
+                    self.command = Command {
+                        steering: self.steering.clamp(next[Self::STEERING]),
+                        duty_cycle: self.duty.clamp(next[Self::DUTY]),
+                    };
+                    let u = self.us[0];
+                    (
+                        StepStatus::Fallback {
+                            step: self.failures,
+                        },
+                        [u[0], u[1]],
+                    )
+                } else {
+                    let steering = if self.command.steering.is_finite() {
+                        self.steering.clamp(self.command.steering)
+                    } else {
+                        0.0
+                    };
+                    self.command = Command {
+                        steering,
+                        duty_cycle: self.duty.clamp(0.0),
+                    };
+                    if finite && planned {
+                        self.restart_from(x0);
+                    }
+                    (StepStatus::Stopped, [0.0, 0.0])
+                }
+            }
+        };
+        StepReport {
+            status,
+            command: self.command,
+            rates,
+            qp_status,
+            qp_iterations,
+            timings: Timings {
+                preparation,
+                feedback: t_fb.elapsed(),
+            },
+        }
+    }
+
+    /// A new plan from `x0` with zero input rates and the motor off (after a stop).
+    fn restart_from(&mut self, x0: &SVector<f64, NX>) {
+        let mut x = *x0;
+        x[Self::STEERING] = self.steering.clamp(x[Self::STEERING]);
+        x[Self::DUTY] = self.duty.clamp(0.0);
+        self.xs[0] = x;
+        for k in 0..self.n {
+            self.us[k] = SVector::zeros();
+            let xn = rk4_substeps(
+                &self.model,
+                &self.xs[k],
+                &self.us[k],
+                self.ts,
+                self.substeps,
+            );
+            self.xs[k + 1] = if xn.iter().all(|v| v.is_finite()) {
+                xn
+            } else {
+                self.xs[k]
+            };
+        }
+    }
+}

@@ -1,0 +1,115 @@
+//! The reference the tracker follows: one [`StageReference`] per stage `k = 0..=N`, stage `k`
+//! for the time `t_0 + k Ts` where `t_0` is the time of the state handed to the feedback
+//! phase. The planner's samples `(t, s, x, y, phi, v_x, kappa)` at `Ts` map onto it field by
+//! field; for tests and benchmarks, [`fill_along_path`] builds one from a path and a speed.
+
+/// The reference for one stage: where the car should be, pointing along which tangent, how
+/// fast, on a path of which curvature.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageReference {
+    /// X \[m\].
+    pub x: f64,
+    /// Y \[m\].
+    pub y: f64,
+    /// Tangent angle of the path \[rad\] (any branch; unwrapped against the prediction).
+    pub phi: f64,
+    /// Speed along the path \[m/s\].
+    pub v: f64,
+    /// Curvature of the path \[1/m\], positive turning left.
+    pub kappa: f64,
+}
+
+/// A fixed-capacity buffer of the `N + 1` stage references of one sample, filled in place
+/// by the caller ([`Reference::stages_mut`]); built once for a horizon.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reference {
+    stages: Vec<StageReference>,
+}
+
+impl Reference {
+    /// A buffer for horizon `n` (`n + 1` stages), all zero.
+    pub fn new(n: usize) -> Self {
+        Self {
+            stages: vec![StageReference::default(); n + 1],
+        }
+    }
+
+    /// The horizon N (the buffer holds N + 1 stages).
+    pub fn horizon(&self) -> usize {
+        self.stages.len() - 1
+    }
+
+    /// The stages `0..=N`.
+    pub fn stages(&self) -> &[StageReference] {
+        &self.stages
+    }
+
+    /// The stages `0..=N`, to fill.
+    pub fn stages_mut(&mut self) -> &mut [StageReference] {
+        &mut self.stages
+    }
+
+    /// Drops stage 0 and repeats the last: the reference one sample later when no new one
+    /// arrived.
+    pub fn shift(&mut self) {
+        self.stages.rotate_left(1);
+        let n = self.stages.len();
+        if n >= 2 {
+            self.stages[n - 1] = self.stages[n - 2];
+        }
+    }
+
+    /// Whether every number is finite.
+    pub fn is_finite(&self) -> bool {
+        self.stages.iter().all(|s| {
+            s.x.is_finite()
+                && s.y.is_finite()
+                && s.phi.is_finite()
+                && s.v.is_finite()
+                && s.kappa.is_finite()
+        })
+    }
+}
+
+/// A point of a path parametrised by arc length: position, tangent angle, curvature.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PathPoint {
+    /// X \[m\].
+    pub x: f64,
+    /// Y \[m\].
+    pub y: f64,
+    /// Tangent angle \[rad\].
+    pub phi: f64,
+    /// Curvature \[1/m\].
+    pub kappa: f64,
+}
+
+/// Fills `reference` along `path` from arc length `s0`, stage `k + 1` one sample of
+/// `speed(s_k)` after stage `k`: `s_(k+1) = s_k + speed(s_k) Ts`. Returns the arc length of
+/// stage 1 (where the reference starts one sample later at the same speed).
+pub fn fill_along_path(
+    reference: &mut Reference,
+    s0: f64,
+    ts: f64,
+    path: impl Fn(f64) -> PathPoint,
+    speed: impl Fn(f64) -> f64,
+) -> f64 {
+    let mut s = s0;
+    let mut s1 = s0;
+    for (k, st) in reference.stages_mut().iter_mut().enumerate() {
+        let p = path(s);
+        let v = speed(s);
+        *st = StageReference {
+            x: p.x,
+            y: p.y,
+            phi: p.phi,
+            v,
+            kappa: p.kappa,
+        };
+        s += v * ts;
+        if k == 0 {
+            s1 = s;
+        }
+    }
+    s1
+}
