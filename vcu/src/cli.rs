@@ -21,4 +21,6 @@ pub struct Cli {
 pub enum Command {
     /// Load a track file, check it and print its figures.
     TrackInfo(commands::track_info::Args),
+    /// Benchmarks (`bench nmpc`: NMPC step time in closed loop); run in release.
+    Bench(commands::bench::Args),
 }
