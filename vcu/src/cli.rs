@@ -21,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// Load a track file, check it and print its figures.
     TrackInfo(commands::track_info::Args),
+    /// Plan the global (closed-lap) trajectory of a track for a car; print its figures.
+    Plan(commands::plan::Args),
     /// Benchmarks (`bench nmpc`: NMPC step time in closed loop); run in release.
     Bench(commands::bench::Args),
 }

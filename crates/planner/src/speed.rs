@@ -125,6 +125,11 @@ pub fn travel_time(v: &[f64], dl: &[f64], closed: bool, v_min: f64) -> f64 {
         .sum()
 }
 
+/// Tolerance of the banded solver on the velocity QP: its result is polished on the active
+/// set, so 1e-8 gives the same optimum as 1e-11 (to 1e-9 m/s on the benchmark's horizons)
+/// with fewer iterations.
+pub const SPEED_QP_TOLERANCE: f64 = 1e-8;
+
 /// Workspace of the velocity QP (reused: no allocation once sized).
 #[derive(Debug)]
 pub struct SpeedProfiler {
@@ -138,8 +143,11 @@ pub struct SpeedProfiler {
 }
 
 impl SpeedProfiler {
-    /// A profiler with the given solver, sized for `n` vertices.
-    pub fn new(solver: QpSolver, n: usize, closed: bool) -> Self {
+    /// A profiler with the given solver, sized for `n` vertices. (The banded solver could
+    /// start from the feasible linearised forward/backward profile it computes, but measured
+    /// that takes 25-30 interior-point iterations instead of 11-14 from CVXOPT's start.)
+    pub fn new(mut solver: QpSolver, n: usize, closed: bool) -> Self {
+        solver.set_tolerance(SPEED_QP_TOLERANCE);
         SpeedProfiler {
             caps: Vec::with_capacity(n),
             reference: Vec::with_capacity(n),
@@ -242,6 +250,23 @@ impl SpeedProfiler {
             }
             let v0 = start.unwrap_or(self.caps[0]).clamp(0.0, b);
             self.qp.set_bounds(0, v0, v0);
+            // A feasible start for the banded solver: forward from v0 with the linear
+            // increments, under the linear backward bound.
+            let mut bwd = self.caps[n - 1];
+            self.x.clear();
+            self.x.resize(n, 0.0);
+            self.x[n - 1] = bwd;
+            for i in (0..n - 1).rev() {
+                bwd = self.caps[i].min(bwd + self.dec[i]);
+                self.x[i] = bwd;
+            }
+            self.x[0] = v0;
+            for i in 1..n {
+                self.x[i] = self.x[i].min(self.x[i - 1] + self.acc[i - 1]);
+            }
+        } else {
+            self.x.clear();
+            self.x.extend_from_slice(&self.reference);
         }
         // Scale so that the largest diagonal entry is 1.
         let w = 2;
@@ -255,8 +280,6 @@ impl SpeedProfiler {
                 .for_each(|v| *v /= dmax);
             self.qp.gradient_mut().iter_mut().for_each(|v| *v /= dmax);
         }
-        self.x.clear();
-        self.x.extend_from_slice(&self.reference);
         let report = self
             .solver
             .solve(&self.qp, &mut self.x)

@@ -36,7 +36,11 @@ fn values_parse_and_errors_name_file_line_and_key() {
                 key: k,
                 ..
             }) => {
-                assert_eq!((file.as_str(), l, k.as_str()), ("cfg.toml", line, key), "{text}");
+                assert_eq!(
+                    (file.as_str(), l, k.as_str()),
+                    ("cfg.toml", line, key),
+                    "{text}"
+                );
             }
             other => panic!("{text}: expected Invalid, got {other:?}"),
         }

@@ -10,7 +10,9 @@ fn resampling_is_continuous_across_the_seam() {
     let track = shipped_track("default.csv");
     let config = PlannerConfig::default();
     let limits = orca_limits(&config);
-    let plan = GlobalPlanner::new(&config, &limits).plan_track(&track).expect("plan");
+    let plan = GlobalPlanner::new(&config, &limits)
+        .plan_track(&track)
+        .expect("plan");
     let reference = Reference::new(&plan, 0.05).expect("reference");
     assert!((reference.duration() - plan.profile_time).abs() < 1e-12);
     let l = track.length();
@@ -19,7 +21,9 @@ fn resampling_is_continuous_across_the_seam() {
     // Start 0.5 m before the seam (s = L - 0.5) on the second lap, 2 s of reference: it
     // crosses the seam.
     let s0 = 2.0 * l - 0.5;
-    let n = reference.sample_into(s0, 100.0, ts, 200, &mut out).expect("sample");
+    let n = reference
+        .sample_into(s0, 100.0, ts, 200, &mut out)
+        .expect("sample");
     assert_eq!(n, 200);
     // The first point is where the plan passes s0 (linear interpolation between vertices
     // 2 cm apart: within 1e-9 m in s).
@@ -47,6 +51,10 @@ fn resampling_is_continuous_across_the_seam() {
     assert!((b.s - a.s - l).abs() < 1e-9);
     assert!((b.phi - a.phi - std::f64::consts::TAU).abs() < 1e-9);
     // Bad input.
-    assert!(reference.sample_into(f64::NAN, 0.0, ts, 10, &mut out).is_err());
+    assert!(
+        reference
+            .sample_into(f64::NAN, 0.0, ts, 10, &mut out)
+            .is_err()
+    );
     assert!(reference.sample_into(0.0, 0.0, 0.0, 10, &mut out).is_err());
 }

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod plan;
 pub mod track_info;
 
 use crate::cli::Command;
@@ -9,6 +10,7 @@ use crate::cli::Command;
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::TrackInfo(args) => track_info::run(&args, &mut std::io::stdout().lock()),
+        Command::Plan(args) => plan::run(&args, &mut std::io::stdout().lock()),
         Command::Bench(args) => bench::run(&args, &mut std::io::stdout().lock()),
     }
 }

@@ -37,6 +37,9 @@ pub struct BandedIpm {
     pub tolerance: f64,
     /// Iteration limit, default 60.
     pub max_iterations: u32,
+    /// Start from the `x` passed to [`BandedIpm::solve`] (clamped into the bounds) instead of
+    /// CVXOPT's least-squares point; default false.
+    pub warm_start: bool,
     ineq: Vec<Ineq>,
     fixed: Vec<bool>,
     s: Vec<f64>,
@@ -53,6 +56,10 @@ pub struct BandedIpm {
     m: Vec<f64>,
     /// The iterate with the smallest residuals so far.
     best_x: Vec<f64>,
+    /// 1 / U[i][i] (back substitution multiplies instead of dividing).
+    inv_diag: Vec<f64>,
+    /// 1 / s.
+    inv_s: Vec<f64>,
 }
 
 impl Default for BandedIpm {
@@ -67,6 +74,7 @@ impl BandedIpm {
         BandedIpm {
             tolerance: 1e-11,
             max_iterations: 60,
+            warm_start: false,
             ineq: Vec::new(),
             fixed: Vec::new(),
             s: Vec::new(),
@@ -81,11 +89,13 @@ impl BandedIpm {
             rhs: Vec::new(),
             m: Vec::new(),
             best_x: Vec::new(),
+            inv_diag: Vec::new(),
+            inv_s: Vec::new(),
         }
     }
 
-    /// Solves `qp` (must be open, not periodic). `x` is resized to n; its content is ignored
-    /// (the start is computed). Returns the iterations and time.
+    /// Solves `qp` (must be open, not periodic). `x` is the start with `warm_start` (else its
+    /// content is ignored) and the solution on return. Returns the iterations and time.
     pub fn solve(&mut self, qp: &BandQp, x: &mut Vec<f64>) -> Result<QpReport, QpError> {
         let t0 = Instant::now();
         if qp.periodic() {
@@ -96,8 +106,10 @@ impl BandedIpm {
         qp.validate()?;
         let n = qp.n();
         let p = qp.bandwidth();
-        x.clear();
-        x.resize(n, 0.0);
+        if !(self.warm_start && x.len() == n) {
+            x.clear();
+            x.resize(n, 0.0);
+        }
         self.fixed.clear();
         self.ineq.clear();
         for i in 0..n {
@@ -167,62 +179,85 @@ impl BandedIpm {
         }
         self.m.clear();
         self.m.resize(n * (p + 1), 0.0);
+        self.inv_diag.clear();
+        self.inv_diag.resize(n, 0.0);
 
         let g_norm = qp.gradient().iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let h_norm = self.ineq.iter().fold(0.0_f64, |a, c| a.max(c.h.abs()));
 
-        // Start (CVXOPT): x = argmin 1/2 x'Hx + g'x + 1/2 |Gx - h|^2 over the free variables,
-        // s = h - Gx and z = -s, each shifted into the positive orthant.
-        self.w.iter_mut().for_each(|w| *w = 1.0);
-        self.factor(qp)?;
-        for i in 0..n {
-            self.rhs[i] = if self.fixed[i] {
-                0.0
-            } else {
-                -qp.gradient()[i]
-            };
-        }
-        // The fixed variables' share of H x moves to the right-hand side.
-        qp.hess_mul(x, &mut self.rd);
-        for i in 0..n {
-            if !self.fixed[i] {
-                self.rhs[i] -= self.rd[i];
+        let warm = self.warm_start && x.len() == n && x.iter().all(|v| v.is_finite());
+        if warm {
+            // Warm start from the caller's point (clamped into the bounds): slacks at least
+            // `floor`, multipliers z = floor / s, so every pair starts at complementarity
+            // floor^2 / ... a small, centred mu.
+            for i in 0..n {
+                let (lo, hi) = (qp.lower()[i], qp.upper()[i]);
+                x[i] = if self.fixed[i] {
+                    lo
+                } else {
+                    x[i].clamp(lo, hi)
+                };
+            }
+            let floor = 1e-2 * (1.0 + h_norm);
+            let mu0 = 1e-2 * floor * (1.0 + g_norm);
+            for (k, c) in self.ineq.iter().enumerate() {
+                let sv = (c.h - (c.ca * x[c.i] + c.cb * x[c.j])).max(floor);
+                self.s[k] = sv;
+                self.z[k] = mu0 / sv;
+            }
+        } else {
+            // Start (CVXOPT): x = argmin 1/2 x'Hx + g'x + 1/2 |Gx - h|^2 over the free variables,
+            // s = h - Gx and z = -s, each shifted into the positive orthant.
+            self.w.iter_mut().for_each(|w| *w = 1.0);
+            self.factor(qp)?;
+            for i in 0..n {
+                self.rhs[i] = if self.fixed[i] {
+                    0.0
+                } else {
+                    -qp.gradient()[i]
+                };
+            }
+            // The fixed variables' share of H x moves to the right-hand side.
+            qp.hess_mul(x, &mut self.rd);
+            for i in 0..n {
+                if !self.fixed[i] {
+                    self.rhs[i] -= self.rd[i];
+                }
+            }
+            for c in &self.ineq {
+                // Move G_fixed x_fixed to the right-hand side: G'(h - G_fixed x_fixed).
+                let mut r = c.h;
+                if self.fixed[c.i] {
+                    r -= c.ca * x[c.i];
+                }
+                if c.cb != 0.0 && self.fixed[c.j] {
+                    r -= c.cb * x[c.j];
+                }
+                if !self.fixed[c.i] {
+                    self.rhs[c.i] += c.ca * r;
+                }
+                if c.cb != 0.0 && !self.fixed[c.j] {
+                    self.rhs[c.j] += c.cb * r;
+                }
+            }
+            self.back_solve(p);
+            for i in 0..n {
+                if !self.fixed[i] {
+                    x[i] = self.rhs[i];
+                }
+            }
+            for (k, c) in self.ineq.iter().enumerate() {
+                self.s[k] = c.h - (c.ca * x[c.i] + c.cb * x[c.j]);
+            }
+            // Shift s by 1 - min(s) and z = -s by 1 + max(s) where they are not positive.
+            let min_s = self.s.iter().fold(f64::INFINITY, |a, &v| a.min(v));
+            let max_s = self.s.iter().fold(f64::NEG_INFINITY, |a, &v| a.max(v));
+            for k in 0..m {
+                let sv = self.s[k];
+                self.s[k] = if min_s > 0.0 { sv } else { sv + 1.0 - min_s };
+                self.z[k] = if max_s < 0.0 { -sv } else { 1.0 + max_s - sv };
             }
         }
-        for c in &self.ineq {
-            // Move G_fixed x_fixed to the right-hand side: G'(h - G_fixed x_fixed).
-            let mut r = c.h;
-            if self.fixed[c.i] {
-                r -= c.ca * x[c.i];
-            }
-            if c.cb != 0.0 && self.fixed[c.j] {
-                r -= c.cb * x[c.j];
-            }
-            if !self.fixed[c.i] {
-                self.rhs[c.i] += c.ca * r;
-            }
-            if c.cb != 0.0 && !self.fixed[c.j] {
-                self.rhs[c.j] += c.cb * r;
-            }
-        }
-        self.back_solve(p);
-        for i in 0..n {
-            if !self.fixed[i] {
-                x[i] = self.rhs[i];
-            }
-        }
-        for (k, c) in self.ineq.iter().enumerate() {
-            self.s[k] = c.h - (c.ca * x[c.i] + c.cb * x[c.j]);
-        }
-        // Shift s by 1 - min(s) and z = -s by 1 + max(s) where they are not positive.
-        let min_s = self.s.iter().fold(f64::INFINITY, |a, &v| a.min(v));
-        let max_s = self.s.iter().fold(f64::NEG_INFINITY, |a, &v| a.max(v));
-        for k in 0..m {
-            let sv = self.s[k];
-            self.s[k] = if min_s > 0.0 { sv } else { sv + 1.0 - min_s };
-            self.z[k] = if max_s < 0.0 { -sv } else { 1.0 + max_s - sv };
-        }
-
         let tol = self.tolerance;
         let mut best_metric = f64::INFINITY;
         for iteration in 1..=self.max_iterations {
@@ -255,6 +290,12 @@ impl BandedIpm {
                 .max(gap / (1.0 + obj.abs()));
             // Rounding can stall the last digits (huge z/s on pair rows): at the iteration
             // limit a point within 1e-8 is accepted (reduced accuracy, then polished).
+            if !(metric.is_finite() && gap.is_finite() && x.iter().all(|v| v.is_finite())) {
+                return Err(QpError::NotSolved {
+                    iterations: iteration,
+                    status: "not finite",
+                });
+            }
             if metric < best_metric {
                 best_metric = metric;
                 self.best_x.clear();
@@ -290,8 +331,11 @@ impl BandedIpm {
                 continue;
             }
             let mu = gap / m as f64;
+            self.inv_s.clear();
             for k in 0..m {
-                self.w[k] = self.z[k] / self.s[k];
+                let inv = 1.0 / self.s[k];
+                self.inv_s.push(inv);
+                self.w[k] = self.z[k] * inv;
             }
             self.factor(qp)?;
 
@@ -410,7 +454,7 @@ impl BandedIpm {
         }
         // + G' S^-1 (r_c - Z r_p)
         for (k, c) in self.ineq.iter().enumerate() {
-            let t = (self.rc[k] - self.z[k] * self.rp[k]) / self.s[k];
+            let t = (self.rc[k] - self.z[k] * self.rp[k]) * self.inv_s[k];
             self.rhs[c.i] += c.ca * t;
             if c.cb != 0.0 {
                 self.rhs[c.j] += c.cb * t;
@@ -426,7 +470,7 @@ impl BandedIpm {
         for (k, c) in self.ineq.iter().enumerate() {
             let gdx = c.ca * self.dx[c.i] + c.cb * self.dx[c.j];
             self.ds[k] = -self.rp[k] - gdx;
-            self.dz[k] = -(self.rc[k] + self.z[k] * self.ds[k]) / self.s[k];
+            self.dz[k] = -(self.rc[k] + self.z[k] * self.ds[k]) * self.inv_s[k];
         }
     }
 
@@ -502,9 +546,11 @@ impl BandedIpm {
                     } else {
                         1e-14 * diag
                     };
-                    self.m[i * wd] = sum.sqrt();
+                    let u = sum.sqrt();
+                    self.m[i * wd] = u;
+                    self.inv_diag[i] = 1.0 / u;
                 } else {
-                    self.m[i * wd + k] = sum / self.m[i * wd];
+                    self.m[i * wd + k] = sum * self.inv_diag[i];
                 }
             }
         }
@@ -521,7 +567,7 @@ impl BandedIpm {
             for k in 1..wd.min(i + 1) {
                 v -= self.m[(i - k) * wd + k] * self.rhs[i - k];
             }
-            self.rhs[i] = v / self.m[i * wd];
+            self.rhs[i] = v * self.inv_diag[i];
         }
         for i in (0..n).rev() {
             let mut v = self.rhs[i];
@@ -530,7 +576,7 @@ impl BandedIpm {
                     v -= self.m[i * wd + k] * self.rhs[i + k];
                 }
             }
-            self.rhs[i] = v / self.m[i * wd];
+            self.rhs[i] = v * self.inv_diag[i];
         }
     }
 }

@@ -366,6 +366,22 @@ impl QpSolver {
         }
     }
 
+    /// Lets the banded solver start from the `x` given to [`QpSolver::solve`] (no effect on
+    /// Clarabel, which cannot warm start).
+    pub fn set_warm_start(&mut self, on: bool) {
+        if let QpSolver::Banded(s) = self {
+            s.warm_start = on;
+        }
+    }
+
+    /// Sets the banded solver's tolerance (no effect on Clarabel, whose tolerance is set at
+    /// construction).
+    pub fn set_tolerance(&mut self, tolerance: f64) {
+        if let QpSolver::Banded(s) = self {
+            s.tolerance = tolerance;
+        }
+    }
+
     /// Solves `qp`; `x` holds a starting guess on entry (used by the banded solver; Clarabel
     /// cannot warm start) and the solution on exit.
     pub fn solve(&mut self, qp: &BandQp, x: &mut Vec<f64>) -> Result<QpReport, QpError> {
