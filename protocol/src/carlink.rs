@@ -36,7 +36,11 @@ pub fn crc16_ccitt_false(bytes: &[u8]) -> u16 {
     for &b in bytes {
         crc ^= u16::from(b) << 8;
         for _ in 0..8 {
-            crc = if crc & 0x8000 != 0 { (crc << 1) ^ 0x1021 } else { crc << 1 };
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
         }
     }
     crc
@@ -75,8 +79,16 @@ impl Calibration {
         let lim = f64::from(self.steering_limit.max(0));
         let s = self.steering_trim + self.steering_counts_per_rad * steering_rad;
         let t = self.throttle_counts_per_duty * duty_cycle;
-        let steer = if s.is_finite() { s.round().clamp(-lim, lim) as i16 } else { 0 };
-        let throttle = if t.is_finite() { t.round().clamp(-32767.0, 32767.0) as i16 } else { 0 };
+        let steer = if s.is_finite() {
+            s.round().clamp(-lim, lim) as i16
+        } else {
+            0
+        };
+        let throttle = if t.is_finite() {
+            t.round().clamp(-32767.0, 32767.0) as i16
+        } else {
+            0
+        };
         (steer, throttle)
     }
 }
@@ -168,7 +180,11 @@ mod tests {
 
     #[test]
     fn frame_round_trip_and_layout() {
-        let f = Frame { seq: 200, steering: -1000, throttle: 512 };
+        let f = Frame {
+            seq: 200,
+            steering: -1000,
+            throttle: 512,
+        };
         let b = f.to_bytes();
         assert_eq!(&b[..6], &[0xA5, 200, 0x18, 0xFC, 0x00, 0x02]);
         assert_eq!(Frame::from_bytes(&b), Some(f));
@@ -183,7 +199,10 @@ mod tests {
 
     #[test]
     fn calibration_clamps_and_zeroes_nonsense() {
-        let c = Calibration { steering_trim: 12.0, ..Default::default() };
+        let c = Calibration {
+            steering_trim: 12.0,
+            ..Default::default()
+        };
         assert_eq!(c.counts(0.1, 0.5), (262, 500));
         assert_eq!(c.counts(1.0, 2.0), (1000, 2000));
         assert_eq!(c.counts(-1.0, 0.0), (-1000, 0));
@@ -193,8 +212,18 @@ mod tests {
     #[test]
     fn scanner_resynchronises_after_garbage_and_a_broken_frame() {
         let good = [
-            Frame { seq: 1, steering: 5, throttle: 6 }.to_bytes(),
-            Frame { seq: 2, steering: -5, throttle: 0 }.to_bytes(),
+            Frame {
+                seq: 1,
+                steering: 5,
+                throttle: 6,
+            }
+            .to_bytes(),
+            Frame {
+                seq: 2,
+                steering: -5,
+                throttle: 0,
+            }
+            .to_bytes(),
         ];
         let mut broken = good[0];
         broken[4] ^= 0xFF;
@@ -206,6 +235,13 @@ mod tests {
         let frames: Vec<Frame> = stream.iter().filter_map(|&b| s.push(b)).collect();
         assert_eq!(frames.len(), 2);
         assert_eq!(frames[0].seq, 1);
-        assert_eq!(frames[1], Frame { seq: 2, steering: -5, throttle: 0 });
+        assert_eq!(
+            frames[1],
+            Frame {
+                seq: 2,
+                steering: -5,
+                throttle: 0
+            }
+        );
     }
 }

@@ -23,6 +23,8 @@ pub enum Command {
     TrackInfo(commands::track_info::Args),
     /// Plan the global (closed-lap) trajectory of a track for a car; print its figures.
     Plan(commands::plan::Args),
+    /// Simulator + planner + NMPC in one process, lock-step, as fast as possible: a lap table.
+    Simulate(commands::simulate::Args),
     /// Benchmarks (`bench nmpc`: NMPC step time in closed loop); run in release.
     Bench(commands::bench::Args),
 }

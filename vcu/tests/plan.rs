@@ -37,15 +37,28 @@ fn plan_prints_json_and_writes_the_raceline() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
-    for key in ["length_m", "lap_time_s", "max_kappa_radpm", "solve_ms", "lambda"] {
-        assert!(v[key].as_f64().is_some_and(f64::is_finite), "{key}: {}", v[key]);
+    for key in [
+        "length_m",
+        "lap_time_s",
+        "max_kappa_radpm",
+        "solve_ms",
+        "lambda",
+    ] {
+        assert!(
+            v[key].as_f64().is_some_and(f64::is_finite),
+            "{key}: {}",
+            v[key]
+        );
     }
     assert_eq!(v["lambda"].as_f64(), Some(0.5));
     let text = std::fs::read_to_string(&out).expect("raceline written");
     let mut lines = text.lines().filter(|l| !l.is_empty());
     let comments: Vec<&str> = lines.by_ref().take(3).collect();
     assert!(comments[1].contains("x axis"), "{}", comments[1]);
-    assert_eq!(comments[2], "# s_m,x_m,y_m,psi_rad,kappa_radpm,vx_mps,ax_mps2");
+    assert_eq!(
+        comments[2],
+        "# s_m,x_m,y_m,psi_rad,kappa_radpm,vx_mps,ax_mps2"
+    );
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|f| f.parse().expect("number")).collect())
         .collect();
@@ -61,7 +74,15 @@ fn plan_prints_json_and_writes_the_raceline() {
 fn plan_errors_exit_non_zero_with_the_reason() {
     let track = configs().join("tracks/default.csv");
     let car = configs().join("cars/orca.toml");
-    let o = vcu(&["plan", "--track", path(&track), "--car", path(&car), "--lambda", "x"]);
+    let o = vcu(&[
+        "plan",
+        "--track",
+        path(&track),
+        "--car",
+        path(&car),
+        "--lambda",
+        "x",
+    ]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--lambda"));
     let o = vcu(&["plan", "--track", "/nonexistent.csv", "--car", path(&car)]);
@@ -75,5 +96,9 @@ fn plan_errors_exit_non_zero_with_the_reason() {
     std::fs::write(&wide, text).expect("write");
     let o = vcu(&["plan", "--track", path(&track), "--car", path(&wide)]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no room"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("no room"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }

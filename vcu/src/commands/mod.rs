@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod plan;
+pub mod simulate;
 pub mod track_info;
 
 use crate::cli::Command;
@@ -11,6 +12,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::TrackInfo(args) => track_info::run(&args, &mut std::io::stdout().lock()),
         Command::Plan(args) => plan::run(&args, &mut std::io::stdout().lock()),
+        Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),
         Command::Bench(args) => bench::run(&args, &mut std::io::stdout().lock()),
     }
 }

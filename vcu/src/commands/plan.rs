@@ -141,7 +141,11 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     }
     writeln!(out, "plan of {} for the {} car", report.track, report.car)?;
     let lambda = if report.lambda_auto {
-        format!("{:.4} (auto, {} plans)", report.lambda, report.lambda_search.len())
+        format!(
+            "{:.4} (auto, {} plans)",
+            report.lambda,
+            report.lambda_search.len()
+        )
     } else {
         format!("{:.4}", report.lambda)
     };
@@ -164,7 +168,10 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
             "profile lap",
             format!("{:.3} s ({})", report.profile_lap_time_s, report.speed_mode),
         ),
-        ("max curvature", format!("{:.3} 1/m", report.max_kappa_radpm)),
+        (
+            "max curvature",
+            format!("{:.3} 1/m", report.max_kappa_radpm),
+        ),
         ("max speed", format!("{:.3} m/s", report.max_speed_mps)),
         (
             "solve time",

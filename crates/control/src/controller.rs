@@ -1,0 +1,176 @@
+//! The controller of one control step: the car's state in, a command out.
+//!
+//! Per step: project the car on the track, sample the plan's reference at the tracker's Ts
+//! from the car's progress on, let the tracker (the NMPC, or its 4-state baseline) prepare
+//! and answer, clamp the answer into the car's bounds. The reference is anchored on the car's
+//! progress every step (as the thesis replans from the car's actual state): the tracker follows
+//! the planned path and speed profile from wherever the car is along it.
+//!
+//! E_rr (thesis Chapter 4) is measured at each step as the distance between the car's position
+//! and the position the previous step's reference planned for this instant.
+
+use crate::stats::RunStats;
+use racecars_model::CarParams;
+use racecars_planner::{Reference, TrajectoryPoint};
+use racecars_track::{Track, Vec2};
+
+/// The measured (or estimated) state of the car, world frame positions, body-frame velocities.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CarMeasurement {
+    /// X, m.
+    pub x: f64,
+    /// Y, m.
+    pub y: f64,
+    /// Yaw, rad (any branch: the tracker unwraps it against its reference).
+    pub yaw: f64,
+    /// Body-frame longitudinal velocity, m/s.
+    pub vx: f64,
+    /// Body-frame lateral velocity, m/s.
+    pub vy: f64,
+    /// Yaw rate, rad/s.
+    pub yaw_rate: f64,
+    /// Steering angle now (the last command), rad.
+    pub steering: f64,
+    /// Duty cycle now (the last command).
+    pub duty_cycle: f64,
+}
+
+/// What a tracker answers in one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrackerAnswer {
+    /// Steering command, rad.
+    pub steering: f64,
+    /// Duty cycle command.
+    pub duty_cycle: f64,
+    /// Preparation phase, s.
+    pub prepare_s: f64,
+    /// Feedback phase, s.
+    pub feedback_s: f64,
+    /// Thread CPU time of both phases, s (0 where not measured).
+    pub cpu_s: f64,
+    /// QP iterations.
+    pub qp_iterations: u32,
+    /// Whether the tracker is on a fallback (shifted previous solution or stop).
+    pub fallback: bool,
+}
+
+/// A trajectory tracker: the NMPC of thesis section 3.3, or its no-slip baseline.
+pub trait Tracker {
+    /// Horizon length N (the reference has N + 1 points).
+    fn horizon(&self) -> usize;
+    /// Sample time, s.
+    fn ts(&self) -> f64;
+    /// Preparation phase: linearise around the shifted previous solution for `reference`.
+    fn prepare(&mut self, reference: &[TrajectoryPoint]);
+    /// Feedback phase: embed the measured state, solve, answer.
+    fn feedback(&mut self, state: &CarMeasurement) -> TrackerAnswer;
+    /// Forget the previous solution (after a stop or a jump of the state).
+    fn reset(&mut self);
+}
+
+/// One step's outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepOutcome {
+    /// The tracker's answer, clamped into the car's bounds.
+    pub answer: TrackerAnswer,
+    /// Car's arc length on the centre line, m.
+    pub s: f64,
+    /// Car's offset to the right of the centre line, m.
+    pub offset: f64,
+    /// E_rr of this step, m (0 on the first step).
+    pub e_rr: f64,
+    /// Planned speed now, m/s.
+    pub v_ref: f64,
+}
+
+/// Planner reference + tracker + bounds: one control step at a time, no allocation per step.
+pub struct Controller<T: Tracker> {
+    tracker: T,
+    reference: Reference,
+    car: CarParams,
+    buf: Vec<TrajectoryPoint>,
+    planned_next: Option<Vec2>,
+    s_hint: Option<f64>,
+}
+
+impl<T: Tracker> Controller<T> {
+    /// A controller tracking `reference` (a closed lap plan) with `tracker`.
+    pub fn new(tracker: T, reference: Reference, car: &CarParams) -> Self {
+        let n = tracker.horizon() + 1;
+        Controller {
+            tracker,
+            reference,
+            car: car.clone(),
+            buf: Vec::with_capacity(n),
+            planned_next: None,
+            s_hint: None,
+        }
+    }
+
+    /// The tracker.
+    pub fn tracker(&self) -> &T {
+        &self.tracker
+    }
+
+    /// The reference of the last step (N + 1 points from the car's progress on).
+    pub fn last_reference(&self) -> &[TrajectoryPoint] {
+        &self.buf
+    }
+
+    /// Forget the warm start and the E_rr anchor (after the watchdog stopped the car).
+    pub fn reset(&mut self) {
+        self.tracker.reset();
+        self.planned_next = None;
+    }
+
+    /// One control step at time `t` for the car in state `m` on `track`.
+    pub fn step(&mut self, t: f64, m: &CarMeasurement, track: &Track) -> StepOutcome {
+        let p = Vec2::new(m.x, m.y);
+        let pr = track.project(p, self.s_hint);
+        self.s_hint = Some(pr.s);
+        let e_rr = self.planned_next.map_or(0.0, |q| (p - q).norm());
+        let n = self.tracker.horizon() + 1;
+        let ts = self.tracker.ts();
+        if self
+            .reference
+            .sample_into(pr.s, t, ts, n, &mut self.buf)
+            .is_err()
+        {
+            // Only non-finite input fails; the state was checked by the caller, so this is
+            // a defect: stop the car rather than track garbage.
+            return StepOutcome {
+                s: pr.s,
+                offset: pr.offset,
+                e_rr,
+                ..Default::default()
+            };
+        }
+        self.tracker.prepare(&self.buf);
+        let mut a = self.tracker.feedback(m);
+        let lim = &self.car.limits;
+        a.steering = if a.steering.is_finite() {
+            lim.steering_rad.clamp(a.steering)
+        } else {
+            0.0
+        };
+        a.duty_cycle = if a.duty_cycle.is_finite() {
+            lim.duty_cycle.clamp(a.duty_cycle)
+        } else {
+            0.0_f64.clamp(lim.duty_cycle.lo, lim.duty_cycle.hi)
+        };
+        self.planned_next = self.buf.get(1).map(|q| Vec2::new(q.x, q.y));
+        StepOutcome {
+            answer: a,
+            s: pr.s,
+            offset: pr.offset,
+            e_rr,
+            v_ref: self.buf[0].vx,
+        }
+    }
+}
+
+/// Feed one step's outcome into the run statistics.
+pub fn record(stats: &mut RunStats, t: f64, o: &StepOutcome, off_track: bool, collisions: u64) {
+    let step = o.answer.prepare_s + o.answer.feedback_s;
+    stats.record(t, o.s, o.offset, o.e_rr, off_track, collisions, step);
+}

@@ -1,0 +1,16 @@
+//! The VCU's control step without I/O: the watchdog that stops a car whose state is stale or
+//! lost, the statistics a run is judged by, and (with the planner and the NMPC) the controller
+//! that `vcu simulate` runs in lock-step and `vcu run` runs as a service.
+#![warn(missing_docs)]
+
+pub mod controller;
+pub mod histogram;
+pub mod nmpc_tracker;
+pub mod stats;
+pub mod watchdog;
+
+pub use controller::{CarMeasurement, Controller, StepOutcome, Tracker, TrackerAnswer};
+pub use histogram::{Histogram, Percentiles};
+pub use nmpc_tracker::{NmpcTracker, thread_cpu_seconds};
+pub use stats::{LapRecord, RunReport, RunStats};
+pub use watchdog::{Health, Watchdog};

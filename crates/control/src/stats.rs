@@ -1,0 +1,185 @@
+//! What a run is judged by: laps, the tracking error E_rr, off-track steps, step times.
+//!
+//! E_rr is the thesis's: at each control step, the distance between the position the plan
+//! had for that step and the position the car actually has (Chapter 4; averaged per lap).
+
+use crate::histogram::{Histogram, Percentiles};
+use racecars_track::LapCounter;
+
+/// One completed lap.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LapRecord {
+    /// Lap time, s (the first lap counts from the start of the run).
+    pub time_s: f64,
+    /// Mean E_rr over the lap's steps, m.
+    pub err_mean_m: f64,
+    /// Largest E_rr in the lap, m.
+    pub err_max_m: f64,
+}
+
+/// The report of a run (the JSON of `vcu simulate`, and the core of `vcu run`'s).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RunReport {
+    /// Laps completed.
+    pub completed_laps: usize,
+    /// Each completed lap.
+    pub laps: Vec<LapRecord>,
+    /// Control steps with the car's body over a border.
+    pub off_track_steps: u64,
+    /// Contacts with obstacle cars that began.
+    pub collisions: u64,
+    /// Largest distance of the car's centre from the centre line, m.
+    pub max_lateral_offset_m: f64,
+    /// Mean E_rr over all steps, m.
+    pub err_mean_m: f64,
+    /// Control step time (preparation + feedback), ms.
+    pub step_ms: Percentiles,
+    /// Control steps taken.
+    pub steps: u64,
+}
+
+/// Accumulates a run, allocation-free per step (the lap list has room for `max_laps`).
+#[derive(Debug, Clone)]
+pub struct RunStats {
+    laps: LapCounter,
+    lap_start: f64,
+    lap_err_sum: f64,
+    lap_err_max: f64,
+    lap_steps: u64,
+    records: Vec<LapRecord>,
+    max_laps: usize,
+    off_track_steps: u64,
+    collisions: u64,
+    max_lateral: f64,
+    err_sum: f64,
+    steps: u64,
+    step_times: Histogram,
+}
+
+impl RunStats {
+    /// Statistics for a track of `length` m, the run starting at time `t0` with the car at `s0`.
+    pub fn new(length: f64, t0: f64, s0: f64, max_laps: usize) -> Self {
+        let mut laps = LapCounter::new(length);
+        laps.update(s0);
+        RunStats {
+            laps,
+            lap_start: t0,
+            lap_err_sum: 0.0,
+            lap_err_max: 0.0,
+            lap_steps: 0,
+            records: Vec::with_capacity(max_laps),
+            max_laps,
+            off_track_steps: 0,
+            collisions: 0,
+            max_lateral: 0.0,
+            err_sum: 0.0,
+            steps: 0,
+            step_times: Histogram::new(),
+        }
+    }
+
+    /// One control step at time `t`: the car at arc length `s` and `offset` from the centre
+    /// line, `e_rr` from its planned position, `off_track` if its body is over a border,
+    /// `new_collisions` contacts begun since the last step, the step took `step_s` seconds.
+    /// Returns the lap just completed, if one was.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(
+        &mut self,
+        t: f64,
+        s: f64,
+        offset: f64,
+        e_rr: f64,
+        off_track: bool,
+        new_collisions: u64,
+        step_s: f64,
+    ) -> Option<LapRecord> {
+        let e = if e_rr.is_finite() { e_rr } else { 0.0 };
+        self.steps += 1;
+        self.err_sum += e;
+        self.lap_err_sum += e;
+        self.lap_err_max = self.lap_err_max.max(e);
+        self.lap_steps += 1;
+        self.off_track_steps += u64::from(off_track);
+        self.collisions += new_collisions;
+        self.max_lateral = self.max_lateral.max(offset.abs());
+        self.step_times.record(step_s);
+        self.laps.update(s)?;
+        let rec = LapRecord {
+            time_s: t - self.lap_start,
+            err_mean_m: self.lap_err_sum / self.lap_steps.max(1) as f64,
+            err_max_m: self.lap_err_max,
+        };
+        if self.records.len() < self.max_laps {
+            self.records.push(rec);
+        }
+        self.lap_start = t;
+        self.lap_err_sum = 0.0;
+        self.lap_err_max = 0.0;
+        self.lap_steps = 0;
+        Some(rec)
+    }
+
+    /// Laps completed so far.
+    pub fn completed_laps(&self) -> usize {
+        self.records.len()
+    }
+
+    /// Laps plus the fraction of the current one.
+    pub fn progress(&self) -> f64 {
+        self.laps.progress()
+    }
+
+    /// The step-time histogram.
+    pub fn step_times(&self) -> &Histogram {
+        &self.step_times
+    }
+
+    /// The report so far.
+    pub fn report(&self) -> RunReport {
+        RunReport {
+            completed_laps: self.records.len(),
+            laps: self.records.clone(),
+            off_track_steps: self.off_track_steps,
+            collisions: self.collisions,
+            max_lateral_offset_m: self.max_lateral,
+            err_mean_m: if self.steps == 0 {
+                0.0
+            } else {
+                self.err_sum / self.steps as f64
+            },
+            step_ms: Percentiles::from(&self.step_times),
+            steps: self.steps,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn laps_errors_and_counts() {
+        let mut st = RunStats::new(10.0, 0.0, 0.0, 8);
+        let mut laps = Vec::new();
+        // 1 m/s around a 10 m track for 25 s at 100 Hz, E_rr growing with the lap number.
+        for k in 1..=2500 {
+            let t = k as f64 * 0.01;
+            let lap = (t / 10.0).floor();
+            if let Some(r) = st.record(t, t % 10.0, 0.01, 0.01 * (lap + 1.0), k == 5, 0, 1e-4) {
+                laps.push(r);
+            }
+        }
+        assert_eq!(laps.len(), 2);
+        assert!((laps[0].time_s - 10.0).abs() < 0.011);
+        assert!((laps[1].time_s - 10.0).abs() < 0.011);
+        // The step that completes a lap belongs to the lap it completes, and it is the first
+        // step of the next E_rr level: lap 1 averages 0.01 over ~1000 steps plus one 0.02.
+        assert!((laps[0].err_mean_m - 0.01).abs() < 2e-5);
+        assert!((laps[1].err_max_m - 0.03).abs() < 1e-12);
+        let rep = st.report();
+        assert_eq!(rep.completed_laps, 2);
+        assert_eq!(rep.off_track_steps, 1);
+        assert_eq!(rep.steps, 2500);
+        assert!((rep.step_ms.median - 0.1).abs() < 0.001);
+    }
+}

@@ -1,0 +1,401 @@
+//! `vcu simulate`: simulator + planner + NMPC in one process, in lock-step, as fast as the
+//! machine goes (no sockets): the closed loop for tests, experiments and researchers.
+//!
+//! Each control step (the preset's Ts): the car's true state (or the fake VPU's noisy one, with
+//! `--sim-config`) goes to the controller; its command goes to the simulated car, which is then
+//! integrated at 1 kHz for Ts. The plan is the global closed lap of the planner, made once at
+//! start; its speed profile follows the preset: `profile = "constant"` -> the planner's
+//! constant-speed mode at the target; `"optimal"` with `limit_mps` -> the velocity QP of eq 3.29
+//! with that V_limit; `"optimal"` without a limit (the `race` preset) -> the forward/backward
+//! minimum-time profile at the car's own limit.
+
+use anyhow::{Context, Result, bail};
+use clap::ValueEnum;
+use racecars_control::{
+    CarMeasurement, Controller, NmpcTracker, RunReport, RunStats, Tracker, controller,
+};
+use racecars_model::CarParams;
+use racecars_nmpc::{KinematicNmpc, Preset, SlipNmpc, SpeedProfile};
+use racecars_planner::{GlobalPlanner, PlannerConfig, Reference, SpeedMode, VehicleLimits};
+use racecars_protocol::{Command, Timestamp};
+use racecars_simulator::{SimConfig, World};
+use racecars_track::Track;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Which model the tracker runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModelKind {
+    /// The lateral-slip model of the thesis (8 states).
+    Slip,
+    /// The no-slip baseline (eq 2.16-2.19, 6 states with the actuators).
+    Kinematic,
+}
+
+/// Arguments of `vcu simulate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Track file.
+    #[arg(long, default_value = "configs/tracks/default.csv")]
+    pub track: PathBuf,
+    /// Car parameter file.
+    #[arg(long, default_value = "configs/cars/orca.toml")]
+    pub car: PathBuf,
+    /// Controller preset: a name in configs/controllers/ or a file.
+    #[arg(long, default_value = "constant_low")]
+    pub preset: String,
+    /// Laps to drive.
+    #[arg(long, default_value_t = 3)]
+    pub laps: u32,
+    /// Tracker model.
+    #[arg(long, value_enum, default_value = "slip")]
+    pub model: ModelKind,
+    /// Planner settings (configs/planner/*.toml); the preset's speed mode overrides its
+    /// `[speed] mode`.
+    #[arg(long)]
+    pub planner: Option<PathBuf>,
+    /// Simulator settings (start pose, plant delay, battery, fake-VPU noise, obstacles).
+    #[arg(long)]
+    pub sim_config: Option<PathBuf>,
+    /// Feed the controller the fake VPU's estimates (noise, latency, dropouts of the sim
+    /// config) instead of the true state.
+    #[arg(long)]
+    pub estimates: bool,
+    /// Give up after this much simulated time, s (default: 60 s per lap).
+    #[arg(long)]
+    pub max_time: Option<f64>,
+    /// Write every step (time, car, reference, command) to this CSV file.
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Resolve a preset name to configs/controllers/NAME.toml, or take it as a path.
+pub fn preset_path(name: &str) -> PathBuf {
+    let p = Path::new(name);
+    if p.extension().is_some() || p.components().count() > 1 {
+        p.to_path_buf()
+    } else {
+        Path::new("configs/controllers").join(format!("{name}.toml"))
+    }
+}
+
+/// The planner settings for a preset's speed profile (see the module documentation).
+pub fn planner_config(base: Option<&Path>, preset: &Preset) -> Result<PlannerConfig> {
+    let mut cfg = match base {
+        Some(p) => PlannerConfig::from_file(p)?,
+        None => PlannerConfig::default(),
+    };
+    match preset.speed {
+        SpeedProfile::Constant { target_mps } => {
+            cfg.speed.mode = SpeedMode::Constant;
+            cfg.speed.constant_speed_mps = target_mps;
+        }
+        SpeedProfile::Optimal { limit_mps: Some(v) } => {
+            cfg.speed.mode = SpeedMode::Qp;
+            cfg.speed.v_limit_mps = Some(v);
+        }
+        SpeedProfile::Optimal { limit_mps: None } => cfg.speed.mode = SpeedMode::Limit,
+    }
+    Ok(cfg)
+}
+
+/// Everything a lock-step run needs, loaded and checked.
+pub struct Setup {
+    /// The car.
+    pub car: CarParams,
+    /// The track.
+    pub track: Track,
+    /// The controller preset.
+    pub preset: Preset,
+    /// The global plan's reference.
+    pub reference: Reference,
+    /// The planner's minimum-time lap estimate on its path, s.
+    pub limit_lap_s: f64,
+    /// The time of the plan's own speed profile, s.
+    pub profile_lap_s: f64,
+    /// Simulator settings.
+    pub sim: SimConfig,
+}
+
+impl Setup {
+    /// Load car, track, preset, planner and simulator settings; plan the lap.
+    pub fn load(
+        track: &Path,
+        car: &Path,
+        preset: &str,
+        planner: Option<&Path>,
+        sim: Option<&Path>,
+    ) -> Result<Setup> {
+        let car = CarParams::from_file(car)?;
+        let track = racecars_track::from_file(track)?.track;
+        let preset = Preset::from_file(preset_path(preset))?;
+        let pcfg = planner_config(planner, &preset)?;
+        let limits = VehicleLimits::new(&car, &pcfg.speed)?;
+        let mut gp = GlobalPlanner::new(&pcfg, &limits);
+        let plan = gp.plan_track(&track).context("planning the lap")?;
+        let reference = Reference::new(&plan, pcfg.speed.v_min_mps)?;
+        let sim = match sim {
+            Some(p) => SimConfig::from_file(p)?,
+            None => SimConfig::default(),
+        };
+        Ok(Setup {
+            car,
+            track,
+            preset,
+            reference,
+            limit_lap_s: plan.limit_time,
+            profile_lap_s: plan.profile_time,
+            sim,
+        })
+    }
+}
+
+/// The report of `vcu simulate`.
+#[derive(Debug, serde::Serialize)]
+pub struct SimulateReport {
+    /// Preset name.
+    pub preset: String,
+    /// "slip" or "kinematic".
+    pub model: &'static str,
+    /// Horizon N.
+    #[serde(rename = "N")]
+    pub horizon: usize,
+    /// Laps, errors, off-track steps, step times.
+    #[serde(flatten)]
+    pub run: RunReport,
+    /// Control step time by the thread's CPU clock, ms.
+    pub step_cpu_ms: racecars_control::Percentiles,
+    /// Steps on a fallback (failed QP or refused reference).
+    pub fallback_steps: u64,
+    /// The planner's minimum-time lap estimate on its path, s.
+    pub limit_lap_s: f64,
+    /// The lap time of the plan's speed profile, s.
+    pub plan_lap_s: f64,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall time of the run, s.
+    pub wall_time_s: f64,
+}
+
+/// Run the closed loop with `tracker` until `laps` laps or `max_time`.
+pub fn run_loop<T: Tracker>(
+    setup: &Setup,
+    tracker: T,
+    laps: u32,
+    max_time: f64,
+    estimates: bool,
+    mut trace: Option<&mut dyn Write>,
+) -> Result<(RunReport, racecars_control::Percentiles, u64, f64)> {
+    let ts = tracker.ts();
+    let mut world = World::new(&setup.car, setup.track.clone(), &setup.sim)?;
+    let (s0, _) = world.car_on_track();
+    let mut stats = RunStats::new(setup.track.length(), 0.0, s0, laps as usize + 1);
+    let mut cpu = racecars_control::Histogram::new();
+    let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
+    let mut fallbacks = 0u64;
+    let mut seq = 0u64;
+    let mut last_estimate: Option<CarMeasurement> = None;
+    if let Some(w) = trace.as_deref_mut() {
+        writeln!(
+            w,
+            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms"
+        )?;
+    }
+    while stats.completed_laps() < laps as usize && world.time() < max_time {
+        let t = world.time();
+        let car = world.car();
+        let truth = CarMeasurement {
+            x: car.x,
+            y: car.y,
+            yaw: car.yaw,
+            vx: car.vx,
+            vy: car.vy,
+            yaw_rate: car.yaw_rate,
+            steering: car.steering,
+            duty_cycle: car.duty_cycle,
+        };
+        let m = if estimates {
+            while let Some(e) = world.pop_estimate() {
+                last_estimate = Some(CarMeasurement {
+                    x: e.pose.x,
+                    y: e.pose.y,
+                    yaw: e.pose.yaw,
+                    vx: e.vx,
+                    vy: e.vy,
+                    yaw_rate: e.yaw_rate,
+                    ..truth
+                });
+            }
+            last_estimate.unwrap_or(truth)
+        } else {
+            truth
+        };
+        let out = ctl.step(t, &m, &setup.track);
+        fallbacks += u64::from(out.answer.fallback);
+        cpu.record(out.answer.cpu_s);
+        seq += 1;
+        world.command(&Command {
+            seq,
+            steering: out.answer.steering,
+            duty_cycle: out.answer.duty_cycle,
+            estimate_seq: seq,
+            issue_time: Timestamp::from_secs_f64(t),
+        });
+        let collisions = world.stats().collisions;
+        world.advance_to(t + ts);
+        let new_collisions = world.stats().collisions - collisions;
+        // The step is judged where the car really is (truth), not where the estimate says.
+        let (s_true, off_true) = world.car_on_track();
+        let judged = racecars_control::StepOutcome {
+            s: s_true,
+            offset: off_true,
+            ..out
+        };
+        controller::record(
+            &mut stats,
+            world.time(),
+            &judged,
+            world.is_off_track(),
+            new_collisions,
+        );
+        if let Some(w) = trace.as_deref_mut() {
+            let r = ctl.last_reference().first().copied().unwrap_or_default();
+            writeln!(
+                w,
+                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4}",
+                t,
+                car.x,
+                car.y,
+                car.yaw,
+                car.vx,
+                car.vy,
+                car.yaw_rate,
+                r.x,
+                r.y,
+                r.vx,
+                out.answer.steering,
+                out.answer.duty_cycle,
+                out.s,
+                out.offset,
+                out.e_rr,
+                (out.answer.prepare_s + out.answer.feedback_s) * 1e3
+            )?;
+        }
+    }
+    Ok((
+        stats.report(),
+        racecars_control::Percentiles::from(&cpu),
+        fallbacks,
+        world.time(),
+    ))
+}
+
+/// Run `vcu simulate`.
+pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
+    if args.laps == 0 {
+        bail!("--laps must be at least 1");
+    }
+    let setup = Setup::load(
+        &args.track,
+        &args.car,
+        &args.preset,
+        args.planner.as_deref(),
+        args.sim_config.as_deref(),
+    )?;
+    let max_time = args.max_time.unwrap_or(60.0 * f64::from(args.laps));
+    let mut trace_file = match &args.trace {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let trace = trace_file.as_mut().map(|w| w as &mut dyn Write);
+    let wall = std::time::Instant::now();
+    let (run, cpu, fallbacks, sim_time, horizon) = match args.model {
+        ModelKind::Slip => {
+            let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
+            let n = t.horizon();
+            let (r, c, f, s) = run_loop(&setup, t, args.laps, max_time, args.estimates, trace)?;
+            (r, c, f, s, n)
+        }
+        ModelKind::Kinematic => {
+            let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
+            let n = t.horizon();
+            let (r, c, f, s) = run_loop(&setup, t, args.laps, max_time, args.estimates, trace)?;
+            (r, c, f, s, n)
+        }
+    };
+    if let Some(w) = trace_file.as_mut() {
+        w.flush()?;
+    }
+    let report = SimulateReport {
+        preset: setup.preset.name.clone(),
+        model: match args.model {
+            ModelKind::Slip => "slip",
+            ModelKind::Kinematic => "kinematic",
+        },
+        horizon,
+        run,
+        step_cpu_ms: cpu,
+        fallback_steps: fallbacks,
+        limit_lap_s: setup.limit_lap_s,
+        plan_lap_s: setup.profile_lap_s,
+        sim_time_s: sim_time,
+        wall_time_s: wall.elapsed().as_secs_f64(),
+    };
+    if args.json {
+        serde_json::to_writer_pretty(&mut *out, &report)?;
+        writeln!(out)?;
+    } else {
+        print_table(&report, out)?;
+    }
+    Ok(())
+}
+
+fn print_table(r: &SimulateReport, out: &mut dyn Write) -> Result<()> {
+    writeln!(
+        out,
+        "vcu simulate: preset {} on the {} model, N = {}",
+        r.preset, r.model, r.horizon
+    )?;
+    writeln!(out, "  lap   time [s]   E_rr mean [cm]   E_rr max [cm]")?;
+    for (i, l) in r.run.laps.iter().enumerate() {
+        writeln!(
+            out,
+            "  {:>3}   {:>8.3}   {:>14.2}   {:>13.2}",
+            i + 1,
+            l.time_s,
+            l.err_mean_m * 100.0,
+            l.err_max_m * 100.0
+        )?;
+    }
+    writeln!(out, "  completed laps        {}", r.run.completed_laps)?;
+    writeln!(out, "  off-track steps       {}", r.run.off_track_steps)?;
+    writeln!(out, "  collisions            {}", r.run.collisions)?;
+    writeln!(
+        out,
+        "  max lateral offset    {:.3} m",
+        r.run.max_lateral_offset_m
+    )?;
+    writeln!(out, "  fallback steps        {}", r.fallback_steps)?;
+    writeln!(
+        out,
+        "  plan lap / limit lap  {:.3} s / {:.3} s",
+        r.plan_lap_s, r.limit_lap_s
+    )?;
+    let s = r.run.step_ms;
+    writeln!(
+        out,
+        "  step time [ms]        median {:.3}  p99 {:.3}  max {:.3} (CPU median {:.3}  p99 {:.3})",
+        s.median, s.p99, s.max, r.step_cpu_ms.median, r.step_cpu_ms.p99
+    )?;
+    writeln!(
+        out,
+        "  simulated / wall     {:.2} s / {:.2} s",
+        r.sim_time_s, r.wall_time_s
+    )?;
+    Ok(())
+}

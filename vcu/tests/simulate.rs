@@ -1,0 +1,91 @@
+//! `vcu simulate` end to end: the report's keys and the closed loop's verdict.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn simulate(args: &[&str]) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+        .arg("simulate")
+        .args(args)
+        .arg("--json")
+        .current_dir(repo())
+        .output()
+        .expect("run vcu");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON report")
+}
+
+/// One lap of the default track at the thesis's "constant, low" case with the ORCA car: the
+/// report has the documented keys, the lap completes at about the planned 17 s (8.5 m at
+/// 0.5 m/s), on the track.
+#[test]
+fn constant_low_lap_report() {
+    let v = simulate(&["--preset", "constant_low", "--laps", "1"]);
+    for key in [
+        "completed_laps",
+        "laps",
+        "off_track_steps",
+        "collisions",
+        "max_lateral_offset_m",
+        "step_ms",
+    ] {
+        assert!(v.get(key).is_some(), "no key {key}: {v}");
+    }
+    for key in ["median", "p99", "max"] {
+        assert!(v["step_ms"][key].as_f64().is_some(), "step_ms.{key}");
+    }
+    assert_eq!(v["completed_laps"], 1);
+    let lap = &v["laps"][0];
+    for key in ["time_s", "err_mean_m", "err_max_m"] {
+        assert!(lap[key].as_f64().is_some(), "laps[0].{key}");
+    }
+    let t = lap["time_s"].as_f64().expect("time");
+    // From rest: the planned lap at 0.5 m/s plus the start, within 5 %.
+    let plan = v["plan_lap_s"].as_f64().expect("plan lap");
+    assert!(
+        t > plan && t < 1.05 * plan + 1.0,
+        "lap {t} s, plan {plan} s"
+    );
+    assert_eq!(v["off_track_steps"], 0);
+    assert_eq!(v["fallback_steps"], 0);
+}
+
+/// The 4-state baseline runs through the same command and tracks at low speed (its E_rr is
+/// larger than the slip model's, and its corners brush the borders where the plan runs close
+/// to them: that is what the baseline is for, so only the tracking error is asserted).
+#[test]
+fn kinematic_baseline_completes_a_lap() {
+    let v = simulate(&[
+        "--preset",
+        "constant_low",
+        "--laps",
+        "1",
+        "--model",
+        "kinematic",
+    ]);
+    assert_eq!(v["model"], "kinematic");
+    assert_eq!(v["completed_laps"], 1);
+    let e = v["laps"][0]["err_mean_m"].as_f64().expect("E_rr");
+    assert!(e < 0.02, "mean E_rr {e} m");
+}
+
+/// Bad input: an unknown preset names the file it looked for.
+#[test]
+fn unknown_preset_is_a_clear_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+        .args(["simulate", "--preset", "no_such_preset"])
+        .current_dir(repo())
+        .output()
+        .expect("run vcu");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no_such_preset.toml"), "{err}");
+}
