@@ -1,6 +1,7 @@
 //! A closed-loop run on the simulator, for tuning:
 //! `cargo run --release -p racecars-nmpc --example closed_loop -- CAR TRACK PRESET SPEED SECONDS [slip|kinematic] [N]`
-//! e.g. `-- thesis.toml default.csv constant_low 0.5 20 slip`.
+//! e.g. `-- thesis.toml default.csv constant_low 0.5 20 slip` (PRESET: a name in
+//! `configs/controllers/` or a path).
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -13,7 +14,12 @@ fn main() {
     let get = |i: usize, d: &str| a.get(i).cloned().unwrap_or_else(|| d.to_string());
     let car = car(&get(1, "thesis.toml"));
     let trk = track(&get(2, "default.csv"));
-    let mut p = preset(&get(3, "constant_low"));
+    let name = get(3, "constant_low");
+    let mut p = if name.contains('/') {
+        racecars_nmpc::Preset::from_file(&name).unwrap()
+    } else {
+        preset(&name)
+    };
     let speed: f64 = get(4, "0.5").parse().unwrap();
     let secs: f64 = get(5, "20").parse().unwrap();
     let model = get(6, "slip");
@@ -46,12 +52,13 @@ fn main() {
         st.stopped
     );
     println!(
-        "laps {:?}, progress {:.3}, mean speed {:.3} m/s, QP iterations mean {:.1} max {}, step median {:.0} us p99 {:.0} us max {:.0} us",
+        "laps {:?}, progress {:.3}, mean speed {:.3} m/s, QP iterations mean {:.1} max {} (square-root {}), step median {:.0} us p99 {:.0} us max {:.0} us",
         st.lap_times,
         st.progress,
         RunStats::mean(&st.speed),
         RunStats::mean(&it),
         st.qp_iterations.iter().max().unwrap(),
+        st.square_root_iterations,
         pct(0.5),
         pct(0.99),
         t[t.len() - 1]

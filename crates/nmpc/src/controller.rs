@@ -10,7 +10,7 @@ use racecars_model::{Bounds, CarParams, rk4_substeps, rk4_substeps_with_sensitiv
 
 use crate::config::{ActuatorReference, ConfigError, Preset};
 use crate::model::{KinematicTracking, Measurement, SlipModel, TrackingModel};
-use crate::qp::{LqProblem, QpStatus, RiccatiIpm};
+use crate::qp::{LqProblem, QpOutcome, QpStatus, RiccatiIpm};
 use crate::reference::Reference;
 
 /// What the car is told: steering angle \[rad\] and duty cycle, always finite and inside the
@@ -143,6 +143,7 @@ pub struct Nmpc<M: TrackingModel<NX>, const NX: usize> {
     failures: u32,
     command: Command,
     preparation: Duration,
+    last_qp: Option<QpOutcome>,
 }
 
 /// The thesis's NMPC on the lateral-slip model (8 states).
@@ -248,6 +249,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             failures: 0,
             command: Command::default(),
             preparation: Duration::ZERO,
+            last_qp: None,
         };
         nmpc.command.duty_cycle = nmpc.duty.clamp(0.0);
         Ok(nmpc)
@@ -288,6 +290,11 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
     /// The reference state of stage `k` of the current QP (with the unwrapped heading).
     pub fn reference_state(&self, k: usize) -> &SVector<f64, NX> {
         &self.xref[k]
+    }
+
+    /// How the last feedback's QP ended (`None` if it did not run).
+    pub fn last_qp_outcome(&self) -> Option<QpOutcome> {
+        self.last_qp
     }
 
     /// The QP of the last preparation (for inspection and tests).
@@ -456,6 +463,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
         self.prepared = false;
 
         let finite = x0.iter().all(|v| v.is_finite());
+        self.last_qp = None;
         let mut qp_status = None;
         let mut qp_iterations = 0;
         let mut solved = None;
@@ -466,6 +474,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             x[Self::PHI] = unwrap_near(x[Self::PHI], self.xs[0][Self::PHI]);
             self.qp.x0 = x - self.xs[0];
             let out = self.solver.solve(&self.qp);
+            self.last_qp = Some(out);
             qp_status = Some(out.status);
             qp_iterations = out.iterations;
             if out.status == QpStatus::Solved {

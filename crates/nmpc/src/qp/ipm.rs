@@ -10,9 +10,25 @@
 //! gives the centring `sigma = (mu_aff / mu)^3`, then a corrected step with the second-order
 //! term `dt_aff dlambda_aff` reuses the same factorisation. Eliminating the slacks and
 //! multipliers leaves, per stage, the LQ problem with the diagonal Hessians
-//! `Q~ = Q + diag(lambda / t + lambda' / t')` (likewise `R~`), solved by a square-root
-//! Riccati recursion ([`RiccatiIpm`]'s `factor`): `P_k = U_k' U_k` with `U_k` upper
-//! triangular, each step one Householder QR of
+//! `Q~ = Q + diag(lambda / t + lambda' / t')` (likewise `R~`), solved by a Riccati recursion
+//! and a backward and a forward pass for the step.
+//!
+//! # Two factorisations
+//!
+//! The classical recursion (`factor_classical`),
+//!
+//! ```text
+//! H_uu = R~ + B' P B = R_uu' R_uu (Cholesky),  R_ux = R_uu'^-1 B' P A,
+//! P_k  = Q~ + A' P A - R_ux' R_ux                                   (P = P_(k+1)),
+//! ```
+//!
+//! is used while every barrier term `lambda / t` is at most
+//! [`QpSettings::classical_below`] (1e8). Its subtraction loses about
+//! `eps * max(lambda / t)` absolutely once a bound is nearly active: the barrier term of a
+//! state that an input sets directly (the actuator states) cancels against itself, which at
+//! tight tolerances makes `P` indefinite. Above the threshold the square-root recursion
+//! (`factor_square_root`) keeps `P_k = U_k' U_k`, `U_k` upper triangular, and obtains each
+//! step from one Householder QR of
 //!
 //! ```text
 //! [ diag(sqrt(R~))          0       ]        [ R_uu  R_ux ]
@@ -20,14 +36,12 @@
 //! [ 0               diag(sqrt(Q~))  ]        [ 0     0    ]
 //! ```
 //!
-//! whose Gram matrix is `[R~ 0; 0 Q~] + [B A]' P_(k+1) [B A]`: so `H_uu = R_uu' R_uu`,
-//! `H_ux = R_uu' R_ux` and `P_k = U_k' U_k`, the classical recursion
-//! `P_k = Q~ + A' P A - H_ux' H_uu^-1 H_ux`. Written out classically, the subtraction loses
-//! about `eps * max(lambda / t)` absolutely once a bound is nearly active (the barrier term
-//! of a state that an input sets directly cancels against itself), enough to make `P`
-//! indefinite near the end of a solve; the reflections keep the error at `eps` times the
-//! square roots. The diagonal blocks make each reflection touch only its own diagonal row and
-//! the `NX` rows of `U [B A]`, so a step costs about `NX^2 (NX + NU)` multiply-adds.
+//! whose Gram matrix is `[R~ 0; 0 Q~] + [B A]' P_(k+1) [B A]`: the same `R_uu`, `R_ux`, and
+//! `P_k`, with errors of `eps` times the square roots. The diagonal blocks make each
+//! reflection touch only its own diagonal row and the `NX` rows of `U [B A]`. It costs about
+//! 1.3 times the classical step (its square roots and divisions are sequential). The NMPC's
+//! QPs (tolerance 1e-6) stay on the classical path; the comparison with Clarabel at 1e-13
+//! needs the square-root one.
 //!
 //! The start is the origin projected into the boxes, so the slacks are consistent with the
 //! primal variables from the first iteration on (`t = v - l` holds throughout). The
@@ -111,6 +125,8 @@ pub struct QpOutcome {
     pub status: QpStatus,
     /// Interior-point iterations (Riccati factorisations).
     pub iterations: u32,
+    /// Of those, the iterations that used the square-root factorisation.
+    pub square_root_iterations: u32,
     /// Final mean complementarity.
     pub mu: f64,
     /// Final largest stationarity or dynamics residual (relative, as the tolerances).
@@ -577,14 +593,16 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
 
     /// Solves `qp` (its horizon must be [`Self::horizon`]).
     pub fn solve(&mut self, qp: &LqProblem<NX, NU>) -> QpOutcome {
-        let fail = |status, iterations| QpOutcome {
+        let mut sqrt_iterations = 0u32;
+        let fail = |status, iterations, square_root_iterations| QpOutcome {
             status,
             iterations,
+            square_root_iterations,
             mu: f64::NAN,
             residual: f64::NAN,
         };
         if qp.horizon() != self.horizon() || !self.initialise(qp) {
-            return fail(QpStatus::IllFormed, 0);
+            return fail(QpStatus::IllFormed, 0, 0);
         }
         let s = self.settings;
         let m = self.n_bounds.max(1) as f64;
@@ -594,11 +612,12 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             let (res_stat, res_eq) = (res_stat / self.scale_stat, res_eq / self.scale_eq);
             let mu = comp / m;
             if !(mu.is_finite() && res_stat.is_finite() && res_eq.is_finite()) {
-                return fail(QpStatus::NonFinite, iterations);
+                return fail(QpStatus::NonFinite, iterations, sqrt_iterations);
             }
             let outcome = |status| QpOutcome {
                 status,
                 iterations,
+                square_root_iterations: sqrt_iterations,
                 mu,
                 residual: res_stat.max(res_eq),
             };
@@ -613,8 +632,10 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             }
             iterations += 1;
 
-            if !self.factor(qp) {
-                return fail(QpStatus::NotPositiveDefinite, iterations);
+            let factored = self.factor(qp);
+            sqrt_iterations += self.square_root as u32;
+            if !factored {
+                return fail(QpStatus::NotPositiveDefinite, iterations, sqrt_iterations);
             }
             // Predictor (affine scaling) step.
             self.backward(qp, None);
@@ -630,7 +651,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             self.backward(qp, Some(sigma_mu));
             let alpha = (s.step_fraction * self.forward(qp, Some(sigma_mu))).min(1.0);
             if !alpha.is_finite() {
-                return fail(QpStatus::NonFinite, iterations);
+                return fail(QpStatus::NonFinite, iterations, sqrt_iterations);
             }
             self.take_step(alpha, sigma_mu);
         }

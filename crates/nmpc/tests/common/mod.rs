@@ -59,6 +59,8 @@ pub struct RunStats {
     pub not_solved: usize,
     pub stopped: usize,
     pub qp_iterations: Vec<u32>,
+    /// QP iterations that used the square-root factorisation.
+    pub square_root_iterations: u32,
     pub step_us: Vec<f64>,
     pub lap_times: Vec<f64>,
     pub progress: f64,
@@ -151,6 +153,9 @@ pub fn run<M: TrackingModel<NX>, const NX: usize>(
             report.command
         );
         stats.qp_iterations.push(report.qp_iterations);
+        stats.square_root_iterations += nmpc
+            .last_qp_outcome()
+            .map_or(0, |o| o.square_root_iterations);
         stats
             .step_us
             .push(report.timings.total().as_secs_f64() * 1e6);
