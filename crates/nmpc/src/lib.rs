@@ -45,6 +45,26 @@
 //!   and the duty cycle that holds the speed).
 //! - The command is the plan's actuator state at the end of the first sample,
 //!   `delta_0 + Ts u_0`: the servo and motor controller take set points, not rates.
+//!
+//! # Measured
+//!
+//! `cargo run --release -p racecars-vcu -- bench nmpc` (2-vCPU AMD EPYC under KVM, shared;
+//! thesis car, default track's centre line at 1.0 m/s, preset `constant_mid` with N varied,
+//! 1000 closed-loop steps per row; times of `prepare` + `feedback`):
+//!
+//! | model | N | median | p99 (wall) | p99 (thread CPU) | QP iterations (median / max) |
+//! | --- | --- | --- | --- | --- | --- |
+//! | slip | 20 | 0.131 ms | 0.49 ms | 0.170 ms | 4 / 5 |
+//! | slip | 40 | 0.260 ms | 0.33 ms | 0.327 ms | 4 / 5 |
+//! | slip | 50 | 0.325 ms | 0.65 ms | 0.427 ms | 4 / 5 |
+//! | no-slip | 40 | 0.165 ms | 0.22 ms | 0.221 ms | 4 / 5 |
+//!
+//! For scale: acados SQP-RTI with HPIPM took 1.0-1.3 ms median at N = 40 on this kind of
+//! machine, the thesis's ACADO/qpOASES code 6.5-11.5 ms at N = 20-35. At N = 40 about 30 %
+//! of a step is the preparation (40 RK4 steps with sensitivities, 1.8 us each) and 70 % the
+//! QP. Tests (`cargo test -p racecars-nmpc`, about 10 s in the dev profile): three laps at
+//! 0.5 m/s with N = 40 give a mean E_rr of 0.24 mm (thesis car, default track) and 0.51 mm
+//! (ORCA car and track), no step off the track.
 #![warn(missing_docs)]
 
 pub mod config;
