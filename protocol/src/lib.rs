@@ -135,8 +135,8 @@
 //! ```
 #![warn(missing_docs)]
 
-pub mod carlink;
 mod bounded;
+pub mod carlink;
 mod datagram;
 mod error;
 mod key;
