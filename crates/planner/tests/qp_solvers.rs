@@ -55,8 +55,12 @@ fn random_qp(rng: &mut StdRng, n: usize, p: usize, rows: bool) -> BandQp {
 fn banded_solver_matches_clarabel_on_random_instances() {
     let mut rng = StdRng::seed_from_u64(20141213);
     let mut banded = BandedIpm::new();
+    // The same method through the general band routine (p = 1 problems otherwise take the
+    // tridiagonal path).
+    let mut general = BandedIpm::new();
+    general.tridiagonal = false;
     let mut clarabel = ClarabelQp::with_tolerance(1e-12);
-    let (mut xb, mut xc) = (Vec::new(), Vec::new());
+    let (mut xb, mut xc, mut xg) = (Vec::new(), Vec::new(), Vec::new());
     let mut worst = 0.0_f64;
     for case in 0..300 {
         let n = rng.random_range(4..=100);
@@ -86,6 +90,20 @@ fn banded_solver_matches_clarabel_on_random_instances() {
             (ob - oc).abs() <= 1e-8 * (1.0 + oc.abs()),
             "case {case}: {ob} vs {oc}"
         );
+        if p == 1 {
+            general
+                .solve(&qp, &mut xg)
+                .expect("general band path solves");
+            let diff = xg
+                .iter()
+                .zip(&xc)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                diff <= 1e-6,
+                "case {case} (n {n}): |x_general - x_clarabel| = {diff:e}"
+            );
+        }
     }
     eprintln!("largest difference over 300 instances: {worst:e}");
 }

@@ -163,3 +163,89 @@ fn constant_mode_and_lap_times_of_both_cars() {
         assert!(times[0].is_finite() && times[1].is_finite());
     }
 }
+
+#[test]
+fn horizon_velocity_qp_matches_clarabel() {
+    use racecars_planner::qp::ClarabelQp;
+    // Receding-horizon velocity QPs (open, 100 vertices, V_0 pinned to the car's speed, the
+    // last speed capped by the global profile) cut from the global plan of the shipped track
+    // at 32 places, with car speeds from a crawl to above the caps (lowered to what the
+    // deceleration rows allow): the banded solver (its tridiagonal path) against Clarabel.
+    let track = shipped_track("default.csv");
+    let config = PlannerConfig::default();
+    let limits = orca_limits(&config);
+    let plan = GlobalPlanner::new(&config, &limits)
+        .plan_track(&track)
+        .expect("plan");
+    let n = plan.points.len();
+    let m = 100;
+    let mut banded = SpeedProfiler::new(QpSolver::new(SolverKind::Banded), m, false);
+    let reference = QpSolver::Clarabel(Box::new(ClarabelQp::with_tolerance(1e-10)));
+    let mut clarabel = SpeedProfiler::new(reference, m, false);
+    let (mut vb, mut vc) = (Vec::new(), Vec::new());
+    let mut worst = 0.0_f64;
+    let mut active = 0;
+    for case in 0..32 {
+        let start = case * n / 32;
+        let idx: Vec<usize> = (0..m).map(|k| (start + k) % n).collect();
+        let kappa: Vec<f64> = idx.iter().map(|&i| plan.points[i].kappa).collect();
+        let dl: Vec<f64> = idx[..m - 1]
+            .iter()
+            .map(|&i| plan.segment_length(i))
+            .collect();
+        let v0 = 0.2 + 0.1 * (case % 16) as f64;
+        let end = plan.points[idx[m - 1]].vx;
+        let args = (&kappa, &dl, Some(v0), Some(end));
+        banded
+            .qp_profile(
+                &limits,
+                &config.speed,
+                args.0,
+                args.1,
+                false,
+                args.2,
+                args.3,
+                &mut vb,
+            )
+            .expect("banded");
+        clarabel
+            .qp_profile(
+                &limits,
+                &config.speed,
+                args.0,
+                args.1,
+                false,
+                args.2,
+                args.3,
+                &mut vc,
+            )
+            .expect("Clarabel");
+        let diff = vb
+            .iter()
+            .zip(&vc)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        worst = worst.max(diff);
+        // The problems are not trivial: caps bind (within 1e-6 m/s) on a good share of them
+        // (15 of the 32 when this was written).
+        if (0..m).any(|i| {
+            vc[i]
+                >= limits
+                    .v_max(kappa[i])
+                    .min(if i == m - 1 { end } else { f64::INFINITY })
+                    - 1e-6
+        }) {
+            active += 1;
+        }
+        // The same optimum to 1e-6 m/s, the bar of tests/qp_solvers.rs (the reference runs
+        // at 1e-10, the banded solver at SPEED_QP_TOLERANCE and polishes on the active set).
+        assert!(
+            diff <= 1e-6,
+            "case {case}: |v_banded - v_clarabel| = {diff:e}"
+        );
+    }
+    eprintln!(
+        "velocity QP: largest difference over 32 horizons {worst:e}, {active} with a binding cap"
+    );
+    assert!(active >= 8, "only {active} horizons with a binding cap");
+}

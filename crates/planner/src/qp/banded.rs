@@ -17,6 +17,7 @@
 
 use std::time::Instant;
 
+use super::tridiag::Tridiag;
 use super::{BandQp, QpError, QpReport};
 
 /// One inequality `ca x_i + cb x_j <= h` (j = i + 1, or cb = 0 for a bound).
@@ -40,6 +41,11 @@ pub struct BandedIpm {
     /// Start from the `x` passed to [`BandedIpm::solve`] (clamped into the bounds) instead of
     /// CVXOPT's least-squares point; default false.
     pub warm_start: bool,
+    /// Take tridiagonal problems (p = 1, at most one pair row per variable, as the velocity
+    /// QP) on the specialised path of `tridiag.rs` (same method, per-family arrays and an
+    /// L D L' factorisation); default true. False forces the general band routine.
+    pub tridiagonal: bool,
+    tri: Tridiag,
     ineq: Vec<Ineq>,
     fixed: Vec<bool>,
     s: Vec<f64>,
@@ -75,6 +81,8 @@ impl BandedIpm {
             tolerance: 1e-11,
             max_iterations: 60,
             warm_start: false,
+            tridiagonal: true,
+            tri: Tridiag::default(),
             ineq: Vec::new(),
             fixed: Vec::new(),
             s: Vec::new(),
@@ -106,6 +114,16 @@ impl BandedIpm {
         qp.validate()?;
         let n = qp.n();
         let p = qp.bandwidth();
+        if p == 1 && self.tridiagonal && self.tri.setup(qp) {
+            return self.tri.solve(
+                qp,
+                x,
+                self.tolerance,
+                self.max_iterations,
+                self.warm_start,
+                t0,
+            );
+        }
         if !(self.warm_start && x.len() == n) {
             x.clear();
             x.resize(n, 0.0);

@@ -21,9 +21,13 @@
 //!   O(n p^2). It exists because Clarabel's general sparse LDL' and set-up take 0.1-1 ms on the
 //!   receding-horizon QPs of 100 variables, more than the 0.5 ms budget of a control step (see
 //!   the benchmark); tests/qp_solvers.rs checks it against Clarabel on random instances.
+//!   Tridiagonal problems (p = 1, at most one pair row per variable: the velocity QP) take a
+//!   specialised path of the same method (`tridiag.rs`: constraint families as contiguous
+//!   arrays, an L D L' factorisation), about twice as fast as the general band routine.
 
 mod banded;
 mod clarabel_qp;
+mod tridiag;
 
 pub use banded::BandedIpm;
 pub use clarabel_qp::ClarabelQp;
