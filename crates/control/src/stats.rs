@@ -43,6 +43,7 @@ pub struct RunReport {
 pub struct RunStats {
     laps: LapCounter,
     lap_start: f64,
+    lap_start_progress: f64,
     lap_err_sum: f64,
     lap_err_max: f64,
     lap_steps: u64,
@@ -62,6 +63,7 @@ impl RunStats {
         let mut laps = LapCounter::new(length);
         laps.update(s0);
         RunStats {
+            lap_start_progress: laps.progress(),
             laps,
             lap_start: t0,
             lap_err_sum: 0.0,
@@ -104,6 +106,14 @@ impl RunStats {
         self.max_lateral = self.max_lateral.max(offset.abs());
         self.step_times.record(step_s);
         self.laps.update(s)?;
+        // A crossing less than half a lap after the lap began is a start just behind the line
+        // (placement or projection a hair before s = 0), not a lap: the lap begins there.
+        let progress = self.laps.progress();
+        if progress - self.lap_start_progress < 0.5 {
+            self.lap_start_progress = progress;
+            return None;
+        }
+        self.lap_start_progress = progress;
         let rec = LapRecord {
             time_s: t - self.lap_start,
             err_mean_m: self.lap_err_sum / self.lap_steps.max(1) as f64,
@@ -156,6 +166,20 @@ impl RunStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_start_just_behind_the_line_is_not_a_lap() {
+        let mut st = RunStats::new(10.0, 0.0, 10.0 - 1e-9, 4);
+        let mut laps = Vec::new();
+        for k in 1..=1500 {
+            let t = k as f64 * 0.01;
+            if let Some(r) = st.record(t, t % 10.0, 0.0, 0.0, false, 0, 1e-4) {
+                laps.push(r);
+            }
+        }
+        assert_eq!(laps.len(), 1, "{laps:?}");
+        assert!((laps[0].time_s - 10.0).abs() < 0.011);
+    }
 
     #[test]
     fn laps_errors_and_counts() {

@@ -79,6 +79,7 @@ pub struct World {
     off_track: bool,
     touching: u64,
     last_lap_time: f64,
+    lap_start_progress: f64,
     stats: SimStats,
 }
 
@@ -131,12 +132,14 @@ impl World {
             off_track: false,
             touching: 0,
             last_lap_time: 0.0,
+            lap_start_progress: 0.0,
             stats: SimStats {
                 max_lateral_offset_m: st.offset_m.abs(),
                 ..Default::default()
             },
             track,
         };
+        w.lap_start_progress = w.laps.progress();
         w.refresh_obstacle_list();
         w.update_contacts();
         let car = w.plant.state();
@@ -321,10 +324,15 @@ impl World {
         self.s_hint = centre.s;
         self.lateral = centre.offset;
         self.stats.max_lateral_offset_m = self.stats.max_lateral_offset_m.max(centre.offset.abs());
-        if let Some(_lap) = self.laps.update(centre.s) {
-            let now = self.time();
-            self.stats.lap_times_s.push(now - self.last_lap_time);
-            self.last_lap_time = now;
+        if self.laps.update(centre.s).is_some() {
+            // Less than half a lap since the lap began: a start a hair behind the line.
+            let progress = self.laps.progress();
+            if progress - self.lap_start_progress >= 0.5 {
+                let now = self.time();
+                self.stats.lap_times_s.push(now - self.last_lap_time);
+                self.last_lap_time = now;
+            }
+            self.lap_start_progress = progress;
         }
         let mut off = false;
         for c in car.corners() {

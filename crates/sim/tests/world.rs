@@ -172,7 +172,7 @@ fn driving_into_a_parked_car_is_one_collision() {
 }
 
 #[test]
-fn a_moving_obstacle_drives_along_the_track_and_laps_are_counted() {
+fn a_moving_obstacle_drives_along_the_track() {
     let mut cfg = SimConfig::default();
     cfg.obstacles.push(ObstacleConfig {
         s_m: 0.5,
@@ -187,17 +187,45 @@ fn a_moving_obstacle_drives_along_the_track_and_laps_are_counted() {
         "0.25 m/s for 2 s from 0.5 m: {}",
         o.s
     );
-    let len = w.track().length();
-    // Place the car just before the line at speed and let it cross: one lap.
+}
+
+/// A ring of radius 0.6 m: the car circles it at constant steering, and each lap is counted
+/// once, its time that of one circle; a start a hair behind the line is not a lap.
+#[test]
+fn laps_are_counted_once_per_circle() {
+    let r = 0.6;
+    let n = 240;
+    let mut csv = String::from("# x_m,y_m,w_tr_right_m,w_tr_left_m\n");
+    for i in 0..n {
+        let a = std::f64::consts::TAU * i as f64 / n as f64;
+        csv += &format!("{:.6},{:.6},0.25,0.25\n", r * a.sin(), r - r * a.cos());
+    }
+    let track = racecars_track::Track::from_tum_csv(&csv, "ring")
+        .expect("ring")
+        .track;
+    let car = CarParams::orca();
     let mut cfg = SimConfig::default();
-    cfg.start.s_m = len - 0.2;
-    cfg.start.speed_mps = 1.0;
-    let mut w = World::new(&CarParams::orca(), track(), &cfg).unwrap();
-    drive(&mut w, 0.0, 0.4, 0.6);
-    assert_eq!(w.stats().lap_times_s.len(), 1);
-    assert!(
-        w.progress() > 1.0 && w.progress() < 1.1,
-        "progress {}",
-        w.progress()
-    );
+    cfg.start.s_m = -1e-9;
+    cfg.start.speed_mps = 0.8;
+    let mut w = World::new(&car, track, &cfg).unwrap();
+    // Kinematic steering for the ring, a little more for the understeer at 0.8 m/s.
+    let steer = (car.chassis.wheelbase_m() / r).atan() + 0.01;
+    let mut d = car.duty_for_speed(0.8).expect("duty for 0.8 m/s");
+    while w.stats().lap_times_s.len() < 2 && w.time() < 30.0 {
+        // Hold 0.8 m/s with a crude proportional throttle.
+        d = (d + 0.05 * (0.8 - w.car().vx)).clamp(0.0, 1.0);
+        let t = w.time() + 0.01;
+        drive(&mut w, steer, d, t);
+    }
+    let laps = &w.stats().lap_times_s;
+    assert_eq!(laps.len(), 2, "two laps in {} s", w.time());
+    let circle = std::f64::consts::TAU * r / 0.8;
+    for l in laps {
+        // The car's own circle is not the centre line's: within 15 % of 2 pi r / v.
+        assert!(
+            (l - circle).abs() < 0.15 * circle,
+            "lap {l} s vs {circle} s"
+        );
+    }
+    assert!(!w.is_off_track());
 }
