@@ -89,3 +89,26 @@ fn unknown_preset_is_a_clear_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no_such_preset.toml"), "{err}");
 }
+
+/// The lap goal of the NMPC issue: the ORCA car, preset `race`, on the ORCA track narrowed to
+/// the corridor ETH's MPCC keeps (+-0.14 m for the car's centre: widths 0.155 m), noise-free
+/// plant: the flying lap (lap 2) within 8.3 s (MPCC: 8.32 s at N = 60) and no control step
+/// with the car's body over a border.
+#[test]
+fn race_flying_lap_on_the_orca_corridor() {
+    let v = simulate(&[
+        "--preset",
+        "race",
+        "--car",
+        "configs/cars/orca.toml",
+        "--track",
+        "configs/tracks/orca_corridor.csv",
+        "--laps",
+        "2",
+    ]);
+    assert_eq!(v["completed_laps"], 2);
+    let flying = v["laps"][1]["time_s"].as_f64().expect("lap time");
+    assert!(flying <= 8.3, "flying lap {flying} s");
+    assert_eq!(v["off_track_steps"], 0, "{v}");
+    assert!(v["max_lateral_offset_m"].as_f64().expect("offset") <= 0.14);
+}

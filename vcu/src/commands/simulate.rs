@@ -32,6 +32,15 @@ pub enum ModelKind {
     Kinematic,
 }
 
+/// Where the simulated car starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum StartAt {
+    /// On the plan at the start/finish line (s = 0), along its heading.
+    Line,
+    /// As the simulator settings say.
+    Config,
+}
+
 /// Arguments of `vcu simulate`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -50,13 +59,19 @@ pub struct Args {
     /// Tracker model.
     #[arg(long, value_enum, default_value = "slip")]
     pub model: ModelKind,
-    /// Planner settings (configs/planner/*.toml); the preset's speed mode overrides its
+    /// Planner settings (configs/planner/*.toml); default: configs/planner/<preset>.toml when
+    /// it exists, else the built-in defaults. The preset's speed mode overrides its
     /// `[speed] mode`.
     #[arg(long)]
     pub planner: Option<PathBuf>,
     /// Simulator settings (start pose, plant delay, battery, fake-VPU noise, obstacles).
     #[arg(long)]
     pub sim_config: Option<PathBuf>,
+    /// Where the car starts: on the planned line at the start (`line`, the default: a race
+    /// starts on its racing line), or where the simulator settings put it (`config`: the
+    /// `[start]` section, the centre line by default).
+    #[arg(long, value_enum, default_value = "line")]
+    pub start: StartAt,
     /// Feed the controller the fake VPU's estimates (noise, latency, dropouts of the sim
     /// config) instead of the true state.
     #[arg(long)]
@@ -128,19 +143,33 @@ impl Setup {
         preset: &str,
         planner: Option<&Path>,
         sim: Option<&Path>,
+        start: StartAt,
     ) -> Result<Setup> {
         let car = CarParams::from_file(car)?;
         let track = racecars_track::from_file(track)?.track;
         let preset = Preset::from_file(preset_path(preset))?;
+        let own = Path::new("configs/planner").join(format!("{}.toml", preset.name));
+        let planner = planner.or_else(|| own.exists().then_some(own.as_path()));
         let pcfg = planner_config(planner, &preset)?;
         let limits = VehicleLimits::new(&car, &pcfg.speed)?;
         let mut gp = GlobalPlanner::new(&pcfg, &limits);
         let plan = gp.plan_track(&track).context("planning the lap")?;
         let reference = Reference::new(&plan, pcfg.speed.v_min_mps)?;
-        let sim = match sim {
+        let mut sim = match sim {
             Some(p) => SimConfig::from_file(p)?,
             None => SimConfig::default(),
         };
+        if start == StartAt::Line {
+            // The plan's point at the start line, as an offset and a heading on the track.
+            let p = reference.at_time(reference.time_at_s(0.0));
+            let pr = track.project(racecars_track::Vec2::new(p.x, p.y), Some(0.0));
+            let t = track.tangent(pr.s);
+            sim.start.s_m = pr.s;
+            sim.start.offset_m = pr.offset;
+            let dphi = p.phi - t.y.atan2(t.x);
+            sim.start.heading_rad =
+                dphi - std::f64::consts::TAU * (dphi / std::f64::consts::TAU).round();
+        }
         Ok(Setup {
             car,
             track,
@@ -304,6 +333,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         &args.preset,
         args.planner.as_deref(),
         args.sim_config.as_deref(),
+        args.start,
     )?;
     let max_time = args.max_time.unwrap_or(60.0 * f64::from(args.laps));
     let mut trace_file = match &args.trace {
