@@ -141,3 +141,59 @@ fn banded_solver_refuses_periodic_problems() {
         Err(QpError::Unsupported(_))
     ));
 }
+
+#[test]
+fn two_rows_on_one_variable_take_the_general_path() {
+    // p = 1 with a second pair row on some variables is not tridiagonal-with-one-row: the
+    // solver must fall back to the general band routine and still find Clarabel's optimum
+    // (same 1e-6 bar as above).
+    let mut rng = StdRng::seed_from_u64(7);
+    let mut banded = BandedIpm::new();
+    let mut clarabel = ClarabelQp::with_tolerance(1e-12);
+    let (mut xb, mut xc) = (Vec::new(), Vec::new());
+    let (mut solved, mut binding) = (0, 0);
+    for case in 0..20 {
+        let n = rng.random_range(6..=60);
+        let mut qp = random_qp(&mut rng, n, 1, true);
+        // An extra row x_i + x_(i+1) in [-10, 1..2] on every third variable: it cuts the
+        // boxes of random_qp (|x*| < 1) and binds at many optima, and can make an instance
+        // infeasible, which Clarabel then reports (such instances are skipped).
+        for i in (0..n - 1).step_by(3) {
+            qp.push_row(PairRow {
+                i,
+                a: 1.0,
+                b: 1.0,
+                lo: -10.0,
+                hi: 1.0 + rng.random_range(0.0..1.0),
+            });
+        }
+        if clarabel.solve(&qp, &mut xc).is_err() {
+            continue;
+        }
+        solved += 1;
+        let extra = qp.rows().len() - (n - 1).div_ceil(3);
+        if qp.rows()[extra..]
+            .iter()
+            .any(|r| xc[r.i] + xc[r.i + 1] >= r.hi - 1e-6)
+        {
+            binding += 1;
+        }
+        banded
+            .solve(&qp, &mut xb)
+            .unwrap_or_else(|e| panic!("case {case}: {e}"));
+        let diff = xb
+            .iter()
+            .zip(&xc)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            diff <= 1e-6,
+            "case {case}: |x_banded - x_clarabel| = {diff:e}"
+        );
+    }
+    eprintln!("{solved} of 20 instances feasible, {binding} with an extra row binding");
+    assert!(
+        solved >= 10 && binding >= 5,
+        "{solved} feasible, {binding} binding"
+    );
+}
