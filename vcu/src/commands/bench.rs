@@ -116,21 +116,6 @@ struct Report {
     rows: Vec<Row>,
 }
 
-/// Thread CPU time [s].
-fn thread_cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime only writes the timespec we own.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    if rc == 0 {
-        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-    } else {
-        f64::NAN
-    }
-}
-
 fn pin_to(cpu: usize) -> anyhow::Result<()> {
     // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET and sched_setaffinity only
     // touch the set we own, for the calling thread (pid 0).
@@ -214,12 +199,12 @@ fn run_one<M: TrackingModel<NX>, const NX: usize>(
             vy: c.vy,
             yaw_rate: c.yaw_rate,
         };
-        let cpu0 = thread_cpu_s();
+        let cpu0 = racecars_control::thread_cpu_seconds();
         let t0 = Instant::now();
         let prepared = nmpc.prepare(&reference);
         let r = nmpc.feedback(&m);
         let dt = t0.elapsed().as_secs_f64();
-        let dcpu = thread_cpu_s() - cpu0;
+        let dcpu = racecars_control::thread_cpu_seconds() - cpu0;
         prepared.context("reference refused")?;
         wall.push(dt * 1e3);
         cpu.push(dcpu * 1e3);
