@@ -25,6 +25,8 @@ pub enum Command {
     Plan(commands::plan::Args),
     /// Simulator + planner + NMPC in one process, lock-step, as fast as possible: a lap table.
     Simulate(commands::simulate::Args),
+    /// The VCU as a service: estimates in over UDP, NMPC per step, commands out to the car link.
+    Run(commands::run::Args),
     /// Benchmarks (`bench nmpc`: NMPC step time in closed loop); run in release.
     Bench(commands::bench::Args),
 }

@@ -1,0 +1,315 @@
+//! `vcu run --config FILE`: the VCU as a service (thesis Figure 3): StateEstimates in over
+//! UDP, planner reference and NMPC per step, Commands out through the car link.
+//!
+//! The settings are one TOML file (`configs/vcu/default.toml` shows every key). The loop runs
+//! on a current-thread tokio runtime; the control step itself is synchronous. Loop modes:
+//! `clock` (a step every Ts on the VCU's own clock) or `estimates` (a step per arriving
+//! estimate, and one every Ts when none arrives so the watchdog can stop the car). Ctrl-C and
+//! SIGTERM send D = 0 (steering held) before the summary and exit; so does the end of the
+//! lap count or of `duration_s`.
+//!
+//! On stderr: `vcu: listening on ADDR` once the estimate socket is bound (scripts and tests
+//! read it to find an ephemeral port), then tracing logs (a line per lap). On stdout at exit:
+//! a table, or with `--json` the report (the keys of `vcu simulate`'s report, plus
+//! `overruns`, `stale_stops`, `datagrams` (the receive counters) and `phases_ms`).
+
+#[path = "../run/config.rs"]
+pub mod config;
+#[path = "../run/link.rs"]
+pub mod link;
+#[path = "../run/predict.rs"]
+pub mod predict;
+#[path = "../run/service.rs"]
+pub mod service;
+
+use anyhow::{Context, Result};
+use config::{LinkKind, LoopMode, ModelChoice, RunConfig};
+use link::{CarLink, DryRunLink, LinkGuard, SerialLink, SimLink};
+use racecars_control::{Controller, NmpcTracker, Tracker};
+use racecars_nmpc::{KinematicNmpc, SlipNmpc};
+use racecars_protocol::{Key, Receiver};
+use service::{Service, ServiceParts, ServiceReport, StepEnd};
+use socket2::{Domain, Protocol, Socket, Type};
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Arguments of `vcu run`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The service's settings (TOML; see configs/vcu/default.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Print the exit report as JSON on stdout (nothing else goes there).
+    #[arg(long)]
+    pub json: bool,
+    /// Stop after this many laps (overrides `laps`).
+    #[arg(long)]
+    pub laps: Option<u32>,
+    /// Stop after this much wall time, s (overrides `duration_s`).
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+fn udp_socket(addr: SocketAddr, net: &config::NetConfig, bind: bool) -> Result<Socket> {
+    let s = Socket::new(Domain::for_address(addr), Type::DGRAM, Some(Protocol::UDP))?;
+    if bind {
+        s.set_reuse_address(net.reuse_address)
+            .context("SO_REUSEADDR")?;
+        s.set_recv_buffer_size(net.recv_buffer_bytes)
+            .context("SO_RCVBUF (net.recv_buffer_bytes)")?;
+    }
+    if let Some(tos) = net.tos {
+        if addr.is_ipv4() {
+            s.set_tos_v4(tos).context("IP_TOS (net.tos)")?;
+        } else {
+            s.set_tclass_v6(tos).context("IPV6_TCLASS (net.tos)")?;
+        }
+    }
+    s.set_nonblocking(true)?;
+    let at: SocketAddr = if bind {
+        addr
+    } else if addr.is_ipv4() {
+        if addr.ip().is_loopback() {
+            "127.0.0.1:0".parse()?
+        } else {
+            "0.0.0.0:0".parse()?
+        }
+    } else {
+        "[::]:0".parse()?
+    };
+    s.bind(&at.into())
+        .with_context(|| format!("binding {at}"))?;
+    Ok(s)
+}
+
+fn read_key(path: &std::path::Path) -> Result<Key> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading key file {}", path.display()))?;
+    Key::from_hex(text.trim()).with_context(|| format!("key file {}", path.display()))
+}
+
+/// Run `vcu run`.
+pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .try_init();
+    let mut cfg = RunConfig::from_file(&args.config)?;
+    if let Some(l) = args.laps {
+        anyhow::ensure!(l > 0, "--laps must be at least 1");
+        cfg.laps = Some(l);
+    }
+    if let Some(d) = args.duration {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be positive");
+        cfg.duration_s = Some(d);
+    }
+    let setup = super::simulate::Setup::load(
+        &cfg.track,
+        &cfg.car,
+        &cfg.preset,
+        cfg.planner.as_deref(),
+        None,
+        super::simulate::StartAt::Config,
+    )?;
+    let key = cfg.key_file.as_deref().map(read_key).transpose()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    let report = rt.block_on(async {
+        match cfg.model {
+            ModelChoice::Slip => {
+                let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
+                serve(&cfg, &setup, key, t).await
+            }
+            ModelChoice::Kinematic => {
+                let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
+                serve(&cfg, &setup, key, t).await
+            }
+        }
+    })?;
+    if args.json {
+        serde_json::to_writer_pretty(&mut *out, &report)?;
+        writeln!(out)?;
+    } else {
+        print_table(&report, out)?;
+    }
+    Ok(())
+}
+
+async fn serve<T: Tracker>(
+    cfg: &RunConfig,
+    setup: &super::simulate::Setup,
+    key: Option<Key>,
+    tracker: T,
+) -> Result<ServiceReport> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let sock = udp_socket(cfg.net.listen, &cfg.net, true)?;
+    let socket = tokio::net::UdpSocket::from_std(sock.into())?;
+    let local = socket.local_addr()?;
+    eprintln!("vcu: listening on {local}, link {:?}", cfg.link.kind);
+    let inner: Box<dyn CarLink> = match cfg.link.kind {
+        LinkKind::Sim => {
+            let to = cfg.link.sim.send_to;
+            let s = udp_socket(to, &cfg.net, false)?;
+            Box::new(SimLink::new(
+                s.into(),
+                to,
+                cfg.link.sim.reply_to_sender,
+                key.clone(),
+            )?)
+        }
+        LinkKind::Serial => {
+            let s = &cfg.link.serial;
+            Box::new(SerialLink::new(
+                s.path.clone(),
+                s.baud,
+                s.calibration,
+                s.backoff_min_s,
+                s.backoff_max_s,
+            ))
+        }
+        LinkKind::DryRun => Box::new(DryRunLink::default()),
+    };
+    let ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
+    let mut svc = Service::new(ServiceParts {
+        socket,
+        rx: Receiver::new(key, cfg.net.max_senders),
+        link: LinkGuard::new(inner, setup.car.limits),
+        ctl,
+        track: setup.track.clone(),
+        car: setup.car.clone(),
+        stale_after: cfg.stale_after_s,
+        laps: cfg.laps,
+        preset: setup.preset.name.clone(),
+        loop_mode: match cfg.loop_mode {
+            LoopMode::Clock => "clock",
+            LoopMode::Estimates => "estimates",
+        },
+    });
+    let ts = Duration::from_secs_f64(svc.ts());
+    let mut sigint = signal(SignalKind::interrupt()).context("SIGINT handler")?;
+    let mut sigterm = signal(SignalKind::terminate()).context("SIGTERM handler")?;
+    let deadline = cfg
+        .duration_s
+        .map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
+    let mut tick = tokio::time::interval(ts);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let why = loop {
+        let until_end = async {
+            match deadline {
+                Some(d) => tokio::time::sleep_until(d).await,
+                None => std::future::pending().await,
+            }
+        };
+        let wake = async {
+            match cfg.loop_mode {
+                LoopMode::Clock => {
+                    tick.tick().await;
+                }
+                LoopMode::Estimates => {
+                    let _ = tokio::time::timeout(ts, svc.socket().readable()).await;
+                }
+            }
+        };
+        tokio::select! {
+            biased;
+            _ = sigint.recv() => break "SIGINT",
+            _ = sigterm.recv() => break "SIGTERM",
+            _ = until_end => break "duration",
+            _ = wake => {}
+        }
+        match svc.step().context("receiving estimates")? {
+            StepEnd::Continue => {}
+            StepEnd::LapsDone => break "laps",
+        }
+    };
+    svc.stop();
+    tracing::info!("{why}: D = 0 sent, exiting");
+    Ok(svc.report())
+}
+
+fn print_table(r: &ServiceReport, out: &mut dyn Write) -> Result<()> {
+    writeln!(
+        out,
+        "vcu run: preset {}, N = {}, loop {}, link {}",
+        r.preset, r.horizon, r.loop_mode, r.link
+    )?;
+    writeln!(out, "  lap   time [s]   E_rr mean [cm]   E_rr max [cm]")?;
+    for (i, l) in r.run.laps.iter().enumerate() {
+        writeln!(
+            out,
+            "  {:>3}   {:>8.3}   {:>14.2}   {:>13.2}",
+            i + 1,
+            l.time_s,
+            l.err_mean_m * 100.0,
+            l.err_max_m * 100.0
+        )?;
+    }
+    let d = &r.datagrams;
+    let rows: [(&str, String); 9] = [
+        ("completed laps", r.run.completed_laps.to_string()),
+        (
+            "off-track steps (estimate)",
+            r.run.off_track_steps.to_string(),
+        ),
+        (
+            "max lateral offset",
+            format!("{:.3} m", r.run.max_lateral_offset_m),
+        ),
+        (
+            "steps / overruns / stopped",
+            format!("{} / {} / {}", r.run.steps, r.overruns, r.stopped_steps),
+        ),
+        ("watchdog stops", r.stale_stops.to_string()),
+        (
+            "datagrams ok / dup / stale / bad",
+            format!(
+                "{} / {} / {} / {}",
+                d.accepted,
+                d.duplicates,
+                d.stale,
+                d.decode_errors()
+            ),
+        ),
+        (
+            "commands sent / dropped",
+            format!("{} / {}", r.link_stats.sent, r.link_stats.dropped),
+        ),
+        (
+            "latency compensated [ms]",
+            format!(
+                "median {:.2}  p99 {:.2}",
+                r.latency_ms.median, r.latency_ms.p99
+            ),
+        ),
+        ("wall time", format!("{:.2} s", r.wall_time_s)),
+    ];
+    for (k, v) in rows {
+        writeln!(out, "  {k:<34} {v}")?;
+    }
+    writeln!(out, "  phase [ms]        median      p99      max")?;
+    let p = &r.phases_ms;
+    for (name, v) in [
+        ("receive", p.receive),
+        ("predict", p.predict),
+        ("reference", p.reference),
+        ("prepare", p.prepare),
+        ("feedback", p.feedback),
+        ("send", p.send),
+        ("step", p.step),
+        ("estimate->command", p.estimate_in_to_command_out),
+    ] {
+        writeln!(
+            out,
+            "  {name:<17} {:>7.3}  {:>7.3}  {:>7.3}",
+            v.median, v.p99, v.max
+        )?;
+    }
+    Ok(())
+}

@@ -1,0 +1,279 @@
+//! The settings of `vcu run`: one TOML file (see `configs/vcu/default.toml` for every key).
+//!
+//! Unknown keys are errors; every error names the file, and the key (with its line, from the
+//! TOML parser) or the section the checked value came from.
+
+use anyhow::{Context, Result, bail};
+use racecars_protocol::carlink::Calibration;
+use serde::Deserialize;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+/// When a control step runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LoopMode {
+    /// The VCU's own clock at 1/Ts (100 Hz for Ts = 10 ms).
+    Clock,
+    /// One step per arriving estimate (the thesis ran at the camera rate); when none arrives
+    /// for Ts, a step runs anyway so the watchdog can stop the car.
+    Estimates,
+}
+
+/// The tracker's model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelChoice {
+    /// The lateral-slip model (8 states).
+    Slip,
+    /// The no-slip baseline.
+    Kinematic,
+}
+
+/// The estimate socket.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetConfig {
+    /// Where StateEstimates arrive (port 0: any free port, printed on stderr).
+    pub listen: SocketAddr,
+    /// SO_RCVBUF, bytes (the kernel may double or cap it).
+    pub recv_buffer_bytes: usize,
+    /// SO_REUSEADDR on the estimate socket.
+    pub reuse_address: bool,
+    /// IP TOS byte of the VCU's outgoing datagrams (DSCP << 2; 0xB8 is DSCP EF), optional.
+    pub tos: Option<u32>,
+    /// Senders the duplicate filter remembers.
+    pub max_senders: usize,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        NetConfig {
+            listen: SocketAddr::from(([127, 0, 0, 1], 7702)),
+            recv_buffer_bytes: 1 << 18,
+            reuse_address: true,
+            tos: None,
+            max_senders: 8,
+        }
+    }
+}
+
+/// `[link.sim]`: Commands over UDP to `racecars-sim`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimLinkConfig {
+    /// Where the simulator's command socket is.
+    pub send_to: SocketAddr,
+    /// Send to the source address of the estimates instead (the simulator sends its
+    /// estimates from its command socket): for ephemeral ports.
+    pub reply_to_sender: bool,
+}
+
+impl Default for SimLinkConfig {
+    fn default() -> Self {
+        SimLinkConfig {
+            send_to: SocketAddr::from(([127, 0, 0, 1], 7701)),
+            reply_to_sender: false,
+        }
+    }
+}
+
+/// `[link.serial]`: the car's radio module on a tty.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SerialLinkConfig {
+    /// The tty, e.g. /dev/rfcomm0.
+    pub path: PathBuf,
+    /// Baud rate.
+    pub baud: u32,
+    /// First wait before reopening a port that went away, s (doubled per failure).
+    pub backoff_min_s: f64,
+    /// Longest wait between reopening attempts, s.
+    pub backoff_max_s: f64,
+    /// Counts of the frame (protocol::carlink).
+    pub calibration: Calibration,
+}
+
+impl Default for SerialLinkConfig {
+    fn default() -> Self {
+        SerialLinkConfig {
+            path: PathBuf::from("/dev/rfcomm0"),
+            baud: 115_200,
+            backoff_min_s: 0.05,
+            backoff_max_s: 2.0,
+            calibration: Calibration::default(),
+        }
+    }
+}
+
+/// Which car link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinkKind {
+    /// UDP to the simulator.
+    #[default]
+    Sim,
+    /// Serial frames to the car.
+    Serial,
+    /// Log only.
+    DryRun,
+}
+
+/// `[link]`.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkConfig {
+    /// Which link.
+    pub kind: LinkKind,
+    /// Its settings when `sim`.
+    pub sim: SimLinkConfig,
+    /// Its settings when `serial`.
+    pub serial: SerialLinkConfig,
+}
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Track file.
+    pub track: PathBuf,
+    /// Car parameter file.
+    pub car: PathBuf,
+    /// Controller preset: a name in configs/controllers/ or a file.
+    pub preset: String,
+    /// Planner settings; default as `vcu simulate`.
+    #[serde(default)]
+    pub planner: Option<PathBuf>,
+    /// Tracker model.
+    #[serde(default = "default_model")]
+    pub model: ModelChoice,
+    /// Pre-shared key file (hex) for HMAC-SHA256 datagrams; CRC-32 without.
+    #[serde(default)]
+    pub key_file: Option<PathBuf>,
+    /// An estimate is stale this long after its arrival, s.
+    #[serde(default = "default_stale")]
+    pub stale_after_s: f64,
+    /// When steps run.
+    #[serde(rename = "loop", default = "default_loop")]
+    pub loop_mode: LoopMode,
+    /// Stop after this many laps (none: run until a signal).
+    #[serde(default)]
+    pub laps: Option<u32>,
+    /// Stop after this much wall time, s (none: no limit).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// The estimate socket.
+    #[serde(default)]
+    pub net: NetConfig,
+    /// The car link.
+    #[serde(default)]
+    pub link: LinkConfig,
+}
+
+fn default_model() -> ModelChoice {
+    ModelChoice::Slip
+}
+fn default_stale() -> f64 {
+    0.1
+}
+fn default_loop() -> LoopMode {
+    LoopMode::Clock
+}
+
+impl RunConfig {
+    /// Parse and check `text`, read from `source` (named in errors). Relative paths stay
+    /// relative to the working directory, as the other tools take them.
+    pub fn from_toml_str(text: &str, source: &str) -> Result<RunConfig> {
+        let c: RunConfig = toml::from_str(text).with_context(|| format!("config {source}"))?;
+        let bad = |key: &str, why: &str| -> Result<RunConfig> {
+            bail!("config {source}: key `{key}`: {why}")
+        };
+        if !(c.stale_after_s.is_finite() && c.stale_after_s > 0.0 && c.stale_after_s <= 10.0) {
+            return bad("stale_after_s", "must be in (0, 10] s");
+        }
+        if c.laps == Some(0) {
+            return bad("laps", "must be at least 1");
+        }
+        if let Some(d) = c.duration_s
+            && !(d.is_finite() && d > 0.0)
+        {
+            return bad("duration_s", "must be a positive number of seconds");
+        }
+        if c.net.max_senders == 0 {
+            return bad("net.max_senders", "must be at least 1");
+        }
+        if c.net.tos.is_some_and(|t| t > 255) {
+            return bad("net.tos", "is one byte (0..=255)");
+        }
+        let s = &c.link.serial;
+        if s.baud == 0 {
+            return bad("link.serial.baud", "must be positive");
+        }
+        if !(s.backoff_min_s.is_finite() && s.backoff_min_s > 0.0) {
+            return bad("link.serial.backoff_min_s", "must be positive");
+        }
+        if !(s.backoff_max_s.is_finite() && s.backoff_max_s >= s.backoff_min_s) {
+            return bad("link.serial.backoff_max_s", "must be >= backoff_min_s");
+        }
+        let cal = &s.calibration;
+        if !(cal.steering_trim.is_finite()
+            && cal.steering_counts_per_rad.is_finite()
+            && cal.throttle_counts_per_duty.is_finite())
+            || cal.steering_limit < 0
+        {
+            return bad(
+                "link.serial.calibration",
+                "values must be finite, steering_limit >= 0",
+            );
+        }
+        Ok(c)
+    }
+
+    /// Read and check a file.
+    pub fn from_file(path: &Path) -> Result<RunConfig> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading config {}", path.display()))?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MIN: &str = "track = \"t.csv\"\ncar = \"c.toml\"\npreset = \"constant_mid\"\n";
+
+    #[test]
+    fn defaults_of_a_minimal_file() {
+        let c = RunConfig::from_toml_str(MIN, "min.toml").expect("valid");
+        assert_eq!(c.stale_after_s, 0.1);
+        assert_eq!(c.loop_mode, LoopMode::Clock);
+        assert_eq!(c.net.listen, "127.0.0.1:7702".parse().unwrap());
+        assert_eq!(c.link.kind, LinkKind::Sim);
+        assert_eq!(c.link.sim.send_to, "127.0.0.1:7701".parse().unwrap());
+    }
+
+    #[test]
+    fn errors_name_file_and_key() {
+        let e = RunConfig::from_toml_str(&format!("{MIN}stale_after_s = -1\n"), "a.toml")
+            .expect_err("negative");
+        let msg = format!("{e:#}");
+        assert!(
+            msg.contains("a.toml") && msg.contains("stale_after_s"),
+            "{msg}"
+        );
+        let e = RunConfig::from_toml_str(&format!("{MIN}[link]\nknd = \"sim\"\n"), "b.toml")
+            .expect_err("unknown key");
+        let msg = format!("{e:#}");
+        assert!(msg.contains("b.toml") && msg.contains("knd"), "{msg}");
+        let e = RunConfig::from_toml_str(
+            &format!("{MIN}[link.serial]\nbackoff_min_s = 1.0\nbackoff_max_s = 0.5\n"),
+            "c.toml",
+        )
+        .expect_err("backoff");
+        assert!(format!("{e:#}").contains("link.serial.backoff_max_s"));
+        let e = RunConfig::from_toml_str(&format!("{MIN}loop = \"often\"\n"), "d.toml")
+            .expect_err("loop mode");
+        assert!(format!("{e:#}").contains("often"));
+    }
+}

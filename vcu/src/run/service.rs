@@ -1,0 +1,455 @@
+//! The control loop of `vcu run`: estimates in, one control step, a Command out.
+//!
+//! Each step: drain the estimate socket and keep the freshest valid StateEstimate (the
+//! [`Receiver`] drops and counts garbage, duplicates and replays); feed the watchdog with
+//! the arrival time on the VCU's clock; predict the state over the latency
+//! ([`super::predict`]); run the controller; send through the link. While the watchdog says
+//! stop, the Command is D = 0 with the steering held, and the controller is reset before it
+//! drives again. A step whose work took longer than Ts sends the previous command again and
+//! counts an overrun (as the thesis did). Nothing is allocated per step: the buffers, the
+//! receiver, the controller and the histograms are made at start.
+
+use super::link::{LinkGuard, LinkStats};
+use super::predict;
+use racecars_control::{
+    CarMeasurement, Controller, Histogram, Percentiles, RunReport, RunStats, Tracker, Watchdog,
+};
+use racecars_model::{CarParams, DynamicModel};
+use racecars_protocol::{
+    Command, MAX_DATAGRAM_LEN, Message, ReceiveCounters, Receiver, StateEstimate, Timestamp,
+};
+use racecars_simulator::geometry::OrientedBox;
+use racecars_track::{Track, Vec2};
+use std::time::Instant;
+
+/// The phase histograms of the steps.
+pub struct Phases {
+    receive: Histogram,
+    predict: Histogram,
+    reference: Histogram,
+    prepare: Histogram,
+    feedback: Histogram,
+    send: Histogram,
+    step: Histogram,
+    in_to_out: Histogram,
+}
+
+/// Phase percentiles, ms.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct PhaseReport {
+    /// Draining the socket and decoding.
+    pub receive: Percentiles,
+    /// The latency prediction.
+    pub predict: Percentiles,
+    /// Projection on the track and the reference over the horizon.
+    pub reference: Percentiles,
+    /// The NMPC's preparation phase.
+    pub prepare: Percentiles,
+    /// The NMPC's feedback phase.
+    pub feedback: Percentiles,
+    /// Handing the command to the link.
+    pub send: Percentiles,
+    /// The whole step.
+    pub step: Percentiles,
+    /// From the freshest estimate's datagram leaving the socket to its command leaving the
+    /// VCU (steps that used a new estimate).
+    pub estimate_in_to_command_out: Percentiles,
+}
+
+impl Phases {
+    fn new() -> Self {
+        Phases {
+            receive: Histogram::new(),
+            predict: Histogram::new(),
+            reference: Histogram::new(),
+            prepare: Histogram::new(),
+            feedback: Histogram::new(),
+            send: Histogram::new(),
+            step: Histogram::new(),
+            in_to_out: Histogram::new(),
+        }
+    }
+    fn report(&self) -> PhaseReport {
+        PhaseReport {
+            receive: (&self.receive).into(),
+            predict: (&self.predict).into(),
+            reference: (&self.reference).into(),
+            prepare: (&self.prepare).into(),
+            feedback: (&self.feedback).into(),
+            send: (&self.send).into(),
+            step: (&self.step).into(),
+            estimate_in_to_command_out: (&self.in_to_out).into(),
+        }
+    }
+}
+
+/// What a step decided.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepEnd {
+    /// Go on.
+    Continue,
+    /// The lap count is reached.
+    LapsDone,
+}
+
+/// The report of `vcu run` (the keys of `vcu simulate`'s and the service's own).
+#[derive(Debug, serde::Serialize)]
+pub struct ServiceReport {
+    /// Preset name.
+    pub preset: String,
+    /// Horizon N.
+    #[serde(rename = "N")]
+    pub horizon: usize,
+    /// "clock" or "estimates".
+    pub loop_mode: &'static str,
+    /// Car link kind.
+    pub link: &'static str,
+    /// Laps, E_rr, off-track steps (judged from the estimates), step times.
+    #[serde(flatten)]
+    pub run: RunReport,
+    /// Steps whose work took longer than Ts (the previous command was sent again).
+    pub overruns: u64,
+    /// Times the watchdog stopped a driving car.
+    pub stale_stops: u64,
+    /// Steps run while stopped by the watchdog (D = 0 sent).
+    pub stopped_steps: u64,
+    /// Steps whose latency came from send - capture (clocks not comparable).
+    pub clock_fallback_steps: u64,
+    /// Latency compensated, ms.
+    pub latency_ms: Percentiles,
+    /// What arrived on the estimate socket.
+    pub datagrams: ReceiveCounters,
+    /// Phase times, ms.
+    pub phases_ms: PhaseReport,
+    /// Commands issued.
+    pub commands: u64,
+    /// The link's counters.
+    pub link_stats: LinkStats,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+}
+
+/// The service's state.
+pub struct Service<T: Tracker> {
+    socket: tokio::net::UdpSocket,
+    rx: Receiver,
+    buf: Vec<u8>,
+    link: LinkGuard,
+    ctl: Controller<T>,
+    track: Track,
+    car: CarParams,
+    model: DynamicModel,
+    watchdog: Watchdog,
+    stats: Option<RunStats>,
+    laps: Option<u32>,
+    ts: f64,
+    start: Instant,
+    latest: Option<StateEstimate>,
+    latest_rx: f64,
+    latest_rx_instant: Instant,
+    fresh: bool,
+    driving: bool,
+    last: Command,
+    seq: u64,
+    phases: Phases,
+    latency: Histogram,
+    overruns: u64,
+    stopped_steps: u64,
+    clock_fallbacks: u64,
+    preset: String,
+    loop_mode: &'static str,
+}
+
+fn realtime_now() -> Timestamp {
+    let d = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    Timestamp(d.as_nanos().min(u128::from(u64::MAX)) as u64)
+}
+
+fn secs(a: Instant, b: Instant) -> f64 {
+    b.saturating_duration_since(a).as_secs_f64()
+}
+
+/// What a service needs at start.
+pub struct ServiceParts<T: Tracker> {
+    /// The bound estimate socket.
+    pub socket: tokio::net::UdpSocket,
+    /// The receiver (key, senders).
+    pub rx: Receiver,
+    /// The guarded link.
+    pub link: LinkGuard,
+    /// The controller.
+    pub ctl: Controller<T>,
+    /// The track.
+    pub track: Track,
+    /// The car.
+    pub car: CarParams,
+    /// Watchdog's stale time, s.
+    pub stale_after: f64,
+    /// Stop after this many laps.
+    pub laps: Option<u32>,
+    /// Preset name.
+    pub preset: String,
+    /// Loop mode name.
+    pub loop_mode: &'static str,
+}
+
+impl<T: Tracker> Service<T> {
+    /// The service, not yet running.
+    pub fn new(p: ServiceParts<T>) -> Self {
+        let ts = p.ctl.tracker().ts();
+        let now = Instant::now();
+        let steer0 = p.car.limits.steering_rad.clamp(0.0);
+        let duty0 = p.car.limits.duty_cycle.clamp(0.0);
+        Service {
+            socket: p.socket,
+            rx: p.rx,
+            buf: vec![0; MAX_DATAGRAM_LEN + 1],
+            link: p.link,
+            ctl: p.ctl,
+            track: p.track,
+            model: DynamicModel::new(&p.car),
+            car: p.car,
+            watchdog: Watchdog::new(p.stale_after),
+            stats: None,
+            laps: p.laps,
+            ts,
+            start: now,
+            latest: None,
+            latest_rx: 0.0,
+            latest_rx_instant: now,
+            fresh: false,
+            driving: false,
+            last: Command {
+                seq: 0,
+                steering: steer0,
+                duty_cycle: duty0,
+                estimate_seq: 0,
+                issue_time: Timestamp(0),
+            },
+            seq: 0,
+            phases: Phases::new(),
+            latency: Histogram::new(),
+            overruns: 0,
+            stopped_steps: 0,
+            clock_fallbacks: 0,
+            preset: p.preset,
+            loop_mode: p.loop_mode,
+        }
+    }
+
+    /// The socket, to wait on.
+    pub fn socket(&self) -> &tokio::net::UdpSocket {
+        &self.socket
+    }
+
+    /// Sample time, s.
+    pub fn ts(&self) -> f64 {
+        self.ts
+    }
+
+    fn drain(&mut self) -> std::io::Result<()> {
+        loop {
+            match self.socket.try_recv_from(&mut self.buf) {
+                Ok((n, from)) => {
+                    let Some((_, Message::StateEstimate(e))) = self.rx.receive(&self.buf[..n])
+                    else {
+                        continue;
+                    };
+                    let at = Instant::now();
+                    // Freshest by capture time; a newer datagram with an older frame (a second
+                    // VPU, or a restarted one) does not replace a newer frame.
+                    let newer = self
+                        .latest
+                        .as_ref()
+                        .is_none_or(|l| !self.fresh || e.capture_time >= l.capture_time);
+                    if newer {
+                        self.watchdog.on_estimate(secs(self.start, at), e.status);
+                        self.latest_rx = secs(self.start, at);
+                        self.latest_rx_instant = at;
+                        self.latest = Some(e);
+                        self.fresh = true;
+                        self.link.peer_seen(from);
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(()),
+                // ICMP errors of earlier sends, signals: not the socket's end.
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::ConnectionRefused
+                            | std::io::ErrorKind::ConnectionReset
+                            | std::io::ErrorKind::Interrupted
+                    ) => {}
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    fn issue(&mut self, steering: f64, duty: f64, estimate_seq: u64) -> Command {
+        self.seq += 1;
+        let cmd = Command {
+            seq: self.seq,
+            steering,
+            duty_cycle: duty,
+            estimate_seq,
+            issue_time: realtime_now(),
+        };
+        let sent = self.link.send(&cmd);
+        self.last = sent;
+        sent
+    }
+
+    /// Send D = 0 with the steering held (exit, or the watchdog).
+    pub fn stop(&mut self) {
+        let d0 = self.car.limits.duty_cycle.clamp(0.0);
+        self.issue(self.last.steering, d0, 0);
+    }
+
+    /// One control step.
+    pub fn step(&mut self) -> std::io::Result<StepEnd> {
+        let t0 = Instant::now();
+        self.fresh = false;
+        self.drain()?;
+        let now = secs(self.start, Instant::now());
+        let health = self.watchdog.check(now);
+        let t1 = Instant::now();
+        self.phases.receive.record(secs(t0, t1));
+        let (Some(e), true) = (self.latest.as_ref(), health.may_drive()) else {
+            if self.driving {
+                tracing::warn!(health = health.name(), "watchdog: stopping the car");
+            }
+            self.driving = false;
+            self.stopped_steps += 1;
+            self.stop();
+            let t2 = Instant::now();
+            self.phases.send.record(secs(t1, t2));
+            self.phases.step.record(secs(t0, t2));
+            return Ok(StepEnd::Continue);
+        };
+        if !self.driving {
+            // Resuming (or starting): no warm start from before the stop.
+            self.ctl.reset();
+            self.driving = true;
+            tracing::info!("estimates fresh: driving");
+        }
+        let measured = CarMeasurement {
+            x: e.pose.x,
+            y: e.pose.y,
+            yaw: e.pose.yaw,
+            vx: e.vx,
+            vy: e.vy,
+            yaw_rate: e.yaw_rate,
+            steering: self.last.steering,
+            duty_cycle: self.last.duty_cycle,
+        };
+        let frame_seq = e.frame_seq;
+        let (lat, comparable) = predict::latency(
+            e.capture_time,
+            e.send_time,
+            realtime_now(),
+            secs(self.latest_rx_instant, t1),
+        );
+        self.clock_fallbacks += u64::from(!comparable);
+        self.latency.record(lat);
+        let m = predict::predict(&self.model, &measured, lat);
+        let t2 = Instant::now();
+        self.phases.predict.record(secs(t1, t2));
+        let out = self.ctl.step(now, &m, &self.track);
+        let t3 = Instant::now();
+        let a = out.answer;
+        self.phases.prepare.record(a.prepare_s);
+        self.phases.feedback.record(a.feedback_s);
+        self.phases
+            .reference
+            .record((secs(t2, t3) - a.prepare_s - a.feedback_s).max(0.0));
+        let work = secs(t0, t3);
+        if work > self.ts {
+            self.overruns += 1;
+            let (s, d) = (self.last.steering, self.last.duty_cycle);
+            self.issue(s, d, self.last.estimate_seq);
+        } else {
+            self.issue(a.steering, a.duty_cycle, frame_seq);
+        }
+        let t4 = Instant::now();
+        self.phases.send.record(secs(t3, t4));
+        self.phases.step.record(secs(t0, t4));
+        if self.fresh {
+            self.phases
+                .in_to_out
+                .record(secs(self.latest_rx_instant, t4));
+        }
+        // The run is judged from the state the controller was given (the VCU sees no truth).
+        let off = self.body_off_track(&m, out.s);
+        let max_laps = self.laps.map_or(64, |l| l as usize + 1);
+        let stats = self
+            .stats
+            .get_or_insert_with(|| RunStats::new(self.track.length(), now, out.s, max_laps));
+        if let Some(lap) = stats.record(
+            now,
+            out.s,
+            out.offset,
+            out.e_rr,
+            off,
+            0,
+            a.prepare_s + a.feedback_s,
+        ) {
+            tracing::info!(
+                lap = stats.completed_laps(),
+                time_s = format!("{:.3}", lap.time_s),
+                err_mean_cm = format!("{:.2}", lap.err_mean_m * 100.0),
+                err_max_cm = format!("{:.2}", lap.err_max_m * 100.0),
+                overruns = self.overruns,
+                stale_stops = self.watchdog.stops(),
+                "lap"
+            );
+            if self
+                .laps
+                .is_some_and(|l| stats.completed_laps() >= l as usize)
+            {
+                return Ok(StepEnd::LapsDone);
+            }
+        }
+        Ok(StepEnd::Continue)
+    }
+
+    fn body_off_track(&self, m: &CarMeasurement, s_hint: f64) -> bool {
+        let b = OrientedBox {
+            x: m.x,
+            y: m.y,
+            yaw: m.yaw,
+            length: self.car.body.length_m,
+            width: self.car.body.width_m,
+        };
+        b.corners().iter().any(|c| {
+            let pr = self.track.project(Vec2::new(c[0], c[1]), Some(s_hint));
+            pr.offset > self.track.width_right(pr.s) || -pr.offset > self.track.width_left(pr.s)
+        })
+    }
+
+    /// The report so far.
+    pub fn report(&self) -> ServiceReport {
+        let run = match &self.stats {
+            Some(s) => s.report(),
+            None => RunStats::new(self.track.length(), 0.0, 0.0, 1).report(),
+        };
+        ServiceReport {
+            preset: self.preset.clone(),
+            horizon: self.ctl.tracker().horizon(),
+            loop_mode: self.loop_mode,
+            link: self.link.kind(),
+            run,
+            overruns: self.overruns,
+            stale_stops: self.watchdog.stops(),
+            stopped_steps: self.stopped_steps,
+            clock_fallback_steps: self.clock_fallbacks,
+            latency_ms: (&self.latency).into(),
+            datagrams: *self.rx.counters(),
+            phases_ms: self.phases.report(),
+            commands: self.seq,
+            link_stats: self.link.stats(),
+            wall_time_s: self.start.elapsed().as_secs_f64(),
+        }
+    }
+}
