@@ -32,5 +32,6 @@ ensure_rust() {
     fi
 }
 
-# Build dependencies of the workspace (C toolchain and pkg-config for -sys crates).
-RACECARS_APT_PACKAGES=(build-essential pkg-config)
+# Build dependencies of the workspace (C toolchain and pkg-config for -sys crates) and the font
+# `vcu plot` labels its PNGs with.
+RACECARS_APT_PACKAGES=(build-essential pkg-config fonts-dejavu-core)

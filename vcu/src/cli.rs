@@ -23,6 +23,8 @@ pub enum Command {
     TrackInfo(commands::track_info::Args),
     /// Plan the global (closed-lap) trajectory of a track for a car; print its figures.
     Plan(commands::plan::Args),
+    /// A PNG of a run (driven vs planned path, speed) from `vcu simulate --trace`.
+    Plot(commands::plot::Args),
     /// Simulator + planner + NMPC in one process, lock-step, as fast as possible: a lap table.
     Simulate(commands::simulate::Args),
     /// The VCU as a service: estimates in over UDP, NMPC per step, commands out to the car link.

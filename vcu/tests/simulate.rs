@@ -112,3 +112,51 @@ fn race_flying_lap_on_the_orca_corridor() {
     assert_eq!(v["off_track_steps"], 0, "{v}");
     assert!(v["max_lateral_offset_m"].as_f64().expect("offset") <= 0.14);
 }
+
+/// `vcu simulate --trace` then `vcu plot`: a PNG of the run.
+#[test]
+fn trace_and_plot_write_a_png() {
+    let dir = std::env::temp_dir().join(format!("racecars-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let trace = dir.join("run.csv");
+    let png = dir.join("run.png");
+    let trace_s = trace.to_str().expect("utf-8");
+    let v = simulate(&[
+        "--preset",
+        "constant_mid",
+        "--laps",
+        "1",
+        "--trace",
+        trace_s,
+    ]);
+    assert_eq!(v["completed_laps"], 1);
+    let rows = std::fs::read_to_string(&trace)
+        .expect("trace")
+        .lines()
+        .count();
+    // One row per 10 ms step of a ~8.5 s lap, plus the header.
+    assert!(rows > 800 && rows < 1000, "{rows} rows");
+    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+        .args([
+            "plot",
+            "--trace",
+            trace_s,
+            "--out",
+            png.to_str().expect("utf-8"),
+        ])
+        .current_dir(repo())
+        .output()
+        .expect("run vcu plot");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&png).expect("png written");
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // Width and height from the IHDR chunk: 1400 x 1350.
+    let w = u32::from_be_bytes(bytes[16..20].try_into().expect("4 bytes"));
+    let h = u32::from_be_bytes(bytes[20..24].try_into().expect("4 bytes"));
+    assert_eq!((w, h), (1400, 1350));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod plan;
+pub mod plot;
 pub mod run;
 pub mod simulate;
 pub mod track_info;
@@ -13,6 +14,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::TrackInfo(args) => track_info::run(&args, &mut std::io::stdout().lock()),
         Command::Plan(args) => plan::run(&args, &mut std::io::stdout().lock()),
+        Command::Plot(args) => plot::run(&args),
         Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),
         Command::Run(args) => run::run(&args, &mut std::io::stdout().lock()),
         Command::Bench(args) => bench::run(&args, &mut std::io::stdout().lock()),

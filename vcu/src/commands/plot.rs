@@ -1,0 +1,177 @@
+//! `vcu plot`: a PNG of a run, from the CSV that `vcu simulate --trace` writes: the track's
+//! borders with the planned and the driven path, and the planned and driven speed over time.
+//!
+//! plotters draws text with ab_glyph from a font file registered at run time (no system font
+//! libraries): DejaVu Sans from Debian's `fonts-dejavu-core` by default, `--font` for another.
+
+use anyhow::{Context, Result, bail};
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `vcu plot`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The trace CSV of `vcu simulate --trace`.
+    #[arg(long)]
+    pub trace: PathBuf,
+    /// The track the run was on (its borders are drawn).
+    #[arg(long, default_value = "configs/tracks/default.csv")]
+    pub track: PathBuf,
+    /// The PNG to write.
+    #[arg(long, default_value = "out/run.png")]
+    pub out: PathBuf,
+    /// A TrueType font for the labels.
+    #[arg(
+        long,
+        default_value = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"
+    )]
+    pub font: PathBuf,
+}
+
+/// One row of the trace: what the plot needs.
+struct Row {
+    t: f64,
+    x: f64,
+    y: f64,
+    vx: f64,
+    x_ref: f64,
+    y_ref: f64,
+    v_ref: f64,
+}
+
+fn read_trace(path: &Path) -> Result<Vec<Row>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("empty trace")?.split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .with_context(|| format!("{}: no column `{name}`", path.display()))
+    };
+    let (t, x, y, vx) = (col("t_s")?, col("x_m")?, col("y_m")?, col("vx_mps")?);
+    let (xr, yr, vr) = (col("x_ref_m")?, col("y_ref_m")?, col("v_ref_mps")?);
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let f: Vec<f64> = line
+            .split(',')
+            .map(|v| v.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("{}: line {}: not a number", path.display(), i + 2))?;
+        let get = |c: usize| {
+            f.get(c)
+                .copied()
+                .with_context(|| format!("{}: line {}: too few columns", path.display(), i + 2))
+        };
+        rows.push(Row {
+            t: get(t)?,
+            x: get(x)?,
+            y: get(y)?,
+            vx: get(vx)?,
+            x_ref: get(xr)?,
+            y_ref: get(yr)?,
+            v_ref: get(vr)?,
+        });
+    }
+    if rows.len() < 2 {
+        bail!("{}: fewer than 2 rows", path.display());
+    }
+    Ok(rows)
+}
+
+/// Register the label font (once per process).
+fn register_font(path: &Path) -> Result<()> {
+    let bytes = std::fs::read(path).with_context(|| {
+        format!(
+            "reading font {} (install fonts-dejavu-core, or pass --font)",
+            path.display()
+        )
+    })?;
+    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+        .map_err(|_| anyhow::anyhow!("{}: not a usable TrueType font", path.display()))
+}
+
+/// Draw `trace` on `track` into `out`.
+pub fn plot(trace: &Path, track: &Path, out: &Path, font: &Path) -> Result<()> {
+    let rows = read_trace(trace)?;
+    let track = racecars_track::from_file(track)?.track;
+    register_font(font)?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let n = 600;
+    let border = |f: &dyn Fn(f64) -> racecars_track::Vec2| -> Vec<(f64, f64)> {
+        (0..=n)
+            .map(|i| {
+                let p = f(track.length() * i as f64 / n as f64);
+                (p.x, p.y)
+            })
+            .collect()
+    };
+    let right = border(&|s| track.border_right(s));
+    let left = border(&|s| track.border_left(s));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in right.iter().chain(&left) {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    let pad = 0.05 * (x1 - x0).max(y1 - y0);
+    let (w, h_path) = (1400u32, 900u32);
+    // Equal scales on both axes: widen the narrower span to the plot area's aspect ratio
+    // (the area is the image less the label areas and margins).
+    let aspect = f64::from(w - 80) / f64::from(h_path - 95);
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    let (mut hx, mut hy) = (0.5 * (x1 - x0) + pad, 0.5 * (y1 - y0) + pad);
+    if hx / hy > aspect {
+        hy = hx / aspect;
+    } else {
+        hx = hy * aspect;
+    }
+    let (x0, x1, y0, y1) = (cx - hx, cx + hx, cy - hy, cy + hy);
+    let root = BitMapBackend::new(out, (w, h_path + 450)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, bottom) = root.split_vertically(h_path);
+    let mut path = ChartBuilder::on(&top)
+        .caption("driven (red) vs planned (blue) path", ("sans-serif", 26))
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    path.configure_mesh()
+        .x_desc("X [m]")
+        .y_desc("Y [m]")
+        .draw()?;
+    path.draw_series(LineSeries::new(right, BLACK.stroke_width(2)))?;
+    path.draw_series(LineSeries::new(left, BLACK.stroke_width(2)))?;
+    path.draw_series(LineSeries::new(
+        rows.iter().map(|r| (r.x_ref, r.y_ref)),
+        BLUE,
+    ))?;
+    path.draw_series(LineSeries::new(rows.iter().map(|r| (r.x, r.y)), RED))?;
+    let t_end = rows.last().map_or(1.0, |r| r.t);
+    let v_top = rows.iter().fold(0.1_f64, |a, r| a.max(r.vx).max(r.v_ref)) * 1.1;
+    let mut speed = ChartBuilder::on(&bottom)
+        .caption("speed: driven (red) vs planned (blue)", ("sans-serif", 26))
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_end, 0.0..v_top)?;
+    speed
+        .configure_mesh()
+        .x_desc("t [s]")
+        .y_desc("v [m/s]")
+        .draw()?;
+    speed.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.v_ref)), BLUE))?;
+    speed.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.vx)), RED))?;
+    root.present()
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
+/// Run `vcu plot`.
+pub fn run(args: &Args) -> Result<()> {
+    plot(&args.trace, &args.track, &args.out, &args.font)?;
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}
