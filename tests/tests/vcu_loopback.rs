@@ -1,0 +1,300 @@
+//! `vcu run` and `racecars-sim` as separate processes over loopback sockets (ephemeral ports).
+
+use racecars_integration::{Service, repo_file};
+use racecars_protocol::{Command, Message, Receiver};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("racecars-vcu-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// A `vcu run` config on ephemeral ports; `link` is the `[link.sim]` body.
+fn vcu_config(dir: &std::path::Path, extra: &str, link: &str) -> String {
+    let p = dir.join("vcu.toml");
+    let text = format!(
+        "track = {:?}\ncar = {:?}\npreset = \"constant_mid\"\n{extra}\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\n{link}\n",
+        repo_file("configs/tracks/default.csv")
+            .display()
+            .to_string(),
+        repo_file("configs/cars/orca.toml").display().to_string(),
+    );
+    std::fs::write(&p, text).expect("write config");
+    p.display().to_string()
+}
+
+fn sim(send_to: &str) -> Service {
+    Service::start(
+        "racecars-sim",
+        &[
+            "--clock",
+            "realtime",
+            "--mode",
+            "fake-vpu",
+            "--listen",
+            "127.0.0.1:0",
+            "--send-to",
+            send_to,
+            "--duration",
+            "120",
+            "--json",
+        ],
+    )
+}
+
+fn terminate(s: &Service) {
+    let ok = std::process::Command::new("kill")
+        .args(["-TERM", &s.child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+}
+
+fn json(out: &str) -> serde_json::Value {
+    serde_json::from_str(out).unwrap_or_else(|e| panic!("JSON summary: {e}: {out}"))
+}
+
+/// Two laps of the default track through real sockets, no step off the track.
+#[test]
+fn vcu_and_sim_complete_two_laps_over_loopback() {
+    let dir = temp_dir("laps");
+    let cfg = vcu_config(&dir, "laps = 2", "reply_to_sender = true");
+    let vcu = Service::start("vcu", &["run", "--config", &cfg, "--json"]);
+    let vcu_addr = vcu.listening_addr().to_string();
+    let sim = sim(&vcu_addr);
+    let _ = sim.listening_addr();
+    // constant_mid at 1.0 m/s: about 8.5 s a lap, plus planning at start.
+    let report = json(&vcu.finish(Duration::from_secs(60)));
+    terminate(&sim);
+    let s = json(&sim.finish(Duration::from_secs(10)));
+    assert_eq!(report["completed_laps"], 2, "{report}");
+    assert_eq!(report["off_track_steps"], 0, "{report}");
+    let laps = s["lap_times_s"].as_array().expect("lap_times_s");
+    assert!(laps.len() >= 2, "{s}");
+    for l in laps.iter().take(2) {
+        let t = l.as_f64().expect("lap time");
+        // 8.0 s is the thesis's sim lap for this preset (Tables 4.19-4.20), 8.5 s the ORCA
+        // car's here; the first lap starts from rest: within 7.5-10 s.
+        assert!((7.5..10.0).contains(&t), "lap {t} s: {s}");
+    }
+    assert_eq!(
+        s["off_track_steps"], 0,
+        "the simulator saw the body over a border: {s}"
+    );
+    assert_eq!(report["datagrams"]["bad_magic"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The test sits between the simulator and the VCU: estimates sim -> `vpu` -> VCU, commands
+/// VCU -> `car` -> sim. It can withhold estimates and inject datagrams.
+struct Proxy {
+    vpu: UdpSocket,
+    car: UdpSocket,
+    vcu: SocketAddr,
+    sim: SocketAddr,
+    rx: Receiver,
+    history: Vec<Vec<u8>>,
+}
+
+/// `inject(k, datagram, history)`: the extra datagrams to send after the k-th estimate.
+type Inject<'a> = dyn FnMut(usize, &[u8], &[Vec<u8>]) -> Vec<Vec<u8>> + 'a;
+
+/// One command as the car saw it, with its wall time of arrival.
+struct Seen {
+    at: Instant,
+    cmd: Command,
+}
+
+impl Proxy {
+    fn sockets() -> (UdpSocket, UdpSocket) {
+        let a = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let b = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        a.set_nonblocking(true).expect("nonblocking");
+        b.set_nonblocking(true).expect("nonblocking");
+        (a, b)
+    }
+
+    /// Forward for `d`; estimates only when `pass`; `inject(k, datagram, history)` returns the
+    /// extra datagrams to send after the k-th estimate.
+    fn run(&mut self, d: Duration, pass: bool, seen: &mut Vec<Seen>, inject: &mut Inject<'_>) {
+        let until = Instant::now() + d;
+        let mut b = [0u8; 2048];
+        while Instant::now() < until {
+            let mut idle = true;
+            while let Ok((n, _)) = self.vpu.recv_from(&mut b) {
+                idle = false;
+                if pass {
+                    let _ = self.vpu.send_to(&b[..n], self.vcu);
+                    for extra in inject(self.history.len(), &b[..n], &self.history) {
+                        let _ = self.vpu.send_to(&extra, self.vcu);
+                    }
+                    self.history.push(b[..n].to_vec());
+                }
+            }
+            while let Ok((n, _)) = self.car.recv_from(&mut b) {
+                idle = false;
+                let at = Instant::now();
+                let _ = self.car.send_to(&b[..n], self.sim);
+                if let Some((_, Message::Command(cmd))) = self.rx.receive(&b[..n]) {
+                    seen.push(Seen { at, cmd });
+                }
+            }
+            if idle {
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        }
+    }
+}
+
+fn start_proxied(dir: &std::path::Path, stale: &str) -> (Service, Service, Proxy) {
+    let (vpu, car) = Proxy::sockets();
+    let car_addr = car.local_addr().expect("addr");
+    let cfg = vcu_config(
+        dir,
+        &format!("stale_after_s = {stale}"),
+        &format!("send_to = \"{car_addr}\""),
+    );
+    let vcu = Service::start("vcu", &["run", "--config", &cfg, "--json"]);
+    let vcu_addr = vcu.listening_addr();
+    let sim = sim(&vpu.local_addr().expect("addr").to_string());
+    let sim_addr = sim.listening_addr();
+    let proxy = Proxy {
+        vpu,
+        car,
+        vcu: vcu_addr,
+        sim: sim_addr,
+        rx: Receiver::new(None, 4),
+        history: Vec::new(),
+    };
+    (vcu, sim, proxy)
+}
+
+/// Estimates stop -> D = 0 within 100 ms of wall time; control resumes when they return;
+/// SIGTERM sends D = 0 before the exit.
+#[test]
+fn vcu_stops_the_car_when_estimates_stop_and_resumes() {
+    let dir = temp_dir("watchdog");
+    // stale_after 50 ms: the stop must reach the car within 100 ms of the last estimate, and
+    // the step that notices runs up to Ts = 10 ms later, the datagram takes well under 1 ms.
+    let (vcu, sim, mut proxy) = start_proxied(&dir, "0.05");
+    let mut seen = Vec::new();
+    let mut none = |_: usize, _: &[u8], _: &[Vec<u8>]| Vec::new();
+    proxy.run(Duration::from_millis(2500), true, &mut seen, &mut none);
+    assert!(
+        seen.iter().rev().take(20).all(|s| s.cmd.duty_cycle > 0.0),
+        "driving before the stop"
+    );
+    let cut = Instant::now();
+    let before = seen.len();
+    proxy.run(Duration::from_millis(400), false, &mut seen, &mut none);
+    let stop = seen[before..]
+        .iter()
+        .find(|s| s.cmd.duty_cycle == 0.0)
+        .expect("a D = 0 command after the estimates stopped");
+    let after = stop.at.duration_since(cut);
+    assert!(after < Duration::from_millis(100), "D = 0 after {after:?}");
+    let held = seen[before..]
+        .iter()
+        .take_while(|s| s.cmd.duty_cycle != 0.0)
+        .last()
+        .map_or(seen[before - 1].cmd.steering, |s| s.cmd.steering);
+    assert_eq!(stop.cmd.steering, held, "steering held at the stop");
+    assert!(
+        seen[before..]
+            .iter()
+            .rev()
+            .take(10)
+            .all(|s| s.cmd.duty_cycle == 0.0),
+        "still stopped while no estimates come"
+    );
+    let resume = Instant::now();
+    let before = seen.len();
+    proxy.run(Duration::from_millis(1000), true, &mut seen, &mut none);
+    let driving = seen[before..]
+        .iter()
+        .find(|s| s.cmd.duty_cycle > 0.0)
+        .expect("control resumes");
+    // The first estimate after the resume arrives within one 10 ms frame.
+    assert!(driving.at.duration_since(resume) < Duration::from_millis(100));
+    terminate(&vcu);
+    let before = seen.len();
+    proxy.run(Duration::from_millis(300), true, &mut seen, &mut none);
+    let report = json(&vcu.finish(Duration::from_secs(10)));
+    assert_eq!(
+        seen[before..].last().map(|s| s.cmd.duty_cycle),
+        Some(0.0),
+        "the last command before the exit is a stop"
+    );
+    assert!(
+        report["stale_stops"].as_u64().expect("stale_stops") >= 1,
+        "{report}"
+    );
+    terminate(&sim);
+    let _ = sim.finish(Duration::from_secs(10));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Garbage, duplicated and replayed datagrams are counted and the loop goes on driving.
+#[test]
+fn vcu_counts_garbage_duplicates_and_replays_and_goes_on() {
+    let dir = temp_dir("garbage");
+    let (vcu, sim, mut proxy) = start_proxied(&dir, "0.1");
+    let mut seen = Vec::new();
+    let (mut garbage, mut dups, mut replays) = (0u64, 0u64, 0u64);
+    let mut inject = |k: usize, d: &[u8], h: &[Vec<u8>]| {
+        let mut out = Vec::new();
+        if k % 10 == 3 {
+            out.push(b"hello".to_vec()); // truncated
+            let mut bad = d.to_vec();
+            bad[0] ^= 0xFF; // bad magic
+            out.push(bad);
+            let mut flipped = d.to_vec();
+            let last = flipped.len() - 1;
+            flipped[last] ^= 0x01; // bad checksum
+            out.push(flipped);
+            garbage += 3;
+        }
+        if k % 10 == 5 {
+            out.push(d.to_vec());
+            dups += 1;
+        }
+        if k % 10 == 7 && k >= 5 {
+            out.push(h[k - 5].clone());
+            replays += 1;
+        }
+        out
+    };
+    proxy.run(Duration::from_millis(3000), true, &mut seen, &mut inject);
+    terminate(&vcu);
+    proxy.run(
+        Duration::from_millis(300),
+        true,
+        &mut seen,
+        &mut |_, _, _| Vec::new(),
+    );
+    let report = json(&vcu.finish(Duration::from_secs(10)));
+    terminate(&sim);
+    let _ = sim.finish(Duration::from_secs(10));
+    let d = &report["datagrams"];
+    let n = |k: &str| d[k].as_u64().unwrap_or_else(|| panic!("{k} in {d}"));
+    assert!(garbage >= 60 && dups >= 20 && replays >= 20);
+    // Loopback loses nothing: every injected datagram is counted under its reason.
+    assert_eq!(n("truncated"), garbage / 3, "{d}");
+    assert_eq!(n("bad_magic"), garbage / 3, "{d}");
+    assert_eq!(n("bad_checksum"), garbage / 3, "{d}");
+    assert_eq!(n("duplicates"), dups, "{d}");
+    assert_eq!(n("stale"), replays, "{d}");
+    assert_eq!(report["stale_stops"], 0, "no stop: {report}");
+    // The loop went on: commands over the whole 3 s, driving at the end.
+    let t0 = seen.first().expect("commands").at;
+    let last_driving = seen
+        .iter()
+        .rev()
+        .find(|s| s.cmd.duty_cycle > 0.0)
+        .expect("driving");
+    assert!(last_driving.at.duration_since(t0) > Duration::from_millis(2500));
+    let _ = std::fs::remove_dir_all(&dir);
+}
