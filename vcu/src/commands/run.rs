@@ -4,7 +4,8 @@
 //! The settings are one TOML file (`configs/vcu/default.toml` shows every key). The loop runs
 //! on a current-thread tokio runtime; the control step itself is synchronous. Loop modes:
 //! `clock` (a step every Ts on the VCU's own clock) or `estimates` (a step per arriving
-//! estimate, and one every Ts when none arrives so the watchdog can stop the car). Ctrl-C and
+//! estimate; when none arrives before the newest turns stale, a step runs anyway so the
+//! watchdog stops the car, and then one every Ts). Ctrl-C and
 //! SIGTERM send D = 0 (steering held) before the summary and exit; so does the end of the
 //! lap count or of `duration_s`.
 //!
@@ -213,7 +214,8 @@ async fn serve<T: Tracker>(
                     tick.tick().await;
                 }
                 LoopMode::Estimates => {
-                    let _ = tokio::time::timeout(ts, svc.socket().readable()).await;
+                    let wait = svc.idle_timeout();
+                    let _ = tokio::time::timeout(wait, svc.socket().readable()).await;
                 }
             }
         };

@@ -140,6 +140,7 @@ pub struct Service<T: Tracker> {
     car: CarParams,
     model: DynamicModel,
     watchdog: Watchdog,
+    stale_after: f64,
     stats: Option<RunStats>,
     laps: Option<u32>,
     ts: f64,
@@ -212,6 +213,7 @@ impl<T: Tracker> Service<T> {
             model: DynamicModel::new(&p.car),
             car: p.car,
             watchdog: Watchdog::new(p.stale_after),
+            stale_after: p.stale_after,
             stats: None,
             laps: p.laps,
             ts,
@@ -247,6 +249,20 @@ impl<T: Tracker> Service<T> {
     /// Sample time, s.
     pub fn ts(&self) -> f64 {
         self.ts
+    }
+
+    /// In the `estimates` loop mode, how long to wait for the next estimate before a step runs
+    /// anyway: while driving, until the newest estimate turns stale (plus 1 ms), so the stop
+    /// goes out as soon as the watchdog calls it and no extra step runs while estimates flow;
+    /// while stopped, Ts (the stop command repeats every Ts).
+    pub fn idle_timeout(&self) -> std::time::Duration {
+        let s = if self.driving {
+            let now = secs(self.start, Instant::now());
+            (self.latest_rx + self.stale_after - now).max(0.0) + 1e-3
+        } else {
+            self.ts
+        };
+        std::time::Duration::from_secs_f64(s)
     }
 
     fn drain(&mut self) -> std::io::Result<()> {
