@@ -7,7 +7,9 @@
 //! estimate; when none arrives before the newest turns stale, a step runs anyway so the
 //! watchdog stops the car, and then one every Ts). Ctrl-C and
 //! SIGTERM send D = 0 (steering held) before the summary and exit; so does the end of the
-//! lap count or of `duration_s`.
+//! lap count or of `duration_s`. Real-time flags (`[realtime]`, or `--sched-fifo`, `--cpu`,
+//! `--mlockall`) are opt-in and applied to the control thread before the first step
+//! ([`realtime`]); one the system refuses ends the run with an error naming it.
 //!
 //! On stderr: `vcu: listening on ADDR` once the estimate socket is bound (scripts and tests
 //! read it to find an ephemeral port), then tracing logs (a line per lap). On stdout at exit:
@@ -20,6 +22,8 @@ pub mod config;
 pub mod link;
 #[path = "../run/predict.rs"]
 pub mod predict;
+#[path = "../run/realtime.rs"]
+pub mod realtime;
 #[path = "../run/service.rs"]
 pub mod service;
 
@@ -51,6 +55,15 @@ pub struct Args {
     /// Stop after this much wall time, s (overrides `duration_s`).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// SCHED_FIFO priority of the control thread (overrides `realtime.sched_fifo_priority`).
+    #[arg(long, value_name = "PRIORITY")]
+    pub sched_fifo: Option<i32>,
+    /// Pin the control thread to this CPU (overrides `realtime.cpu`).
+    #[arg(long, value_name = "CPU")]
+    pub cpu: Option<usize>,
+    /// Lock all memory, mlockall(MCL_CURRENT | MCL_FUTURE) (sets `realtime.mlockall`).
+    #[arg(long)]
+    pub mlockall: bool,
 }
 
 fn udp_socket(addr: SocketAddr, net: &config::NetConfig, bind: bool) -> Result<Socket> {
@@ -109,6 +122,17 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be positive");
         cfg.duration_s = Some(d);
     }
+    if let Some(p) = args.sched_fifo {
+        anyhow::ensure!(
+            p > 0,
+            "--sched-fifo must be a positive priority (1..=99 on Linux)"
+        );
+        cfg.realtime.sched_fifo_priority = Some(p);
+    }
+    if let Some(c) = args.cpu {
+        cfg.realtime.cpu = Some(c);
+    }
+    cfg.realtime.mlockall |= args.mlockall;
     let setup = super::simulate::Setup::load(
         &cfg.track,
         &cfg.car,
@@ -122,6 +146,13 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
+    // The control loop runs on this thread (current-thread runtime): the flags go here, after
+    // the planning at start and before the first step.
+    if cfg.realtime.any() {
+        for applied in realtime::apply(&cfg.realtime)? {
+            tracing::info!("real time: {applied}");
+        }
+    }
     let report = rt.block_on(async {
         match cfg.model {
             ModelChoice::Slip => {

@@ -3,6 +3,7 @@
 //! Unknown keys are errors; every error names the file, and the key (with its line, from the
 //! TOML parser) or the section the checked value came from.
 
+use super::realtime::RealtimeConfig;
 use anyhow::{Context, Result, bail};
 use racecars_protocol::carlink::Calibration;
 use serde::Deserialize;
@@ -168,6 +169,9 @@ pub struct RunConfig {
     /// The car link.
     #[serde(default)]
     pub link: LinkConfig,
+    /// Real-time flags (all off by default).
+    #[serde(default)]
+    pub realtime: RealtimeConfig,
 }
 
 fn default_model() -> ModelChoice {
@@ -204,6 +208,12 @@ impl RunConfig {
         }
         if c.net.tos.is_some_and(|t| t > 255) {
             return bad("net.tos", "is one byte (0..=255)");
+        }
+        if c.realtime.sched_fifo_priority.is_some_and(|p| p <= 0) {
+            return bad(
+                "realtime.sched_fifo_priority",
+                "must be a positive SCHED_FIFO priority (1..=99 on Linux)",
+            );
         }
         let s = &c.link.serial;
         if s.baud == 0 {
@@ -251,6 +261,45 @@ mod tests {
         assert_eq!(c.net.listen, "127.0.0.1:7702".parse().unwrap());
         assert_eq!(c.link.kind, LinkKind::Sim);
         assert_eq!(c.link.sim.send_to, "127.0.0.1:7701".parse().unwrap());
+        assert_eq!(c.realtime, RealtimeConfig::default(), "real time is opt-in");
+    }
+
+    #[test]
+    fn realtime_section() {
+        let c = RunConfig::from_toml_str(
+            &format!("{MIN}[realtime]\nsched_fifo_priority = 80\ncpu = 1\nmlockall = true\n"),
+            "rt.toml",
+        )
+        .expect("valid");
+        assert_eq!(
+            c.realtime,
+            RealtimeConfig {
+                sched_fifo_priority: Some(80),
+                cpu: Some(1),
+                mlockall: true
+            }
+        );
+        let c = RunConfig::from_toml_str(&format!("{MIN}[realtime]\ncpu = 0\n"), "rt.toml")
+            .expect("valid");
+        assert_eq!(
+            (c.realtime.cpu, c.realtime.sched_fifo_priority),
+            (Some(0), None)
+        );
+        assert!(!c.realtime.mlockall);
+        for (body, key) in [
+            ("sched_fifo_priority = 0", "realtime.sched_fifo_priority"),
+            ("cpu = -1", "cpu"),
+            ("mlockall = 1", "mlockall"),
+            ("priority = 5", "priority"),
+        ] {
+            let e = RunConfig::from_toml_str(&format!("{MIN}[realtime]\n{body}\n"), "rt.toml")
+                .expect_err(body);
+            let msg = format!("{e:#}");
+            assert!(
+                msg.contains("rt.toml") && msg.contains(key),
+                "{body}: {msg}"
+            );
+        }
     }
 
     #[test]
