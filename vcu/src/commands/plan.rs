@@ -29,9 +29,14 @@ pub struct Args {
     /// planner file's.
     #[arg(long, value_name = "L|auto")]
     pub lambda: Option<String>,
-    /// Planner settings (`configs/planner/*.toml`); default: the built-in defaults.
+    /// Planner settings (`configs/planner/*.toml`); default: the built-in defaults (with
+    /// `--preset`: configs/planner/<preset>.toml when it exists).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Plan as `vcu simulate` and `vcu run` do for this controller preset: its planner file
+    /// and its speed profile (constant, velocity QP, or minimum-time).
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
     /// Write the raceline CSV here.
     #[arg(long, value_name = "FILE.csv")]
     pub out: Option<PathBuf>,
@@ -75,9 +80,13 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     let loaded = racecars_track::from_file(&args.track)?;
     let track = loaded.track;
     let car = CarParams::from_file(&args.car)?;
-    let mut config = match &args.config {
-        Some(path) => PlannerConfig::from_file(path)?,
-        None => PlannerConfig::default(),
+    let mut config = match (&args.preset, &args.config) {
+        (Some(name), config) => {
+            let preset = racecars_nmpc::Preset::from_file(super::simulate::preset_path(name))?;
+            super::simulate::planner_config(config.as_deref(), &preset)?
+        }
+        (None, Some(path)) => PlannerConfig::from_file(path)?,
+        (None, None) => PlannerConfig::default(),
     };
     if let Some(l) = &args.lambda {
         config.geometry.lambda = if l == "auto" {

@@ -1,5 +1,7 @@
-//! `vcu plot`: a PNG of a run, from the CSV that `vcu simulate --trace` writes: the track's
-//! borders with the planned and the driven path, and the planned and driven speed over time.
+//! `vcu plot`: a PNG of a run: the track's borders with the planned and the driven path, and
+//! the planned and driven speed over time. From the CSV that `vcu simulate --trace` writes, or
+//! from a `racecars-sim --log` file (the true path of a run over UDP) with the raceline of
+//! `vcu plan --out` (the planned speed is the raceline's at the raceline point nearest the car).
 //!
 //! plotters draws text with ab_glyph from a font file registered at run time (no system font
 //! libraries): DejaVu Sans from Debian's `fonts-dejavu-core` by default, `--font` for another.
@@ -12,8 +14,14 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The trace CSV of `vcu simulate --trace`.
+    #[arg(long, required_unless_present = "log", conflicts_with = "log")]
+    pub trace: Option<PathBuf>,
+    /// A `racecars-sim --log` CSV (with `--raceline`).
+    #[arg(long, requires = "raceline")]
+    pub log: Option<PathBuf>,
+    /// The raceline CSV of `vcu plan --out` (with `--log`).
     #[arg(long)]
-    pub trace: PathBuf,
+    pub raceline: Option<PathBuf>,
     /// The track the run was on (its borders are drawn).
     #[arg(long, default_value = "configs/tracks/default.csv")]
     pub track: PathBuf,
@@ -39,45 +47,108 @@ struct Row {
     v_ref: f64,
 }
 
-fn read_trace(path: &Path) -> Result<Vec<Row>> {
+/// The named columns of a CSV file whose header line names them (a leading `# ` allowed);
+/// other `#` lines are comments.
+fn read_columns(path: &Path, names: &[&str]) -> Result<Vec<Vec<f64>>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().context("empty trace")?.split(',').collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .with_context(|| format!("{}: no column `{name}`", path.display()))
-    };
-    let (t, x, y, vx) = (col("t_s")?, col("x_m")?, col("y_m")?, col("vx_mps")?);
-    let (xr, yr, vr) = (col("x_ref_m")?, col("y_ref_m")?, col("v_ref_mps")?);
+    let mut header: Option<(Vec<usize>, usize)> = None;
     let mut rows = Vec::new();
-    for (i, line) in lines.enumerate() {
-        let f: Vec<f64> = line
-            .split(',')
-            .map(|v| v.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .with_context(|| format!("{}: line {}: not a number", path.display(), i + 2))?;
-        let get = |c: usize| {
-            f.get(c)
-                .copied()
-                .with_context(|| format!("{}: line {}: too few columns", path.display(), i + 2))
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        let Some((cols, _)) = &header else {
+            let fields: Vec<&str> = line
+                .trim_start_matches('#')
+                .trim()
+                .split(',')
+                .map(str::trim)
+                .collect();
+            if names.iter().all(|n| fields.contains(n)) {
+                let idx = names
+                    .iter()
+                    .map(|n| fields.iter().position(|f| f == n).unwrap_or(0))
+                    .collect();
+                header = Some((idx, i));
+            }
+            continue;
         };
-        rows.push(Row {
-            t: get(t)?,
-            x: get(x)?,
-            y: get(y)?,
-            vx: get(vx)?,
-            x_ref: get(xr)?,
-            y_ref: get(yr)?,
-            v_ref: get(vr)?,
-        });
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        let mut row = Vec::with_capacity(cols.len());
+        for &c in cols {
+            let v = f
+                .get(c)
+                .with_context(|| format!("{}: line {}: too few columns", path.display(), i + 1))?;
+            row.push(v.trim().parse::<f64>().with_context(|| {
+                format!("{}: line {}: not a number: {v:?}", path.display(), i + 1)
+            })?);
+        }
+        rows.push(row);
+    }
+    if header.is_none() {
+        bail!(
+            "{}: no header line with the columns {}",
+            path.display(),
+            names.join(", ")
+        );
     }
     if rows.len() < 2 {
         bail!("{}: fewer than 2 rows", path.display());
     }
     Ok(rows)
+}
+
+fn read_trace(path: &Path) -> Result<Vec<Row>> {
+    let cols = [
+        "t_s",
+        "x_m",
+        "y_m",
+        "vx_mps",
+        "x_ref_m",
+        "y_ref_m",
+        "v_ref_mps",
+    ];
+    Ok(read_columns(path, &cols)?
+        .into_iter()
+        .map(|r| Row {
+            t: r[0],
+            x: r[1],
+            y: r[2],
+            vx: r[3],
+            x_ref: r[4],
+            y_ref: r[5],
+            v_ref: r[6],
+        })
+        .collect())
+}
+
+/// A simulator log and a raceline as trace rows: the planned point of each row is the raceline
+/// point nearest the car.
+fn read_log(log: &Path, raceline: &Path) -> Result<Vec<Row>> {
+    let line = read_columns(raceline, &["x_m", "y_m", "vx_mps"])?;
+    Ok(read_columns(log, &["t_s", "x_m", "y_m", "vx_mps"])?
+        .into_iter()
+        .map(|r| {
+            let q = line
+                .iter()
+                .min_by(|a, b| {
+                    let d = |p: &Vec<f64>| (p[0] - r[1]).powi(2) + (p[1] - r[2]).powi(2);
+                    d(a).total_cmp(&d(b))
+                })
+                .map_or([r[1], r[2], r[3]], |p| [p[0], p[1], p[2]]);
+            Row {
+                t: r[0],
+                x: r[1],
+                y: r[2],
+                vx: r[3],
+                x_ref: q[0],
+                y_ref: q[1],
+                v_ref: q[2],
+            }
+        })
+        .collect())
 }
 
 /// Register the label font (once per process).
@@ -93,9 +164,8 @@ fn register_font(path: &Path) -> Result<()> {
         .map_err(|_| anyhow::anyhow!("{}: not a usable TrueType font", path.display()))
 }
 
-/// Draw `trace` on `track` into `out`.
-pub fn plot(trace: &Path, track: &Path, out: &Path, font: &Path) -> Result<()> {
-    let rows = read_trace(trace)?;
+/// Draw the run `rows` on `track` into `out`.
+fn plot(rows: &[Row], track: &Path, out: &Path, font: &Path) -> Result<()> {
     let track = racecars_track::from_file(track)?.track;
     register_font(font)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -171,7 +241,12 @@ pub fn plot(trace: &Path, track: &Path, out: &Path, font: &Path) -> Result<()> {
 
 /// Run `vcu plot`.
 pub fn run(args: &Args) -> Result<()> {
-    plot(&args.trace, &args.track, &args.out, &args.font)?;
+    let rows = match (&args.trace, &args.log, &args.raceline) {
+        (Some(t), _, _) => read_trace(t)?,
+        (None, Some(l), Some(r)) => read_log(l, r)?,
+        _ => bail!("give --trace FILE, or --log FILE with --raceline FILE"),
+    };
+    plot(&rows, &args.track, &args.out, &args.font)?;
     eprintln!("wrote {}", args.out.display());
     Ok(())
 }

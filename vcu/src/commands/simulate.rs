@@ -97,8 +97,11 @@ pub fn preset_path(name: &str) -> PathBuf {
     }
 }
 
-/// The planner settings for a preset's speed profile (see the module documentation).
+/// The planner settings for a preset: `base`, else configs/planner/<preset>.toml when it
+/// exists, else the defaults; with the preset's speed profile (see the module documentation).
 pub fn planner_config(base: Option<&Path>, preset: &Preset) -> Result<PlannerConfig> {
+    let own = Path::new("configs/planner").join(format!("{}.toml", preset.name));
+    let base = base.or_else(|| own.exists().then_some(own.as_path()));
     let mut cfg = match base {
         Some(p) => PlannerConfig::from_file(p)?,
         None => PlannerConfig::default(),
@@ -148,8 +151,6 @@ impl Setup {
         let car = CarParams::from_file(car)?;
         let track = racecars_track::from_file(track)?.track;
         let preset = Preset::from_file(preset_path(preset))?;
-        let own = Path::new("configs/planner").join(format!("{}.toml", preset.name));
-        let planner = planner.or_else(|| own.exists().then_some(own.as_path()));
         let pcfg = planner_config(planner, &preset)?;
         let limits = VehicleLimits::new(&car, &pcfg.speed)?;
         let mut gp = GlobalPlanner::new(&pcfg, &limits);
