@@ -160,3 +160,68 @@ fn trace_and_plot_write_a_png() {
     assert_eq!((w, h), (1400, 1350));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `vcu plot --log --raceline`: a simulator log (the true path of a run over UDP) drawn with
+/// the raceline of `vcu plan --out`; a log without the needed columns is a clear error.
+#[test]
+fn plot_from_a_simulator_log_and_a_raceline() {
+    let dir = std::env::temp_dir().join(format!("racecars-plotlog-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let raceline = dir.join("line.csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+        .args([
+            "plan",
+            "--track",
+            "configs/tracks/default.csv",
+            "--car",
+            "configs/cars/orca.toml",
+        ])
+        .args([
+            "--preset",
+            "constant_mid",
+            "--out",
+            raceline.to_str().expect("utf-8"),
+        ])
+        .current_dir(repo())
+        .output()
+        .expect("vcu plan");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A log in racecars-sim's columns: 2 s along the start straight at 1 m/s.
+    let log = dir.join("log.csv");
+    let mut text = String::from(
+        "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,steering_rad,duty_cycle,s_m,offset_m,off_track\n",
+    );
+    for k in 0..200 {
+        let t = k as f64 * 0.01;
+        text += &format!("{t:.4},{t:.5},0.0,0.0,1.0,0.0,0.0,0.0,0.3,{t:.4},0.0,0\n");
+    }
+    std::fs::write(&log, text).expect("write log");
+    let png = dir.join("run.png");
+    let plot = |log: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_vcu"))
+            .args(["plot", "--log", log.to_str().expect("utf-8")])
+            .args(["--raceline", raceline.to_str().expect("utf-8")])
+            .args(["--out", png.to_str().expect("utf-8")])
+            .current_dir(repo())
+            .output()
+            .expect("vcu plot")
+    };
+    let ok = plot(&log);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert_eq!(&std::fs::read(&png).expect("png")[..4], b"\x89PNG");
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, "a,b\n1,2\n3,4\n").expect("write");
+    let err = plot(&bad);
+    assert!(!err.status.success());
+    let msg = String::from_utf8_lossy(&err.stderr);
+    assert!(msg.contains("bad.csv") && msg.contains("t_s"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
