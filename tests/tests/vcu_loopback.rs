@@ -298,3 +298,54 @@ fn vcu_counts_garbage_duplicates_and_replays_and_goes_on() {
     assert!(last_driving.at.duration_since(t0) > Duration::from_millis(2500));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `vcu bench loop --laps 1 --json` starts both processes itself and reports the figures of
+/// the benchmark from both summaries (no timing goal asserted: the machine is shared).
+#[test]
+fn bench_loop_reports_one_lap_from_both_summaries() {
+    let bench = Service::start("vcu", &["bench", "loop", "--laps", "1", "--json"]);
+    // About 8.5 s a lap, plus planning at start.
+    let r = json(&bench.finish(Duration::from_secs(60)));
+    let f = |k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"));
+    assert_eq!(r["N"], 40, "the issue's benchmark is at N = 40");
+    assert_eq!(r["vcu"]["completed_laps"], 1, "{r}");
+    let sim_laps = r["lap_times_sim_s"].as_array().expect("lap_times_sim_s");
+    assert!(!sim_laps.is_empty(), "the simulator counted the lap: {r}");
+    assert_eq!(r["sim_off_track_steps"], 0, "{r}");
+    let m = &r["estimate_in_to_command_out_ms"];
+    let (p50, p99, max) = (
+        m["p50"].as_f64().expect("p50"),
+        m["p99"].as_f64().expect("p99"),
+        m["max"].as_f64().expect("max"),
+    );
+    assert!(0.0 < p50 && p50 <= p99 && p99 <= max, "{m}");
+    // The figures are the VCU's own, copied, and the goal flags follow from them.
+    assert_eq!(
+        p99,
+        r["vcu"]["phases_ms"]["estimate_in_to_command_out"]["p99"]
+            .as_f64()
+            .expect("vcu p99")
+    );
+    assert_eq!(r["goal_p99_le_2ms"].as_bool(), Some(p99 <= 2.0));
+    assert_eq!(r["overruns"], r["vcu"]["overruns"]);
+    assert_eq!(r["goal_zero_overruns"].as_bool(), Some(r["overruns"] == 0));
+    // Loopback loses nothing: every step but the first (before any estimate) had one.
+    let accepted = r["datagrams"]["accepted"].as_u64().expect("accepted");
+    assert!(accepted as f64 >= 0.9 * f("steps"), "{r}");
+}
+
+/// A real-time flag the system refuses ends the benchmark with the VCU's error.
+#[test]
+fn bench_loop_fails_cleanly_on_a_refused_realtime_flag() {
+    let out = std::process::Command::new(racecars_integration::binary("vcu"))
+        .args(["bench", "loop", "--laps", "1", "--cpu", "5000"])
+        .current_dir(racecars_integration::repo_root())
+        .output()
+        .expect("vcu bench loop");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("realtime.cpu") && err.contains("EINVAL"),
+        "{err}"
+    );
+}

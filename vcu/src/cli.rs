@@ -29,6 +29,7 @@ pub enum Command {
     Simulate(commands::simulate::Args),
     /// The VCU as a service: estimates in over UDP, NMPC per step, commands out to the car link.
     Run(commands::run::Args),
-    /// Benchmarks (`bench nmpc`: NMPC step time in closed loop); run in release.
+    /// Benchmarks (`bench nmpc`: NMPC step time in closed loop; `bench loop`: the service over
+    /// loopback, latency and overruns); run in release.
     Bench(commands::bench::Args),
 }

@@ -1,3 +1,5 @@
+//! `vcu bench loop`: the closed loop over sockets, see [`super::bench_loop`].
+//!
 //! `vcu bench nmpc [--json]`: the NMPC's step time (preparation + feedback) in closed loop on
 //! the simulator, for N in {20, 25, 30, 35, 40, 50} at Ts = 0.01 s, for the slip model and
 //! the no-slip baseline. Run it in release:
@@ -40,6 +42,9 @@ pub struct Args {
 pub enum What {
     /// NMPC step time in closed loop, both models, N = 20 ... 50.
     Nmpc(NmpcArgs),
+    /// The service over loopback: `vcu run` + `racecars-sim` as processes, datagram in ->
+    /// command out latency, overruns at 100 Hz, over N laps.
+    Loop(super::bench_loop::Args),
 }
 
 /// Arguments of `vcu bench nmpc`.
@@ -368,5 +373,6 @@ fn bench_nmpc(args: &NmpcArgs, out: &mut impl Write) -> anyhow::Result<()> {
 pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     match &args.what {
         What::Nmpc(a) => bench_nmpc(a, out),
+        What::Loop(a) => super::bench_loop::run(a, out),
     }
 }
