@@ -225,3 +225,14 @@ fn plot_from_a_simulator_log_and_a_raceline() {
     assert!(msg.contains("bad.csv") && msg.contains("t_s"), "{msg}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--replan`: the receding-horizon planner in the loop (every step from the car's state)
+/// drives a clean lap at the thesis's "constant, intermediate" case.
+#[test]
+fn replanning_every_step_completes_a_clean_lap() {
+    let v = simulate(&["--preset", "constant_mid", "--laps", "1", "--replan"]);
+    assert_eq!(v["completed_laps"], 1);
+    assert_eq!(v["off_track_steps"], 0);
+    let e = v["laps"][0]["err_mean_m"].as_f64().expect("E_rr");
+    assert!(e < 0.01, "mean E_rr {e} m");
+}

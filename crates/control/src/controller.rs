@@ -11,7 +11,7 @@
 
 use crate::stats::RunStats;
 use racecars_model::CarParams;
-use racecars_planner::{Reference, TrajectoryPoint};
+use racecars_planner::{CarState, HorizonPlanner, Plan, Reference, TrajectoryPoint};
 use racecars_track::{Track, Vec2};
 
 /// The measured (or estimated) state of the car, world frame positions, body-frame velocities.
@@ -83,10 +83,43 @@ pub struct StepOutcome {
     pub v_ref: f64,
 }
 
+/// The receding-horizon planner of thesis section 3.2 in the loop: every step the geometry
+/// and velocity QPs over the next samples from the car's actual state, joined to the global
+/// line at their end (issue 3's [`HorizonPlanner`]); its plan is what the tracker follows.
+pub struct Replanner {
+    planner: HorizonPlanner,
+    global: Plan,
+    reference: Reference,
+    v_min: f64,
+    failures: u64,
+}
+
+impl Replanner {
+    /// Replan every step with `planner` towards the closed lap `global`; speeds below `v_min`
+    /// count as `v_min` when the plan is timed.
+    pub fn new(planner: HorizonPlanner, global: Plan, v_min: f64) -> Self {
+        // Sized for the horizon plan: updates then reuse the buffers.
+        let reference = Reference::new(&global, v_min).unwrap_or_default();
+        Replanner {
+            planner,
+            global,
+            reference,
+            v_min,
+            failures: 0,
+        }
+    }
+
+    /// Steps whose horizon plan failed (the global plan was followed instead).
+    pub fn failures(&self) -> u64 {
+        self.failures
+    }
+}
+
 /// Planner reference + tracker + bounds: one control step at a time, no allocation per step.
 pub struct Controller<T: Tracker> {
     tracker: T,
     reference: Reference,
+    replanner: Option<Replanner>,
     car: CarParams,
     buf: Vec<TrajectoryPoint>,
     planned_next: Option<Vec2>,
@@ -100,11 +133,24 @@ impl<T: Tracker> Controller<T> {
         Controller {
             tracker,
             reference,
+            replanner: None,
             car: car.clone(),
             buf: Vec::with_capacity(n),
             planned_next: None,
             s_hint: None,
         }
+    }
+
+    /// Follow a horizon plan made every step from the car's state instead of the global
+    /// plan alone.
+    pub fn with_replanner(mut self, replanner: Replanner) -> Self {
+        self.replanner = Some(replanner);
+        self
+    }
+
+    /// The replanner, when there is one.
+    pub fn replanner(&self) -> Option<&Replanner> {
+        self.replanner.as_ref()
     }
 
     /// The tracker.
@@ -131,8 +177,25 @@ impl<T: Tracker> Controller<T> {
         let e_rr = self.planned_next.map_or(0.0, |q| (p - q).norm());
         let n = self.tracker.horizon() + 1;
         let ts = self.tracker.ts();
-        if self
-            .reference
+        let mut reference = &self.reference;
+        if let Some(r) = &mut self.replanner {
+            let car = CarState {
+                x: m.x,
+                y: m.y,
+                phi: m.yaw,
+                vx: m.vx,
+            };
+            let planned = match r.planner.plan(track, &r.global, &car, &[]) {
+                Ok(plan) => r.reference.update(plan, r.v_min).is_ok(),
+                Err(_) => false,
+            };
+            if planned {
+                reference = &r.reference;
+            } else {
+                r.failures += 1;
+            }
+        }
+        if reference
             .sample_into(pr.s, t, ts, n, &mut self.buf)
             .is_err()
         {

@@ -9,7 +9,7 @@ pub mod nmpc_tracker;
 pub mod stats;
 pub mod watchdog;
 
-pub use controller::{CarMeasurement, Controller, StepOutcome, Tracker, TrackerAnswer};
+pub use controller::{CarMeasurement, Controller, Replanner, StepOutcome, Tracker, TrackerAnswer};
 pub use histogram::{Histogram, Percentiles};
 pub use nmpc_tracker::{NmpcTracker, thread_cpu_seconds};
 pub use stats::{LapRecord, RunReport, RunStats};

@@ -82,6 +82,10 @@ pub struct Args {
     /// Write every step (time, car, reference, command) to this CSV file.
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// Replan over the horizon every step from the car's state (the receding-horizon QPs of
+    /// section 3.2, joined to the global line) instead of following the global plan alone.
+    #[arg(long)]
+    pub replan: bool,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -136,6 +140,34 @@ pub struct Setup {
     pub profile_lap_s: f64,
     /// Simulator settings.
     pub sim: SimConfig,
+    /// The global plan.
+    pub plan: racecars_planner::Plan,
+    /// The planner settings it was made with.
+    pub planner_config: PlannerConfig,
+    /// The car's limits as the planner sees them.
+    pub limits: VehicleLimits,
+}
+
+impl Setup {
+    /// A receding-horizon replanner towards the global plan (issue 3's horizon planner).
+    pub fn replanner(&self) -> Result<racecars_control::Replanner> {
+        let weights = racecars_planner::GeometryWeights::for_track(
+            &self.track,
+            self.plan.lambda,
+            self.planner_config.geometry.spacing_m,
+        )?;
+        let hp = racecars_planner::HorizonPlanner::new(
+            &self.track,
+            &self.planner_config,
+            &self.limits,
+            weights,
+        )?;
+        Ok(racecars_control::Replanner::new(
+            hp,
+            self.plan.clone(),
+            self.planner_config.speed.v_min_mps,
+        ))
+    }
 }
 
 impl Setup {
@@ -179,6 +211,9 @@ impl Setup {
             limit_lap_s: plan.limit_time,
             profile_lap_s: plan.profile_time,
             sim,
+            plan,
+            planner_config: pcfg,
+            limits,
         })
     }
 }
@@ -217,6 +252,7 @@ pub fn run_loop<T: Tracker>(
     laps: u32,
     max_time: f64,
     estimates: bool,
+    replan: bool,
     mut trace: Option<&mut dyn Write>,
 ) -> Result<(RunReport, racecars_control::Percentiles, u64, f64)> {
     let ts = tracker.ts();
@@ -225,6 +261,9 @@ pub fn run_loop<T: Tracker>(
     let mut stats = RunStats::new(setup.track.length(), 0.0, s0, laps as usize + 1);
     let mut cpu = racecars_control::Histogram::new();
     let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
+    if replan {
+        ctl = ctl.with_replanner(setup.replanner()?);
+    }
     let mut fallbacks = 0u64;
     let mut seq = 0u64;
     let mut last_estimate: Option<CarMeasurement> = None;
@@ -349,13 +388,29 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         ModelKind::Slip => {
             let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
             let n = t.horizon();
-            let (r, c, f, s) = run_loop(&setup, t, args.laps, max_time, args.estimates, trace)?;
+            let (r, c, f, s) = run_loop(
+                &setup,
+                t,
+                args.laps,
+                max_time,
+                args.estimates,
+                args.replan,
+                trace,
+            )?;
             (r, c, f, s, n)
         }
         ModelKind::Kinematic => {
             let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
             let n = t.horizon();
-            let (r, c, f, s) = run_loop(&setup, t, args.laps, max_time, args.estimates, trace)?;
+            let (r, c, f, s) = run_loop(
+                &setup,
+                t,
+                args.laps,
+                max_time,
+                args.estimates,
+                args.replan,
+                trace,
+            )?;
             (r, c, f, s, n)
         }
     };
