@@ -273,17 +273,7 @@ fn print_table(r: &ServiceReport, out: &mut dyn Write) -> Result<()> {
         "vcu run: preset {}, N = {}, loop {}, link {}",
         r.preset, r.horizon, r.loop_mode, r.link
     )?;
-    writeln!(out, "  lap   time [s]   E_rr mean [cm]   E_rr max [cm]")?;
-    for (i, l) in r.run.laps.iter().enumerate() {
-        writeln!(
-            out,
-            "  {:>3}   {:>8.3}   {:>14.2}   {:>13.2}",
-            i + 1,
-            l.time_s,
-            l.err_mean_m * 100.0,
-            l.err_max_m * 100.0
-        )?;
-    }
+    super::simulate::write_lap_table(&r.run.laps, out)?;
     let d = &r.datagrams;
     let rows: [(&str, String); 9] = [
         ("completed laps", r.run.completed_laps.to_string()),

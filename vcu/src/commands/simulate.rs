@@ -362,6 +362,27 @@ pub fn run_loop<T: Tracker>(
     ))
 }
 
+/// [`run_loop`] with the command's options; also returns the tracker's horizon.
+fn drive<T: Tracker>(
+    setup: &Setup,
+    tracker: T,
+    args: &Args,
+    max_time: f64,
+    trace: Option<&mut dyn Write>,
+) -> Result<(RunReport, racecars_control::Percentiles, u64, f64, usize)> {
+    let n = tracker.horizon();
+    let (r, c, f, s) = run_loop(
+        setup,
+        tracker,
+        args.laps,
+        max_time,
+        args.estimates,
+        args.replan,
+        trace,
+    )?;
+    Ok((r, c, f, s, n))
+}
+
 /// Run `vcu simulate`.
 pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     if args.laps == 0 {
@@ -387,31 +408,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     let (run, cpu, fallbacks, sim_time, horizon) = match args.model {
         ModelKind::Slip => {
             let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
-            let n = t.horizon();
-            let (r, c, f, s) = run_loop(
-                &setup,
-                t,
-                args.laps,
-                max_time,
-                args.estimates,
-                args.replan,
-                trace,
-            )?;
-            (r, c, f, s, n)
+            drive(&setup, t, args, max_time, trace)?
         }
         ModelKind::Kinematic => {
             let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
-            let n = t.horizon();
-            let (r, c, f, s) = run_loop(
-                &setup,
-                t,
-                args.laps,
-                max_time,
-                args.estimates,
-                args.replan,
-                trace,
-            )?;
-            (r, c, f, s, n)
+            drive(&setup, t, args, max_time, trace)?
         }
     };
     if let Some(w) = trace_file.as_mut() {
@@ -441,14 +442,10 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     Ok(())
 }
 
-fn print_table(r: &SimulateReport, out: &mut dyn Write) -> Result<()> {
-    writeln!(
-        out,
-        "vcu simulate: preset {} on the {} model, N = {}",
-        r.preset, r.model, r.horizon
-    )?;
+/// The lap table both `vcu simulate` and `vcu run` print: time and E_rr per lap.
+pub fn write_lap_table(laps: &[racecars_control::LapRecord], out: &mut dyn Write) -> Result<()> {
     writeln!(out, "  lap   time [s]   E_rr mean [cm]   E_rr max [cm]")?;
-    for (i, l) in r.run.laps.iter().enumerate() {
+    for (i, l) in laps.iter().enumerate() {
         writeln!(
             out,
             "  {:>3}   {:>8.3}   {:>14.2}   {:>13.2}",
@@ -458,6 +455,16 @@ fn print_table(r: &SimulateReport, out: &mut dyn Write) -> Result<()> {
             l.err_max_m * 100.0
         )?;
     }
+    Ok(())
+}
+
+fn print_table(r: &SimulateReport, out: &mut dyn Write) -> Result<()> {
+    writeln!(
+        out,
+        "vcu simulate: preset {} on the {} model, N = {}",
+        r.preset, r.model, r.horizon
+    )?;
+    write_lap_table(&r.run.laps, out)?;
     writeln!(out, "  completed laps        {}", r.run.completed_laps)?;
     writeln!(out, "  off-track steps       {}", r.run.off_track_steps)?;
     writeln!(out, "  collisions            {}", r.run.collisions)?;
