@@ -73,6 +73,11 @@ struct Report {
     speed_ms: f64,
     qp_solves: u32,
     out: Option<String>,
+    /// Where the plan crosses the start line: offset to the right of the centre line, m, and
+    /// heading relative to the track's tangent, rad (a simulator's `[start]` for a start on
+    /// the racing line).
+    start_offset_m: f64,
+    start_heading_rad: f64,
 }
 
 /// Runs `vcu plan`, printing to `out`.
@@ -119,7 +124,11 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         let text = raceline_csv(&plan, &args.track.display().to_string());
         std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))?;
     }
+    let reference = racecars_planner::Reference::new(&plan, config.speed.v_min_mps)?;
+    let (_, start_offset_m, start_heading_rad) = super::simulate::start_on_line(&reference, &track);
     let report = Report {
+        start_offset_m,
+        start_heading_rad,
         track: args.track.display().to_string(),
         car: car.name.clone(),
         lambda: plan.lambda,

@@ -124,6 +124,17 @@ pub fn planner_config(base: Option<&Path>, preset: &Preset) -> Result<PlannerCon
     Ok(cfg)
 }
 
+/// Where the plan crosses the start line, in the simulator's `[start]` terms: arc length,
+/// offset to the right of the centre line and heading relative to the track's tangent.
+pub fn start_on_line(reference: &Reference, track: &Track) -> (f64, f64, f64) {
+    let p = reference.at_time(reference.time_at_s(0.0));
+    let pr = track.project(racecars_track::Vec2::new(p.x, p.y), Some(0.0));
+    let t = track.tangent(pr.s);
+    let dphi = p.phi - t.y.atan2(t.x);
+    let heading = dphi - std::f64::consts::TAU * (dphi / std::f64::consts::TAU).round();
+    (pr.s, pr.offset, heading)
+}
+
 /// Everything a lock-step run needs, loaded and checked.
 pub struct Setup {
     /// The car.
@@ -193,15 +204,8 @@ impl Setup {
             None => SimConfig::default(),
         };
         if start == StartAt::Line {
-            // The plan's point at the start line, as an offset and a heading on the track.
-            let p = reference.at_time(reference.time_at_s(0.0));
-            let pr = track.project(racecars_track::Vec2::new(p.x, p.y), Some(0.0));
-            let t = track.tangent(pr.s);
-            sim.start.s_m = pr.s;
-            sim.start.offset_m = pr.offset;
-            let dphi = p.phi - t.y.atan2(t.x);
-            sim.start.heading_rad =
-                dphi - std::f64::consts::TAU * (dphi / std::f64::consts::TAU).round();
+            (sim.start.s_m, sim.start.offset_m, sim.start.heading_rad) =
+                start_on_line(&reference, &track);
         }
         Ok(Setup {
             car,
