@@ -13,5 +13,6 @@
 //! positions are track metres; times are seconds.
 #![warn(missing_docs)]
 
+pub mod calibration;
 pub mod heading;
 pub mod kalman;

@@ -1,0 +1,772 @@
+//! Pixel -> track calibration (thesis section 1.2.3: "the center point is
+//! converted in world coordinates using matrices defined during calibration").
+//!
+//! The track is a plane seen by the camera, so pixels and track coordinates
+//! are related by a homography `H` (3x3, up to scale): `[x, y, 1]^T ~ H [u, v, 1]^T`.
+//! It is estimated from at least 4 marker correspondences by the normalised
+//! direct linear transform (Hartley): both point sets are translated to their
+//! centroid and scaled to a mean distance of sqrt(2), the 2n x 9 DLT system is
+//! solved by SVD (the right singular vector of the smallest singular value),
+//! and the normalisation is undone. Lens distortion is not modelled here.
+//!
+//! The thesis gives no equation for this step; the method is the standard one.
+//!
+//! File format (TOML), written by [`Calibration::to_toml_string`]:
+//! ```toml
+//! matrix = [[h11, h12, h13], [h21, h22, h23], [h31, h32, h33]]
+//! [[points]]
+//! pixel = [u, v]
+//! track = [x, y]
+//! ```
+
+use nalgebra::{DMatrix, Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use thiserror::Error;
+
+/// One marker: where it is in the image and on the track.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Correspondence {
+    /// Image coordinates (u right, v down), pixels.
+    pub pixel: [f64; 2],
+    /// Track coordinates, metres.
+    pub track: [f64; 2],
+}
+
+/// Which side of a correspondence an error is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Space {
+    /// The image side.
+    Pixel,
+    /// The track side.
+    Track,
+}
+
+impl std::fmt::Display for Space {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Space::Pixel => "pixel",
+            Space::Track => "track",
+        })
+    }
+}
+
+/// Why a set of correspondences or a matrix gives no homography. Point
+/// indices are 0-based positions in the slice given.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum CalibrationError {
+    /// Fewer than 4 correspondences.
+    #[error("calibration needs at least 4 points, got {count}")]
+    TooFewPoints {
+        /// How many were given.
+        count: usize,
+    },
+    /// A coordinate is NaN or infinite.
+    #[error("point {index}: {space} coordinates are not finite")]
+    NonFinite {
+        /// Offending point.
+        index: usize,
+        /// Which side.
+        space: Space,
+    },
+    /// Two points coincide.
+    #[error("point {index}: {space} coordinates duplicate point {first}")]
+    Duplicate {
+        /// The later of the two.
+        index: usize,
+        /// The earlier one it repeats.
+        first: usize,
+        /// Which side.
+        space: Space,
+    },
+    /// With exactly 4 points, three of them lie on one line.
+    #[error("points {indices:?}: {space} coordinates are collinear")]
+    Collinear {
+        /// The three points.
+        indices: [usize; 3],
+        /// Which side.
+        space: Space,
+    },
+    /// More than 4 points, but they do not fix a unique homography (all on a
+    /// line, or no 4 of them in general position).
+    #[error("the {count} points do not determine a unique homography (rank deficient)")]
+    Degenerate {
+        /// How many points were given.
+        count: usize,
+    },
+    /// The matrix is not finite or not invertible.
+    #[error("homography matrix is singular or not finite")]
+    Singular,
+}
+
+/// A pixel -> track homography and its inverse.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Homography {
+    h: Matrix3<f64>,
+    inv: Matrix3<f64>,
+}
+
+/// Relative tolerance for duplicates and collinearity, in normalised
+/// coordinates (mean distance sqrt(2) from the centroid): 1e-9 is far above
+/// rounding and far below any real marker layout.
+const DEGENERACY_TOL: f64 = 1e-9;
+
+impl Homography {
+    /// From a matrix (any scale); refuses a singular or non-finite one. The
+    /// matrix is rescaled so that h33 = 1 when h33 is not near zero.
+    pub fn from_matrix(h: Matrix3<f64>) -> Result<Self, CalibrationError> {
+        if h.iter().any(|v| !v.is_finite()) {
+            return Err(CalibrationError::Singular);
+        }
+        let norm = h.norm();
+        if norm == 0.0 {
+            return Err(CalibrationError::Singular);
+        }
+        let h = if h[(2, 2)].abs() > 1e-12 * norm {
+            h / h[(2, 2)]
+        } else {
+            h / norm
+        };
+        // Relative determinant test: |det| against the product of column norms.
+        let scale: f64 = (0..3).map(|j| h.column(j).norm()).product();
+        if h.determinant().abs() <= 1e-12 * scale {
+            return Err(CalibrationError::Singular);
+        }
+        let inv = h.try_inverse().ok_or(CalibrationError::Singular)?;
+        Ok(Self { h, inv })
+    }
+
+    /// Normalised DLT from `points` (see the module documentation). Refuses
+    /// fewer than 4 points, non-finite values, duplicates, three collinear
+    /// points when only 4 are given, and rank-deficient larger sets.
+    pub fn estimate(points: &[Correspondence]) -> Result<Self, CalibrationError> {
+        let n = points.len();
+        if n < 4 {
+            return Err(CalibrationError::TooFewPoints { count: n });
+        }
+        for (i, p) in points.iter().enumerate() {
+            if p.pixel.iter().any(|v| !v.is_finite()) {
+                return Err(CalibrationError::NonFinite {
+                    index: i,
+                    space: Space::Pixel,
+                });
+            }
+            if p.track.iter().any(|v| !v.is_finite()) {
+                return Err(CalibrationError::NonFinite {
+                    index: i,
+                    space: Space::Track,
+                });
+            }
+        }
+        let (tp, pix) = normalise(points.iter().map(|p| p.pixel), n);
+        let (tt, trk) = normalise(points.iter().map(|p| p.track), n);
+        for (space, pts) in [(Space::Pixel, &pix), (Space::Track, &trk)] {
+            check_points(pts, space)?;
+        }
+        // DLT rows (row-major h): for (u, v) -> (x, y),
+        //   [-u, -v, -1, 0, 0, 0, x u, x v, x] and [0, 0, 0, -u, -v, -1, y u, y v, y].
+        // Padded with zero rows to at least 9 so the SVD returns the full V.
+        let rows = (2 * n).max(9);
+        let mut a = DMatrix::<f64>::zeros(rows, 9);
+        for i in 0..n {
+            let [u, v] = pix[i];
+            let [x, y] = trk[i];
+            let r = 2 * i;
+            for (j, val) in [-u, -v, -1.0, 0.0, 0.0, 0.0, x * u, x * v, x]
+                .into_iter()
+                .enumerate()
+            {
+                a[(r, j)] = val;
+            }
+            for (j, val) in [0.0, 0.0, 0.0, -u, -v, -1.0, y * u, y * v, y]
+                .into_iter()
+                .enumerate()
+            {
+                a[(r + 1, j)] = val;
+            }
+        }
+        let svd = a.svd(false, true);
+        let v_t = svd
+            .v_t
+            .as_ref()
+            .ok_or(CalibrationError::Degenerate { count: n })?;
+        let sv = &svd.singular_values;
+        let mut order: Vec<usize> = (0..sv.len()).collect();
+        order.sort_by(|&i, &j| sv[i].total_cmp(&sv[j]));
+        let (smallest, second) = (order[0], order[1]);
+        let largest = sv.max();
+        // A second (near-)null direction means the points do not fix H.
+        if largest.is_nan() || largest <= 0.0 || sv[second] <= 1e-10 * largest {
+            return Err(CalibrationError::Degenerate { count: n });
+        }
+        let h = v_t.row(smallest);
+        let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
+        let tt_inv = tt.try_inverse().ok_or(CalibrationError::Singular)?;
+        Self::from_matrix(tt_inv * hn * tp)
+    }
+
+    /// The matrix (h33 = 1 where possible).
+    pub fn matrix(&self) -> &Matrix3<f64> {
+        &self.h
+    }
+
+    /// Track coordinates of a pixel; `None` when the pixel maps to infinity
+    /// (on the horizon line of the plane) or is not finite.
+    pub fn apply(&self, pixel: [f64; 2]) -> Option<[f64; 2]> {
+        project(&self.h, pixel)
+    }
+
+    /// Pixel of a track point (the inverse map); `None` as for [`Self::apply`].
+    pub fn apply_inverse(&self, track: [f64; 2]) -> Option<[f64; 2]> {
+        project(&self.inv, track)
+    }
+
+    /// The track -> pixel homography.
+    pub fn inverse(&self) -> Homography {
+        Homography {
+            h: self.inv,
+            inv: self.h,
+        }
+    }
+
+    /// Reprojection errors of `points` in track metres: `|H pixel - track|`.
+    /// A point that maps to infinity counts as an infinite error.
+    pub fn reprojection(&self, points: &[Correspondence]) -> ReprojectionReport {
+        let errors: Vec<f64> = points
+            .iter()
+            .map(|p| match self.apply(p.pixel) {
+                Some([x, y]) => ((x - p.track[0]).powi(2) + (y - p.track[1]).powi(2)).sqrt(),
+                None => f64::INFINITY,
+            })
+            .collect();
+        let rms = if errors.is_empty() {
+            0.0
+        } else {
+            (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt()
+        };
+        let (worst_index, max) =
+            errors
+                .iter()
+                .copied()
+                .enumerate()
+                .fold(
+                    (0, 0.0),
+                    |(bi, bm), (i, e)| if e > bm { (i, e) } else { (bi, bm) },
+                );
+        ReprojectionReport {
+            errors,
+            rms,
+            max,
+            worst_index,
+        }
+    }
+}
+
+/// Reprojection errors of a calibration on its points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReprojectionReport {
+    /// Per point, track metres, in the order given.
+    pub errors: Vec<f64>,
+    /// Root mean square of `errors`, m (0 with no points).
+    pub rms: f64,
+    /// Largest error, m (0 with no points).
+    pub max: f64,
+    /// Index of the largest error.
+    pub worst_index: usize,
+}
+
+fn project(h: &Matrix3<f64>, p: [f64; 2]) -> Option<[f64; 2]> {
+    let q = h * Vector3::new(p[0], p[1], 1.0);
+    let scale = q[0].abs().max(q[1].abs());
+    if !q.iter().all(|v| v.is_finite()) || q[2].abs() <= 1e-12 * scale || q[2] == 0.0 {
+        return None;
+    }
+    Some([q[0] / q[2], q[1] / q[2]])
+}
+
+/// Hartley normalisation: returns T and the normalised points.
+fn normalise(
+    pts: impl Iterator<Item = [f64; 2]> + Clone,
+    n: usize,
+) -> (Matrix3<f64>, Vec<[f64; 2]>) {
+    let (sx, sy) = pts
+        .clone()
+        .fold((0.0, 0.0), |(a, b), p| (a + p[0], b + p[1]));
+    let (cx, cy) = (sx / n as f64, sy / n as f64);
+    let mean_dist = pts
+        .clone()
+        .map(|p| ((p[0] - cx).powi(2) + (p[1] - cy).powi(2)).sqrt())
+        .sum::<f64>()
+        / n as f64;
+    // All points equal: leave the scale at 1; the duplicate check reports it.
+    let s = if mean_dist > 0.0 {
+        std::f64::consts::SQRT_2 / mean_dist
+    } else {
+        1.0
+    };
+    let t = Matrix3::new(s, 0.0, -s * cx, 0.0, s, -s * cy, 0.0, 0.0, 1.0);
+    let out = pts.map(|p| [s * (p[0] - cx), s * (p[1] - cy)]).collect();
+    (t, out)
+}
+
+/// Duplicates in any set; collinear triples when exactly 4 points are given.
+fn check_points(pts: &[[f64; 2]], space: Space) -> Result<(), CalibrationError> {
+    for i in 0..pts.len() {
+        for first in 0..i {
+            let d =
+                ((pts[i][0] - pts[first][0]).powi(2) + (pts[i][1] - pts[first][1]).powi(2)).sqrt();
+            if d <= DEGENERACY_TOL {
+                return Err(CalibrationError::Duplicate {
+                    index: i,
+                    first,
+                    space,
+                });
+            }
+        }
+    }
+    if pts.len() == 4 {
+        for (a, b, c) in [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)] {
+            let (p, q, r) = (pts[a], pts[b], pts[c]);
+            let cross = (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]);
+            let lq = ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)).sqrt();
+            let lr = ((r[0] - p[0]).powi(2) + (r[1] - p[1]).powi(2)).sqrt();
+            // |sin| of the angle at p below 1e-6 rad: on one line for any purpose.
+            if cross.abs() <= 1e-6 * lq * lr {
+                return Err(CalibrationError::Collinear {
+                    indices: [a, b, c],
+                    space,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A homography with the points it was computed from: what the calibration
+/// file holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibration {
+    /// The pixel -> track map.
+    pub homography: Homography,
+    /// The marker correspondences (may be empty in a hand-written file).
+    pub points: Vec<Correspondence>,
+}
+
+/// Errors loading or storing a calibration file; each names the file.
+#[derive(Debug, Error)]
+pub enum FileError {
+    /// The file could not be read or written.
+    #[error("{file}: {source}")]
+    Io {
+        /// File name.
+        file: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not valid TOML or not the expected schema.
+    #[error("{file}{}: {message}{}", line.map(|l| format!(":{l}")).unwrap_or_default(),
+        if at.is_empty() { String::new() } else { format!(" (at `{at}`)") })]
+    Parse {
+        /// File name.
+        file: String,
+        /// 1-based line, when known.
+        line: Option<usize>,
+        /// The parser's message.
+        message: String,
+        /// The offending line as written (so the key is named), up to 80 characters.
+        at: String,
+    },
+    /// A key holds a value the calibration cannot use.
+    #[error("{file}: key `{key}`: {source}")]
+    Value {
+        /// File name.
+        file: String,
+        /// The key, e.g. `matrix` or `points[2].pixel`.
+        key: String,
+        /// What is wrong with it.
+        source: CalibrationError,
+    },
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFile {
+    matrix: [[f64; 3]; 3],
+    #[serde(default)]
+    points: Vec<Correspondence>,
+}
+
+impl Calibration {
+    /// Estimates the homography from `points` ([`Homography::estimate`]) and keeps them.
+    pub fn from_points(points: Vec<Correspondence>) -> Result<Self, CalibrationError> {
+        let homography = Homography::estimate(&points)?;
+        Ok(Self { homography, points })
+    }
+
+    /// Reprojection errors of the stored matrix on the stored points.
+    pub fn report(&self) -> ReprojectionReport {
+        self.homography.reprojection(&self.points)
+    }
+
+    /// Parses a calibration file; `file` names it in errors. The stored matrix
+    /// is used as is (not re-estimated); a singular or non-finite matrix and
+    /// non-finite point coordinates are refused with their key.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, FileError> {
+        let raw: RawFile = toml::from_str(text).map_err(|e| {
+            let start = e.span().map(|s| s.start.min(text.len()));
+            FileError::Parse {
+                file: file.to_owned(),
+                line: start.map(|st| {
+                    1 + text.as_bytes()[..st]
+                        .iter()
+                        .filter(|&&b| b == b'\n')
+                        .count()
+                }),
+                message: e.message().trim_end().to_owned(),
+                // The offending line as written, which names the key.
+                at: start
+                    .and_then(|st| {
+                        text.get(..st)
+                            .map(|head| head.rfind('\n').map_or(0, |i| i + 1))
+                    })
+                    .and_then(|ls| text.get(ls..))
+                    .and_then(|rest| rest.lines().next())
+                    .map(|l| l.trim().chars().take(80).collect())
+                    .unwrap_or_default(),
+            }
+        })?;
+        let value_err = |key: String, source| FileError::Value {
+            file: file.to_owned(),
+            key,
+            source,
+        };
+        let m = raw.matrix;
+        let h = Matrix3::new(
+            m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
+        );
+        let homography = Homography::from_matrix(h).map_err(|e| value_err("matrix".into(), e))?;
+        for (i, p) in raw.points.iter().enumerate() {
+            for (space, xy, name) in [
+                (Space::Pixel, p.pixel, "pixel"),
+                (Space::Track, p.track, "track"),
+            ] {
+                if xy.iter().any(|v| !v.is_finite()) {
+                    return Err(value_err(
+                        format!("points[{i}].{name}"),
+                        CalibrationError::NonFinite { index: i, space },
+                    ));
+                }
+            }
+        }
+        Ok(Self {
+            homography,
+            points: raw.points,
+        })
+    }
+
+    /// The file text (see the module documentation for the format).
+    pub fn to_toml_string(&self) -> String {
+        let h = self.homography.matrix();
+        let raw = RawFile {
+            matrix: [
+                [h[(0, 0)], h[(0, 1)], h[(0, 2)]],
+                [h[(1, 0)], h[(1, 1)], h[(1, 2)]],
+                [h[(2, 0)], h[(2, 1)], h[(2, 2)]],
+            ],
+            points: self.points.clone(),
+        };
+        let body = toml::to_string(&raw).unwrap_or_default();
+        format!("# pixel -> track homography: [x, y, 1] ~ matrix [u, v, 1]\n{body}")
+    }
+
+    /// Reads and parses a calibration file.
+    pub fn from_file(path: &Path) -> Result<Self, FileError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| FileError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &file)
+    }
+
+    /// Writes the calibration file.
+    pub fn to_file(&self, path: &Path) -> Result<(), FileError> {
+        std::fs::write(path, self.to_toml_string()).map_err(|source| FileError::Io {
+            file: path.display().to_string(),
+            source,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plausible camera: 1280x1024 image over a ~3 x 2.4 m track, slightly
+    /// tilted (small perspective terms), 180-degree flip of the v axis.
+    fn truth() -> Homography {
+        Homography::from_matrix(Matrix3::new(
+            2.3e-3, 1.0e-4, -1.2, 5.0e-5, -2.3e-3, 1.1, 2.0e-5, -1.5e-5, 1.0,
+        ))
+        .expect("invertible")
+    }
+
+    fn grid(h: &Homography, nu: usize, nv: usize) -> Vec<Correspondence> {
+        let mut out = Vec::new();
+        for i in 0..nu {
+            for j in 0..nv {
+                let pixel = [
+                    60.0 + 1160.0 * i as f64 / (nu - 1) as f64,
+                    50.0 + 920.0 * j as f64 / (nv - 1) as f64,
+                ];
+                let track = h.apply(pixel).expect("finite");
+                out.push(Correspondence { pixel, track });
+            }
+        }
+        out
+    }
+
+    /// (max, rms) of the 2-D distance between `a` and `b` over a 9x7 pixel grid.
+    fn map_errors(a: &Homography, b: &Homography) -> (f64, f64) {
+        let pts = grid(b, 9, 7);
+        let errs: Vec<f64> = pts
+            .iter()
+            .map(|p| {
+                let q = a.apply(p.pixel).expect("finite");
+                ((q[0] - p.track[0]).powi(2) + (q[1] - p.track[1]).powi(2)).sqrt()
+            })
+            .collect();
+        let max = errs.iter().copied().fold(0.0, f64::max);
+        let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+        (max, rms)
+    }
+
+    #[test]
+    fn recovers_a_known_homography_from_exact_points() {
+        let h = truth();
+        for (nu, nv) in [(2, 2), (3, 3), (5, 4)] {
+            let pts = grid(&h, nu, nv);
+            let est = Homography::estimate(&pts).expect("well-posed");
+            // Exact data: the matrix agrees to 1e-9 relative (rounding through
+            // an SVD of a normalised, well-conditioned system), and the map
+            // over a denser grid to 1e-9 m.
+            let rel = (est.matrix() - h.matrix()).norm() / h.matrix().norm();
+            assert!(rel < 1e-9, "{nu}x{nv}: relative matrix error {rel}");
+            let (e, _) = map_errors(&est, &h);
+            assert!(e < 1e-9, "{nu}x{nv}: map error {e} m");
+            assert!(est.reprojection(&pts).max < 1e-9);
+            // apply_inverse undoes apply.
+            let p = [333.0, 444.0];
+            let back = est
+                .apply_inverse(est.apply(p).expect("finite"))
+                .expect("finite");
+            assert!((back[0] - p[0]).abs() < 1e-6 && (back[1] - p[1]).abs() < 1e-6);
+            let inv = est.inverse();
+            assert_eq!(
+                inv.apply(est.apply(p).expect("finite")),
+                est.apply_inverse(est.apply(p).expect("finite"))
+            );
+        }
+    }
+
+    #[test]
+    fn noisy_points_give_a_map_within_the_noise() {
+        let h = truth();
+        let mut pts = grid(&h, 6, 5); // 30 markers
+        // Seeded uniform noise of +-1 px (sigma 0.577 px) on the pixels.
+        let mut seed: u64 = 42;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0
+        };
+        for p in &mut pts {
+            p.pixel[0] += next();
+            p.pixel[1] += next();
+        }
+        let est = Homography::estimate(&pts).expect("well-posed");
+        // One pixel is about 2.3 mm on the track: sigma about 1.3 mm per axis
+        // on one marker. A fit to 30 markers must be better than one marker:
+        // the true map is reproduced within 1.3 mm everywhere on the grid.
+        let (e_max, e_rms) = map_errors(&est, &h);
+        let report = est.reprojection(&pts);
+        eprintln!(
+            "noisy: map error over a 9x7 grid rms {:.3} mm max {:.3} mm; reprojection rms {:.3} mm max {:.3} mm (point {})",
+            e_rms * 1e3,
+            e_max * 1e3,
+            report.rms * 1e3,
+            report.max * 1e3,
+            report.worst_index
+        );
+        // The fit must beat a single marker, whose 2-D error is about 1.9 mm
+        // (0.577 px per axis at ~2.3 mm/px): map RMS below half of it (30
+        // markers average the noise: about 0.7 mm expected), and no grid point,
+        // corners included, worse than one marker's sigma.
+        assert!(e_rms < 0.95e-3, "map rms {e_rms} m");
+        assert!(e_max < 1.9e-3, "map max {e_max} m");
+        // Reprojection RMS is the residual noise: 2-D sigma ~1.9 mm, minus the
+        // 8 fitted parameters of 60 equations: between 1 and 2.5 mm.
+        assert!(
+            report.rms > 1.0e-3 && report.rms < 2.5e-3,
+            "rms {}",
+            report.rms
+        );
+        assert_eq!(report.errors.len(), 30);
+    }
+
+    #[test]
+    fn degenerate_sets_are_refused_with_the_point_index() {
+        let h = truth();
+        let good = grid(&h, 2, 2);
+        assert_eq!(
+            Homography::estimate(&good[..3]),
+            Err(CalibrationError::TooFewPoints { count: 3 })
+        );
+
+        let mut bad = good.clone();
+        bad[2].pixel[1] = f64::NAN;
+        assert_eq!(
+            Homography::estimate(&bad),
+            Err(CalibrationError::NonFinite {
+                index: 2,
+                space: Space::Pixel
+            })
+        );
+        let mut bad = good.clone();
+        bad[3].track[0] = f64::INFINITY;
+        assert_eq!(
+            Homography::estimate(&bad),
+            Err(CalibrationError::NonFinite {
+                index: 3,
+                space: Space::Track
+            })
+        );
+
+        let mut bad = grid(&h, 3, 2);
+        bad[4] = bad[1];
+        assert_eq!(
+            Homography::estimate(&bad),
+            Err(CalibrationError::Duplicate {
+                index: 4,
+                first: 1,
+                space: Space::Pixel
+            })
+        );
+        let mut bad = grid(&h, 3, 2);
+        bad[5].track = bad[0].track;
+        assert_eq!(
+            Homography::estimate(&bad),
+            Err(CalibrationError::Duplicate {
+                index: 5,
+                first: 0,
+                space: Space::Track
+            })
+        );
+
+        // Four points, 0, 1, 3 on one pixel line.
+        let mut bad = good.clone();
+        bad[3].pixel = [
+            2.0 * bad[1].pixel[0] - bad[0].pixel[0],
+            2.0 * bad[1].pixel[1] - bad[0].pixel[1],
+        ];
+        bad[3].track = h.apply(bad[3].pixel).expect("finite");
+        assert_eq!(
+            Homography::estimate(&bad),
+            Err(CalibrationError::Collinear {
+                indices: [0, 1, 3],
+                space: Space::Pixel
+            })
+        );
+        // Four points whose track side has 1, 2, 3 collinear.
+        let mut bad = good.clone();
+        bad[3].track = [
+            0.5 * (bad[1].track[0] + bad[2].track[0]),
+            0.5 * (bad[1].track[1] + bad[2].track[1]),
+        ];
+        assert_eq!(
+            Homography::estimate(&bad),
+            Err(CalibrationError::Collinear {
+                indices: [1, 2, 3],
+                space: Space::Track
+            })
+        );
+
+        // Six points all on one line: no unique homography.
+        let line: Vec<Correspondence> = (0..6)
+            .map(|i| {
+                let pixel = [100.0 + 50.0 * i as f64, 200.0 + 30.0 * i as f64];
+                Correspondence {
+                    pixel,
+                    track: h.apply(pixel).expect("finite"),
+                }
+            })
+            .collect();
+        assert_eq!(
+            Homography::estimate(&line),
+            Err(CalibrationError::Degenerate { count: 6 })
+        );
+
+        assert_eq!(
+            Homography::from_matrix(Matrix3::zeros()),
+            Err(CalibrationError::Singular)
+        );
+        let rank2 = Matrix3::new(1.0, 2.0, 3.0, 2.0, 4.0, 6.0, 0.0, 0.0, 1.0);
+        assert_eq!(
+            Homography::from_matrix(rank2),
+            Err(CalibrationError::Singular)
+        );
+    }
+
+    #[test]
+    fn toml_round_trip_and_file_errors() {
+        let cal = Calibration::from_points(grid(&truth(), 3, 3)).expect("well-posed");
+        let text = cal.to_toml_string();
+        let back = Calibration::from_toml_str(&text, "cal.toml").expect("own output parses");
+        // TOML writes f64 with round-trip precision: the matrix comes back exact.
+        assert_eq!(back.homography.matrix(), cal.homography.matrix());
+        assert_eq!(back.points, cal.points);
+        assert!(back.report().max < 1e-9);
+
+        // Wrong shape: the parser names the key and the line.
+        let err = Calibration::from_toml_str("matrix = [[1.0, 0.0], [0.0, 1.0]]\n", "a.toml")
+            .expect_err("2x2 refused")
+            .to_string();
+        assert!(
+            err.starts_with("a.toml:1:") && err.contains("matrix"),
+            "{err}"
+        );
+        // Unknown key.
+        let err = Calibration::from_toml_str(&format!("{text}\nscale = 2.0\n"), "b.toml")
+            .expect_err("unknown key refused")
+            .to_string();
+        assert!(err.starts_with("b.toml") && err.contains("scale"), "{err}");
+        // Singular matrix.
+        let err = Calibration::from_toml_str(
+            "matrix = [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]]\n",
+            "c.toml",
+        )
+        .expect_err("singular refused");
+        assert!(
+            matches!(&err, FileError::Value { key, source: CalibrationError::Singular, .. } if key == "matrix"),
+            "{err}"
+        );
+        // Non-finite point coordinate (TOML has nan literals).
+        let t = "matrix = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n\
+                 [[points]]\npixel = [0.0, 0.0]\ntrack = [0.0, 0.0]\n\
+                 [[points]]\npixel = [1.0, 0.0]\ntrack = [nan, 0.0]\n";
+        let err = Calibration::from_toml_str(t, "d.toml")
+            .expect_err("nan refused")
+            .to_string();
+        assert!(
+            err.starts_with("d.toml") && err.contains("points[1].track"),
+            "{err}"
+        );
+        // Missing file names the path.
+        let err = Calibration::from_file(Path::new("/nonexistent/cal.toml"))
+            .expect_err("missing file")
+            .to_string();
+        assert!(err.starts_with("/nonexistent/cal.toml"), "{err}");
+    }
+}
