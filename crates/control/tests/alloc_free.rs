@@ -3,9 +3,6 @@
 //! closed loop with the simulator. A counting allocator (thread-local, armed only around the
 //! measured steps) shows it. One test in this file, so no other test thread allocates meanwhile.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use racecars_control::{CarMeasurement, Controller, NmpcTracker, Replanner, RunStats, controller};
 use racecars_model::CarParams;
 use racecars_nmpc::{Preset, SlipNmpc};
@@ -16,39 +13,8 @@ use racecars_planner::{
 use racecars_protocol::{Command, Timestamp};
 use racecars_simulator::{SimConfig, World};
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts on a thread that armed the counter.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: racecars_testkit::CountingAllocator = racecars_testkit::CountingAllocator;
 
 fn file(rel: &str) -> String {
     format!("{}/../../{rel}", env!("CARGO_MANIFEST_DIR"))
@@ -94,13 +60,14 @@ fn control_steps_allocate_nothing() {
                 steering: c.steering,
                 duty_cycle: c.duty_cycle,
             };
-            let counted = k >= 100;
-            ARMED.with(|a| a.set(counted));
-            COUNT.with(|n| n.set(0));
-            let out = ctl.step(t, &m, &track);
-            controller::record(&mut stats, t, &out, false, 0);
-            ARMED.with(|a| a.set(false));
-            allocations += COUNT.with(Cell::get);
+            let (n, out) = racecars_testkit::allocations(|| {
+                let out = ctl.step(t, &m, &track);
+                controller::record(&mut stats, t, &out, false, 0);
+                out
+            });
+            if k >= 100 {
+                allocations += n;
+            }
             world.command(&Command {
                 seq: k,
                 steering: out.answer.steering,

@@ -4,47 +4,12 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use common::{car, centre, preset, track};
 use racecars_nmpc::reference::fill_along_path;
 use racecars_nmpc::{KinematicNmpc, Measurement, Nmpc, Reference, SlipNmpc, TrackingModel};
 
-struct Counting;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts calls made on a thread that armed
-// the counter.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: racecars_testkit::CountingAllocator = racecars_testkit::CountingAllocator;
 
 /// Drives a controller open loop along the straight (the measurement moves along the
 /// reference), with a failing QP and a NaN state in between; returns the allocations made
@@ -65,7 +30,7 @@ fn count<M: TrackingModel<NX>, const NX: usize>(nmpc: &mut Nmpc<M, NX>) -> usize
     let mut solved = 0;
     for i in 0..200 {
         if i == 20 {
-            COUNTING.with(|c| c.set(true));
+            racecars_testkit::start();
         }
         nmpc.solver_mut()
             .set_settings(if (100..104).contains(&i) { bad } else { good });
@@ -80,9 +45,9 @@ fn count<M: TrackingModel<NX>, const NX: usize>(nmpc: &mut Nmpc<M, NX>) -> usize
         s += 0.5 * ts;
         m.x = s;
     }
-    COUNTING.with(|c| c.set(false));
+    let allocations = racecars_testkit::stop();
     assert_eq!(solved, 195, "the injected failures, and only they, fail");
-    COUNT.with(Cell::get)
+    allocations
 }
 
 #[test]

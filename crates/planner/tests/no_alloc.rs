@@ -4,34 +4,13 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use common::{orca_limits, shipped_track};
 use racecars_planner::{
     CarState, GeometryWeights, GlobalPlanner, HorizonPlanner, PlannerConfig, Reference,
 };
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: racecars_testkit::CountingAllocator = racecars_testkit::CountingAllocator;
 
 #[test]
 fn the_horizon_step_does_not_allocate() {
@@ -63,7 +42,7 @@ fn the_horizon_step_does_not_allocate() {
             .sample_into(h.points[0].s, 0.0, 0.01, 40, &mut points)
             .expect("sample");
     }
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    racecars_testkit::start();
     for k in 0..50 {
         let car = car_at(0.3 + 0.17 * k as f64, 0.3 + 0.01 * k as f64);
         let h = hp.plan(&track, &plan, &car, &[]).expect("plan");
@@ -72,6 +51,6 @@ fn the_horizon_step_does_not_allocate() {
             .sample_into(h.points[0].s, 0.01 * k as f64, 0.01, 40, &mut points)
             .expect("sample");
     }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
-    assert_eq!(after - before, 0, "allocations in 50 horizon steps");
+    let allocations = racecars_testkit::stop();
+    assert_eq!(allocations, 0, "allocations in 50 horizon steps");
 }

@@ -5,46 +5,11 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use common::config_tracks;
 use racecars_track::{LapCounter, Vec2};
 
-struct Counting;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts calls made on a
-// thread that armed the counter.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: racecars_testkit::CountingAllocator = racecars_testkit::CountingAllocator;
 
 #[test]
 fn queries_do_not_allocate() {
@@ -54,7 +19,7 @@ fn queries_do_not_allocate() {
     let l = track.length();
     let mut buffer = Vec::with_capacity(1000);
     let mut laps = LapCounter::new(l);
-    COUNTING.with(|c| c.set(true));
+    racecars_testkit::start();
     let mut hint = None;
     let mut acc = Vec2::zeros();
     for k in 0..3000 {
@@ -70,8 +35,7 @@ fn queries_do_not_allocate() {
         laps.update(pr.s);
     }
     track.samples_into(1000, &mut buffer);
-    COUNTING.with(|c| c.set(false));
-    let count = COUNT.with(Cell::get);
+    let count = racecars_testkit::stop();
     assert_eq!(count, 0, "{count} allocations on the query path");
     assert!(acc.x.is_finite() && laps.completed_laps() == 1);
     assert_eq!(buffer.len(), 1000);
