@@ -45,15 +45,9 @@ pub struct Args {
     /// The VCU's loop: "clock" (100 Hz on its own clock) or "estimates".
     #[arg(long, default_value = "clock")]
     pub r#loop: String,
-    /// SCHED_FIFO priority of the VCU's control thread.
-    #[arg(long, value_name = "PRIORITY")]
-    pub sched_fifo: Option<i32>,
-    /// Pin the VCU's control thread to this CPU.
-    #[arg(long, value_name = "CPU")]
-    pub cpu: Option<usize>,
-    /// mlockall in the VCU.
-    #[arg(long)]
-    pub mlockall: bool,
+    /// The VCU's real-time flags, passed on to `vcu run`.
+    #[command(flatten)]
+    pub realtime: super::run::RealtimeArgs,
     /// Print one JSON object (the figures plus both summaries) instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -340,19 +334,8 @@ pub fn run(args: &Args, out: &mut impl Write) -> Result<()> {
         cfg.display().to_string(),
         "--json".into(),
     ];
-    let mut realtime = Vec::new();
-    if let Some(p) = args.sched_fifo {
-        vcu_args.extend(["--sched-fifo".into(), p.to_string()]);
-        realtime.push(format!("SCHED_FIFO {p}"));
-    }
-    if let Some(c) = args.cpu {
-        vcu_args.extend(["--cpu".into(), c.to_string()]);
-        realtime.push(format!("CPU {c}"));
-    }
-    if args.mlockall {
-        vcu_args.push("--mlockall".into());
-        realtime.push("mlockall".into());
-    }
+    let (rt_args, realtime) = args.realtime.to_cli();
+    vcu_args.extend(rt_args);
     eprintln!(
         "bench loop: vcu run + racecars-sim (fake VPU, real time) on loopback, {} laps of {} with {}",
         args.laps,

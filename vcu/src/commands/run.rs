@@ -55,6 +55,14 @@ pub struct Args {
     /// Stop after this much wall time, s (overrides `duration_s`).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Real-time flags of the control thread.
+    #[command(flatten)]
+    pub realtime: RealtimeArgs,
+}
+
+/// The opt-in real-time flags on the command line (`vcu run`, passed on by `vcu bench loop`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct RealtimeArgs {
     /// SCHED_FIFO priority of the control thread (overrides `realtime.sched_fifo_priority`).
     #[arg(long, value_name = "PRIORITY")]
     pub sched_fifo: Option<i32>,
@@ -64,6 +72,26 @@ pub struct Args {
     /// Lock all memory, mlockall(MCL_CURRENT | MCL_FUTURE) (sets `realtime.mlockall`).
     #[arg(long)]
     pub mlockall: bool,
+}
+
+impl RealtimeArgs {
+    /// The flags as `vcu run` arguments, and a short description of each.
+    pub fn to_cli(&self) -> (Vec<String>, Vec<String>) {
+        let (mut args, mut what) = (Vec::new(), Vec::new());
+        if let Some(p) = self.sched_fifo {
+            args.extend(["--sched-fifo".into(), p.to_string()]);
+            what.push(format!("SCHED_FIFO {p}"));
+        }
+        if let Some(c) = self.cpu {
+            args.extend(["--cpu".into(), c.to_string()]);
+            what.push(format!("CPU {c}"));
+        }
+        if self.mlockall {
+            args.push("--mlockall".into());
+            what.push("mlockall".into());
+        }
+        (args, what)
+    }
 }
 
 fn udp_socket(addr: SocketAddr, net: &config::NetConfig, bind: bool) -> Result<Socket> {
@@ -122,17 +150,17 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be positive");
         cfg.duration_s = Some(d);
     }
-    if let Some(p) = args.sched_fifo {
+    if let Some(p) = args.realtime.sched_fifo {
         anyhow::ensure!(
             p > 0,
             "--sched-fifo must be a positive priority (1..=99 on Linux)"
         );
         cfg.realtime.sched_fifo_priority = Some(p);
     }
-    if let Some(c) = args.cpu {
+    if let Some(c) = args.realtime.cpu {
         cfg.realtime.cpu = Some(c);
     }
-    cfg.realtime.mlockall |= args.mlockall;
+    cfg.realtime.mlockall |= args.realtime.mlockall;
     let setup = super::simulate::Setup::load(
         &cfg.track,
         &cfg.car,
