@@ -3,13 +3,13 @@
 
 /// Values waiting until their due time, oldest first.
 #[derive(Debug, Clone)]
-pub struct DelayLine<T: Copy> {
+pub struct DelayLine<T: Clone> {
     items: Vec<(f64, T)>,
     head: usize,
     len: usize,
 }
 
-impl<T: Copy> DelayLine<T> {
+impl<T: Clone> DelayLine<T> {
     /// A line that holds up to `capacity` values (at least 1).
     pub fn with_capacity(capacity: usize, fill: T) -> Self {
         DelayLine {
@@ -25,7 +25,7 @@ impl<T: Copy> DelayLine<T> {
         let cap = self.items.len();
         let mut dropped = None;
         if self.len == cap {
-            dropped = Some(self.items[self.head].1);
+            dropped = Some(self.items[self.head].1.clone());
             self.head = (self.head + 1) % cap;
             self.len -= 1;
         }
@@ -39,7 +39,7 @@ impl<T: Copy> DelayLine<T> {
         if self.len == 0 || self.items[self.head].0 > now {
             return None;
         }
-        let item = self.items[self.head];
+        let item = self.items[self.head].clone();
         self.head = (self.head + 1) % self.items.len();
         self.len -= 1;
         Some(item)

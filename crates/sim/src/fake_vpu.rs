@@ -18,9 +18,8 @@ pub struct FakeVpu {
     noise: Noise,
     period: f64,
     next_frame: u64,
-    queue: DelayLine<(u64, f64)>,
-    /// Estimates built but not yet sent, by the frame number and capture time in `queue`.
-    slots: Vec<Option<StateEstimate>>,
+    /// Estimates built but not yet sent, due at their send time.
+    queue: DelayLine<StateEstimate>,
     dropped: u64,
 }
 
@@ -32,8 +31,7 @@ impl FakeVpu {
             noise: Noise::new(cfg.seed),
             period: 1.0 / cfg.rate_hz,
             next_frame: 0,
-            queue: DelayLine::with_capacity(QUEUE_CAPACITY, (0, 0.0)),
-            slots: vec![None; QUEUE_CAPACITY],
+            queue: DelayLine::with_capacity(QUEUE_CAPACITY, empty_estimate()),
             dropped: 0,
         }
     }
@@ -87,11 +85,8 @@ impl FakeVpu {
                 status: TrackingStatus::Tracking,
                 obstacles: *obstacles,
             };
-            let slot = (frame as usize) % self.slots.len();
-            self.slots[slot] = Some(est);
-            if let Some((old, _)) = self.queue.push(t + c.latency_s, (frame, t)) {
+            if self.queue.push(t + c.latency_s, est).is_some() {
                 // More than QUEUE_CAPACITY estimates in flight: the oldest is lost.
-                self.slots[(old as usize) % QUEUE_CAPACITY] = None;
                 self.dropped += 1;
             }
         }
@@ -99,13 +94,23 @@ impl FakeVpu {
 
     /// The next estimate whose send time has come by `t`.
     pub fn pop_ready(&mut self, t: f64) -> Option<StateEstimate> {
-        while let Some((_, (frame, _))) = self.queue.pop_due(t + 1e-9) {
-            let slot = (frame as usize) % self.slots.len();
-            if let Some(est) = self.slots[slot].take() {
-                return Some(est);
-            }
-        }
-        None
+        self.queue.pop_due(t + 1e-9).map(|(_, est)| est)
+    }
+}
+
+/// The filler of the queue's unused slots.
+fn empty_estimate() -> StateEstimate {
+    StateEstimate {
+        frame_seq: 0,
+        capture_time: Timestamp(0),
+        send_time: Timestamp(0),
+        pose: Pose::default(),
+        vx: 0.0,
+        vy: 0.0,
+        yaw_rate: 0.0,
+        variances: [0.0; 6],
+        status: TrackingStatus::Lost,
+        obstacles: ObstacleList::new(),
     }
 }
 
