@@ -43,7 +43,6 @@ pub struct RunReport {
 pub struct RunStats {
     laps: LapCounter,
     lap_start: f64,
-    lap_start_progress: f64,
     lap_err_sum: f64,
     lap_err_max: f64,
     lap_steps: u64,
@@ -61,9 +60,8 @@ impl RunStats {
     /// Statistics for a track of `length` m, the run starting at time `t0` with the car at `s0`.
     pub fn new(length: f64, t0: f64, s0: f64, max_laps: usize) -> Self {
         let mut laps = LapCounter::new(length);
-        laps.update(s0);
+        laps.update_timed(s0);
         RunStats {
-            lap_start_progress: laps.progress(),
             laps,
             lap_start: t0,
             lap_err_sum: 0.0,
@@ -105,15 +103,9 @@ impl RunStats {
         self.collisions += new_collisions;
         self.max_lateral = self.max_lateral.max(offset.abs());
         self.step_times.record(step_s);
-        self.laps.update(s)?;
-        // A crossing less than half a lap after the lap began is a start just behind the line
-        // (placement or projection a hair before s = 0), not a lap: the lap begins there.
-        let progress = self.laps.progress();
-        if progress - self.lap_start_progress < 0.5 {
-            self.lap_start_progress = progress;
+        if !self.laps.update_timed(s) {
             return None;
         }
-        self.lap_start_progress = progress;
         let rec = LapRecord {
             time_s: t - self.lap_start,
             err_mean_m: self.lap_err_sum / self.lap_steps.max(1) as f64,

@@ -79,7 +79,6 @@ pub struct World {
     off_track: bool,
     touching: u64,
     last_lap_time: f64,
-    lap_start_progress: f64,
     stats: SimStats,
 }
 
@@ -119,7 +118,7 @@ impl World {
             })
             .collect();
         let mut laps = LapCounter::new(track.length());
-        laps.update(s0);
+        laps.update_timed(s0);
         let mut w = World {
             body: (car.body.length_m, car.body.width_m),
             plant,
@@ -132,14 +131,12 @@ impl World {
             off_track: false,
             touching: 0,
             last_lap_time: 0.0,
-            lap_start_progress: 0.0,
             stats: SimStats {
                 max_lateral_offset_m: st.offset_m.abs(),
                 ..Default::default()
             },
             track,
         };
-        w.lap_start_progress = w.laps.progress();
         w.refresh_obstacle_list();
         w.update_contacts();
         let car = w.plant.state();
@@ -324,15 +321,10 @@ impl World {
         self.s_hint = centre.s;
         self.lateral = centre.offset;
         self.stats.max_lateral_offset_m = self.stats.max_lateral_offset_m.max(centre.offset.abs());
-        if self.laps.update(centre.s).is_some() {
-            // Less than half a lap since the lap began: a start a hair behind the line.
-            let progress = self.laps.progress();
-            if progress - self.lap_start_progress >= 0.5 {
-                let now = self.time();
-                self.stats.lap_times_s.push(now - self.last_lap_time);
-                self.last_lap_time = now;
-            }
-            self.lap_start_progress = progress;
+        if self.laps.update_timed(centre.s) {
+            let now = self.time();
+            self.stats.lap_times_s.push(now - self.last_lap_time);
+            self.last_lap_time = now;
         }
         let mut off = false;
         for c in car.corners() {

@@ -16,6 +16,7 @@ pub struct LapCounter {
     best: i64,
     last_s: Option<f64>,
     start_progress: f64,
+    lap_start_progress: f64,
 }
 
 impl LapCounter {
@@ -27,6 +28,7 @@ impl LapCounter {
             best: 0,
             last_s: None,
             start_progress: 0.0,
+            lap_start_progress: 0.0,
         }
     }
 
@@ -50,6 +52,27 @@ impl LapCounter {
         } else {
             None
         }
+    }
+
+    /// Feeds the next s like [`LapCounter::update`], for timing laps: returns true when a
+    /// lap has just been completed that covered at least half a lap since the previous one
+    /// (or since the first update). A crossing sooner than that is a start a hair behind the
+    /// line (a car placed at s = L - e, or a projection that rounds there): the lap begins
+    /// there instead.
+    pub fn update_timed(&mut self, s: f64) -> bool {
+        let first = self.last_s.is_none();
+        let crossed = self.update(s).is_some();
+        let progress = self.progress();
+        if first {
+            self.lap_start_progress = progress;
+            return false;
+        }
+        if !crossed {
+            return false;
+        }
+        let full = progress - self.lap_start_progress >= 0.5;
+        self.lap_start_progress = progress;
+        full
     }
 
     /// Net forward crossings of the start line (can fall when the car backs
@@ -94,6 +117,18 @@ impl LapCounter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn timed_laps_ignore_a_start_just_behind_the_line() {
+        let mut c = LapCounter::new(10.0);
+        let mut laps = 0;
+        // From s = 10 - 1e-9, 0.5 m steps for 25 m: the first crossing is no lap.
+        assert!(!c.update_timed(10.0 - 1e-9));
+        for k in 1..=50 {
+            laps += usize::from(c.update_timed((0.5 * k as f64) % 10.0));
+        }
+        assert_eq!(laps, 2);
+    }
 
     #[test]
     fn counts_forward_crossings_once() {
