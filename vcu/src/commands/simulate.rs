@@ -145,10 +145,6 @@ pub struct Setup {
     pub preset: Preset,
     /// The global plan's reference.
     pub reference: Reference,
-    /// The planner's minimum-time lap estimate on its path, s.
-    pub limit_lap_s: f64,
-    /// The time of the plan's own speed profile, s.
-    pub profile_lap_s: f64,
     /// Simulator settings.
     pub sim: SimConfig,
     /// The global plan.
@@ -212,8 +208,6 @@ impl Setup {
             track,
             preset,
             reference,
-            limit_lap_s: plan.limit_time,
-            profile_lap_s: plan.profile_time,
             sim,
             plan,
             planner_config: pcfg,
@@ -432,8 +426,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         run,
         step_cpu_ms: cpu,
         fallback_steps: fallbacks,
-        limit_lap_s: setup.limit_lap_s,
-        plan_lap_s: setup.profile_lap_s,
+        limit_lap_s: setup.plan.limit_time,
+        plan_lap_s: setup.plan.profile_time,
         sim_time_s: sim_time,
         wall_time_s: wall.elapsed().as_secs_f64(),
     };
