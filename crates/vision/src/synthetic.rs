@@ -29,7 +29,17 @@
 //!   colours, placed deterministically from `seed`.
 //!
 //! The static background is drawn once; a frame costs one pass over the
-//! image (illumination and noise) plus the cars' bounding boxes.
+//! image (illumination and noise, 16-bit fixed point) plus the cars'
+//! bounding boxes, drawn at 4 x 4 supersampling and area-averaged so the edge
+//! pixels have their true coverage. Measured (release, 2-core AMD EPYC,
+//! `tests/synthetic.rs` `render_time`): 1280 x 1024 with 3 cars at 2.5 m/s,
+//! median 2.0 ms (0.7 ms of it the illumination and noise pass).
+//!
+//! Note for detection: the default 3 degree tilt's keystone shears a car's
+//! image near the image edge, so the principal axis of its *pixel* second
+//! moments is off the true heading by up to ~1.5 degrees there; mapping the
+//! blob's pixels (or its contour) to the track plane first removes that
+//! (the tests measure heading that way).
 
 use std::path::Path;
 
@@ -309,8 +319,9 @@ pub struct SyntheticCamera {
     background: Mat,
     /// The background with this frame's cars (restored after each frame).
     canvas: Mat,
-    /// Spatial gain per byte of a row (vignetting x part and ramp, 3 per pixel).
-    gain_x: Vec<f32>,
+    /// Spatial gain per byte of a row (vignetting x part and ramp, 3 per
+    /// pixel), Q16 fixed point (at most 1).
+    gain_x: Vec<u16>,
     /// Spatial gain per row (vignetting y part).
     gain_y: Vec<f32>,
     /// Gaussian noise table, NOISE_LEN plus one row.
@@ -409,7 +420,7 @@ impl SyntheticCamera {
         for x in 0..w {
             let u = norm(x, w);
             let g = (1.0 - a * u * u) * (1.0 + cfg.gradient * u) / peak;
-            gain_x.extend([g as f32; 3]);
+            gain_x.extend([(g * 65535.0).round().clamp(0.0, 65535.0) as u16; 3]);
         }
         let gain_y = (0..h)
             .map(|y| {
@@ -707,12 +718,15 @@ fn prepare_output(out: &mut Mat, width: u32, height: u32) -> opencv::Result<()> 
     Ok(())
 }
 
-/// out = src * gain_x * gain_y * flicker + noise, per byte, rounded and
-/// saturated: one pass over the image.
+/// out = src * gain_x * gain_y * flicker + noise, per byte, saturated: one
+/// pass over the image in 16-bit fixed point (so it vectorises):
+/// gain_x is Q16 (at most 1), the row's gain gain_y * flicker Q15 (below 2),
+/// and the product is carried in Q8 then Q7 by high-half multiplies; the
+/// truncations cost at most 1/128 of a grey level each.
 fn composite(
     src: &Mat,
     out: &mut Mat,
-    gain_x: &[f32],
+    gain_x: &[u16],
     gain_y: &[f32],
     flicker: f32,
     noise: &[i8],
@@ -727,11 +741,14 @@ fn composite(
         .zip(gain_y)
         .enumerate()
     {
-        let g = gy * flicker;
+        let rq = (gy * flicker * 32768.0).round().clamp(0.0, 65535.0) as u16;
         let start = (offset + y * NOISE_ROW_HOP) & (NOISE_LEN - 1);
         let n_row = &noise[start..start + row];
         for (((d, &s), &gx), &nz) in d_row.iter_mut().zip(s_row).zip(gain_x).zip(n_row) {
-            *d = (f32::from(s) * gx * g + f32::from(nz) + 0.5) as u8;
+            let q8 = ((u32::from(u16::from(s) << 8) * u32::from(gx)) >> 16) as u16;
+            let q7 = ((u32::from(q8) * u32::from(rq)) >> 16) as u16;
+            let v = ((q7 + 64) >> 7) as i16 + i16::from(nz);
+            *d = v.clamp(0, 255) as u8;
         }
     }
     Ok(())
@@ -1001,7 +1018,7 @@ fn place_distractors(
                     }
                 }
                 2 | 3 => Shape::Disc {
-                    radius: rng.random_range(0.012..0.04),
+                    radius: rng.random_range(0.015..0.045),
                 },
                 _ => Shape::Rect {
                     half_l: rng.random_range(0.01..0.06),

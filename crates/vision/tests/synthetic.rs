@@ -494,6 +494,130 @@ fn car_centroid_and_heading_follow_the_pose() {
     assert!(worst_m < 2e-3, "centroid on the plane off by {worst_m} m");
 }
 
+/// Extent (metres) of the mask's pixels, mapped to the plane at height `z`,
+/// along and across the direction `yaw`, inside a window around `centre`.
+fn extent_on_plane(
+    mask: &Mat,
+    cam: &CameraModel,
+    centre: [f64; 2],
+    half: i32,
+    z: f64,
+    yaw: f64,
+) -> [f64; 2] {
+    let (c, s) = (yaw.cos(), yaw.sin());
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    let (cx, cy) = (centre[0].round() as i32, centre[1].round() as i32);
+    for y in cy - half..=cy + half {
+        for x in cx - half..=cx + half {
+            if *mask.at_2d::<u8>(y, x).expect("pixel") == 0 {
+                continue;
+            }
+            let p = cam
+                .unproject([f64::from(x), f64::from(y)], z)
+                .expect("on the plane");
+            let (u, v) = (c * p[0] + s * p[1], -s * p[0] + c * p[1]);
+            lo = [lo[0].min(u), lo[1].min(v)];
+            hi = [hi[0].max(u), hi[1].max(v)];
+        }
+    }
+    [hi[0] - lo[0], hi[1] - lo[1]]
+}
+
+#[test]
+fn motion_blur_smears_the_car_along_its_motion() {
+    let cfg = SceneConfig {
+        exposure_s: 0.01,
+        noise_sigma: 0.0,
+        ..SceneConfig::default()
+    };
+    let (mut cam, track) = scene(&cfg);
+    let mpp = cam.camera().metres_per_pixel();
+    let p = track.position(6.0);
+    let t = track.tangent(6.0);
+    let yaw = t.y.atan2(t.x);
+    let h = cfg.roof_height_m;
+    let centre = cam.camera().project([p.x, p.y, h]).expect("visible");
+    let mut frame = Mat::default();
+    let mut measure = |speed: f64| {
+        cam.render(&truth(0.0, &[car(0, p.x, p.y, yaw, speed)]), &mut frame)
+            .expect("render");
+        let mask = colour_mask(&frame, cfg.car_colour_bgr, 8.0);
+        let (centroid, _, _) = blob(&mask, centre, 45);
+        let ext = extent_on_plane(&mask, cam.camera(), centre, 45, h, yaw);
+        (
+            ext,
+            (centroid[0] - centre[0]).hypot(centroid[1] - centre[1]),
+        )
+    };
+    let (still, _) = measure(0.0);
+    let speed = 4.0;
+    let (moving, off) = measure(speed);
+    let b = speed * cfg.exposure_s; // 4 cm of travel during the exposure
+    let grow = moving[0] - still[0];
+    println!(
+        "blur: {b} m travel, extent along {:.4} -> {:.4} m, across {:.4} -> {:.4} m",
+        still[0], moving[0], still[1], moving[1]
+    );
+    // The threshold keeps pixels of the smeared ends down to roughly a
+    // quarter to three quarters of the car's colour, so the mask grows by
+    // between 0.3 and 1.2 times the travel.
+    assert!(
+        grow > 0.3 * b && grow < 1.2 * b,
+        "extent grew {grow} m for {b} m of travel"
+    );
+    // Across the motion nothing changes (1.5 px: a pixel of edge either side).
+    assert!(
+        (moving[1] - still[1]).abs() < 1.5 * mpp,
+        "width {} -> {}",
+        still[1],
+        moving[1]
+    );
+    // The smear is centred on the pose (the exposure is centred on sim_time): 1 px.
+    assert!(off < 1.0, "blurred centroid off by {off} px");
+}
+
+#[test]
+fn sensor_noise_has_its_sigma_and_changes_every_frame() {
+    let cfg = SceneConfig {
+        flicker_amplitude: 0.0,
+        ..SceneConfig::default()
+    };
+    let (mut cam, _) = scene(&cfg);
+    let (mut a, mut b) = (Mat::default(), Mat::default());
+    cam.render(&truth(0.0, &[]), &mut a).expect("render");
+    cam.render(&truth(0.01, &[]), &mut b).expect("render");
+    // A 40 x 40 table patch near the top-left corner (no markings there).
+    let rect = Rect::new(20, 20, 40, 40);
+    let (pa, pb) = (
+        Mat::roi(&a, rect).expect("roi"),
+        Mat::roi(&b, rect).expect("roi"),
+    );
+    let mut fa = Mat::default();
+    let mut fb = Mat::default();
+    pa.convert_to(&mut fa, core::CV_32F, 1.0, 0.0).expect("f32");
+    pb.convert_to(&mut fb, core::CV_32F, 1.0, 0.0).expect("f32");
+    let mut diff = Mat::default();
+    core::subtract(&fa, &fb, &mut diff, &core::no_array(), -1).expect("diff");
+    let (mut mean, mut std) = (Scalar::default(), Scalar::default());
+    core::mean_std_dev(&diff, &mut mean, &mut std, &core::no_array()).expect("std");
+    // Two independent draws: std of the difference sqrt(2) sigma (noise is
+    // stored rounded to integers, + 1/12 variance each); 15 % for 1600
+    // samples a channel and the noise table's finite length.
+    let want = (2.0 * (cfg.noise_sigma.powi(2) + 1.0 / 12.0)).sqrt();
+    for c in 0..3 {
+        assert!(
+            (std[c] / want - 1.0).abs() < 0.15,
+            "channel {c}: std {} vs {want}",
+            std[c]
+        );
+        assert!(
+            mean[c].abs() < 0.5,
+            "channel {c}: mean difference {}",
+            mean[c]
+        );
+    }
+}
+
 #[test]
 fn windows_are_darker_than_the_body_and_wheels_are_dark() {
     let cfg = SceneConfig {
