@@ -7,15 +7,36 @@
 //! direct linear transform (Hartley): both point sets are translated to their
 //! centroid and scaled to a mean distance of sqrt(2), the 2n x 9 DLT system is
 //! solved by SVD (the right singular vector of the smallest singular value),
-//! and the normalisation is undone. Lens distortion is not modelled here.
+//! and the normalisation is undone.
 //!
-//! The thesis gives no equation for this step; the method is the standard one.
+//! Two refinements the thesis does not have (its camera looked straight down
+//! through a low-distortion lens, and it accepted the error):
+//! - **Radial lens distortion** ([`Distortion`], Brown's two-term model about
+//!   the principal point): pixels are undistorted before the homography. With
+//!   the principal point and focal length known (the camera's data sheet),
+//!   [`Calibration::estimate`] finds `k1` from 6 or more markers by a
+//!   one-dimensional golden-section search that minimises the homography's
+//!   residual (a straight-line-preserving map fits only undistorted points).
+//! - **Roof-height parallax**: the camera sees the top of the car, `h` above
+//!   the track, not its footprint. A point at height `h` that the plane's
+//!   homography puts at `p'` is really at `c + (p' - c) (z_c - h) / z_c`,
+//!   where `c` and `z_c` are the camera's nadir point and height
+//!   (`camera_position_m`, measured or known). Without it, a 3 cm roof 1.5 m
+//!   from the nadir of a camera 2 m up is off by 2.2 cm.
+//!
+//! The thesis gives no equation for this step; the methods are the standard ones.
 //!
 //! File format (TOML), written by [`Calibration::to_toml_string`]:
 //! ```toml
 //! matrix = [[h11, h12, h13], [h21, h22, h23], [h31, h32, h33]]
+//! camera_position_m = [x, y, z]      # optional: parallax correction
+//! [distortion]                       # optional: radial undistortion first
+//! k1 = -0.05
+//! k2 = 0.0
+//! centre = [639.5, 511.5]
+//! focal_px = 1500.0
 //! [[points]]
-//! pixel = [u, v]
+//! pixel = [u, v]                     # as seen (distorted)
 //! track = [x, y]
 //! ```
 
@@ -343,14 +364,99 @@ fn check_points(pts: &[[f64; 2]], space: Space) -> Result<(), CalibrationError> 
     Ok(())
 }
 
-/// A homography with the points it was computed from: what the calibration
-/// file holds.
+/// Radial lens distortion, Brown's model with two terms: an ideal (pinhole)
+/// point at normalised coordinates `x = (u - c) / f` is seen at
+/// `x (1 + k1 r^2 + k2 r^4)`, `r = |x|`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Distortion {
+    /// Second-order coefficient (negative: barrel).
+    pub k1: f64,
+    /// Fourth-order coefficient.
+    #[serde(default)]
+    pub k2: f64,
+    /// Principal point, pixels.
+    pub centre: [f64; 2],
+    /// Focal length, pixels.
+    pub focal_px: f64,
+}
+
+impl Distortion {
+    /// The lens of a camera without coefficients yet: the principal point and
+    /// focal length that [`Calibration::estimate`] needs.
+    pub fn lens(centre: [f64; 2], focal_px: f64) -> Self {
+        Self {
+            k1: 0.0,
+            k2: 0.0,
+            centre,
+            focal_px,
+        }
+    }
+
+    /// Where an ideal pixel is seen.
+    pub fn distort(&self, ideal: [f64; 2]) -> [f64; 2] {
+        let x = (ideal[0] - self.centre[0]) / self.focal_px;
+        let y = (ideal[1] - self.centre[1]) / self.focal_px;
+        let r2 = x * x + y * y;
+        let g = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
+        [
+            self.centre[0] + self.focal_px * x * g,
+            self.centre[1] + self.focal_px * y * g,
+        ]
+    }
+
+    /// The ideal pixel of a seen one (fixed-point iteration; 20 rounds reach
+    /// 1e-9 px for |k1 r^2| below 0.3, far beyond any table-top lens).
+    pub fn undistort(&self, seen: [f64; 2]) -> [f64; 2] {
+        let xd = (seen[0] - self.centre[0]) / self.focal_px;
+        let yd = (seen[1] - self.centre[1]) / self.focal_px;
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..20 {
+            let r2 = x * x + y * y;
+            let g = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
+            if !(g.is_finite() && g > 0.0) {
+                break;
+            }
+            (x, y) = (xd / g, yd / g);
+        }
+        [
+            self.centre[0] + self.focal_px * x,
+            self.centre[1] + self.focal_px * y,
+        ]
+    }
+
+    fn check(&self) -> Result<(), &'static str> {
+        let finite = [
+            self.k1,
+            self.k2,
+            self.centre[0],
+            self.centre[1],
+            self.focal_px,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        if !finite {
+            return Err("values must be finite");
+        }
+        if self.focal_px <= 0.0 {
+            return Err("focal_px must be > 0");
+        }
+        Ok(())
+    }
+}
+
+/// A homography with the points it was computed from, and the optional lens
+/// and camera position: what the calibration file holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Calibration {
-    /// The pixel -> track map.
+    /// The (undistorted) pixel -> track-plane map.
     pub homography: Homography,
     /// The marker correspondences (may be empty in a hand-written file).
     pub points: Vec<Correspondence>,
+    /// Lens distortion, undone before the homography.
+    pub distortion: Option<Distortion>,
+    /// Camera centre in track metres (z up), for the parallax correction.
+    pub camera_position: Option<[f64; 3]>,
 }
 
 /// Errors loading or storing a calibration file; each names the file.
@@ -377,6 +483,16 @@ pub enum FileError {
         /// The offending line as written (so the key is named), up to 80 characters.
         at: String,
     },
+    /// The `distortion` or `camera_position_m` table holds unusable values.
+    #[error("{file}: key `{key}`: {message}")]
+    Lens {
+        /// File name.
+        file: String,
+        /// The key.
+        key: String,
+        /// What is wrong.
+        message: &'static str,
+    },
     /// A key holds a value the calibration cannot use.
     #[error("{file}: key `{key}`: {source}")]
     Value {
@@ -393,20 +509,147 @@ pub enum FileError {
 #[serde(deny_unknown_fields)]
 struct RawFile {
     matrix: [[f64; 3]; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    camera_position_m: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    distortion: Option<Distortion>,
     #[serde(default)]
     points: Vec<Correspondence>,
 }
+
+/// Golden-section search bounds for `k1`: wider than any lens a table-top
+/// camera would use (|k1| 0.6 bends a corner ray by a third).
+const K1_SEARCH: (f64, f64) = (-0.6, 0.6);
 
 impl Calibration {
     /// Estimates the homography from `points` ([`Homography::estimate`]) and keeps them.
     pub fn from_points(points: Vec<Correspondence>) -> Result<Self, CalibrationError> {
         let homography = Homography::estimate(&points)?;
-        Ok(Self { homography, points })
+        Ok(Self {
+            homography,
+            points,
+            distortion: None,
+            camera_position: None,
+        })
     }
 
-    /// Reprojection errors of the stored matrix on the stored points.
+    /// Estimates the homography, and with a `lens` (principal point and focal
+    /// length; its `k1`, `k2` are ignored) and at least 6 points also the
+    /// radial coefficient `k1` (see the module documentation; `k2` stays 0).
+    /// With a lens and 4 or 5 points the lens is kept with `k1 = 0`: too few
+    /// points to tell distortion from perspective.
+    pub fn estimate(
+        points: Vec<Correspondence>,
+        lens: Option<Distortion>,
+        camera_position: Option<[f64; 3]>,
+    ) -> Result<Self, CalibrationError> {
+        let Some(lens) = lens else {
+            let mut c = Self::from_points(points)?;
+            c.camera_position = camera_position;
+            return Ok(c);
+        };
+        // Validates the points first (names the bad one).
+        Homography::estimate(&points)?;
+        let fit = |k1: f64| -> Option<(f64, Homography)> {
+            let d = Distortion { k1, ..lens };
+            let ideal: Vec<Correspondence> = points
+                .iter()
+                .map(|p| Correspondence {
+                    pixel: d.undistort(p.pixel),
+                    track: p.track,
+                })
+                .collect();
+            let h = Homography::estimate(&ideal).ok()?;
+            Some((h.reprojection(&ideal).rms, h))
+        };
+        let mut k1 = 0.0;
+        if points.len() >= 6 {
+            let cost = |k: f64| fit(k).map_or(f64::INFINITY, |(r, _)| r);
+            let (mut a, mut b) = K1_SEARCH;
+            let g = (5f64.sqrt() - 1.0) / 2.0;
+            let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+            let (mut fc, mut fd) = (cost(c), cost(d));
+            // 60 rounds shrink the bracket by 0.618^60 ~ 3e-13.
+            for _ in 0..60 {
+                if fc < fd {
+                    (b, d, fd) = (d, c, fc);
+                    c = b - g * (b - a);
+                    fc = cost(c);
+                } else {
+                    (a, c, fc) = (c, d, fd);
+                    d = a + g * (b - a);
+                    fd = cost(d);
+                }
+            }
+            k1 = 0.5 * (a + b);
+        }
+        let (_, homography) = fit(k1).ok_or(CalibrationError::Degenerate {
+            count: points.len(),
+        })?;
+        Ok(Self {
+            homography,
+            points,
+            distortion: Some(Distortion {
+                k1,
+                k2: 0.0,
+                ..lens
+            }),
+            camera_position,
+        })
+    }
+
+    /// Track coordinates of what a pixel shows at `height` metres above the
+    /// track: undistort, homography, parallax (module documentation). Without
+    /// a camera position the height is ignored. `None` for a pixel on the
+    /// plane's horizon or a height at or above the camera.
+    pub fn pixel_to_track(&self, pixel: [f64; 2], height: f64) -> Option<[f64; 2]> {
+        let ideal = self.distortion.map_or(pixel, |d| d.undistort(pixel));
+        let p = self.homography.apply(ideal)?;
+        match self.camera_position {
+            Some(c) if height != 0.0 => {
+                if height >= c[2] {
+                    return None;
+                }
+                let k = (c[2] - height) / c[2];
+                Some([c[0] + (p[0] - c[0]) * k, c[1] + (p[1] - c[1]) * k])
+            }
+            _ => Some(p),
+        }
+    }
+
+    /// The pixel where a track point at `height` is seen (the inverse of
+    /// [`Self::pixel_to_track`]).
+    pub fn track_to_pixel(&self, track: [f64; 2], height: f64) -> Option<[f64; 2]> {
+        let p = match self.camera_position {
+            Some(c) if height != 0.0 => {
+                if height >= c[2] {
+                    return None;
+                }
+                let k = c[2] / (c[2] - height);
+                [c[0] + (track[0] - c[0]) * k, c[1] + (track[1] - c[1]) * k]
+            }
+            _ => track,
+        };
+        let ideal = self.homography.apply_inverse(p)?;
+        Some(self.distortion.map_or(ideal, |d| d.distort(ideal)))
+    }
+
+    /// Reprojection errors on the stored points (track plane, metres), lens included.
     pub fn report(&self) -> ReprojectionReport {
-        self.homography.reprojection(&self.points)
+        match self.distortion {
+            None => self.homography.reprojection(&self.points),
+            Some(d) => {
+                let ideal: Vec<Correspondence> = self
+                    .points
+                    .iter()
+                    .map(|p| Correspondence {
+                        pixel: d.undistort(p.pixel),
+                        track: p.track,
+                    })
+                    .collect();
+                self.homography.reprojection(&ideal)
+            }
+        }
     }
 
     /// Parses a calibration file; `file` names it in errors. The stored matrix
@@ -446,6 +689,25 @@ impl Calibration {
             m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
         );
         let homography = Homography::from_matrix(h).map_err(|e| value_err("matrix".into(), e))?;
+        let lens_err = |key: &str, message| FileError::Lens {
+            file: file.to_owned(),
+            key: key.to_owned(),
+            message,
+        };
+        if let Some(d) = &raw.distortion {
+            d.check().map_err(|m| lens_err("distortion", m))?;
+        }
+        if let Some(c) = raw.camera_position_m {
+            if c.iter().any(|v| !v.is_finite()) {
+                return Err(lens_err("camera_position_m", "values must be finite"));
+            }
+            if c[2] <= 0.0 {
+                return Err(lens_err(
+                    "camera_position_m",
+                    "the camera must be above the track (z > 0)",
+                ));
+            }
+        }
         for (i, p) in raw.points.iter().enumerate() {
             for (space, xy, name) in [
                 (Space::Pixel, p.pixel, "pixel"),
@@ -462,6 +724,8 @@ impl Calibration {
         Ok(Self {
             homography,
             points: raw.points,
+            distortion: raw.distortion,
+            camera_position: raw.camera_position_m,
         })
     }
 
@@ -474,6 +738,8 @@ impl Calibration {
                 [h[(1, 0)], h[(1, 1)], h[(1, 2)]],
                 [h[(2, 0)], h[(2, 1)], h[(2, 2)]],
             ],
+            camera_position_m: self.camera_position,
+            distortion: self.distortion,
             points: self.points.clone(),
         };
         let body = toml::to_string(&raw).unwrap_or_default();

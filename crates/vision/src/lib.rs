@@ -16,3 +16,8 @@
 pub mod calibration;
 pub mod heading;
 pub mod kalman;
+pub mod camera;
+pub mod detect;
+pub mod synthetic;
+pub mod tracker;
+pub mod markers;

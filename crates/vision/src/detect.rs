@@ -1,0 +1,804 @@
+//! The colour detection pipeline of thesis section 1.2 (Figure 1.4), on OpenCV.
+//!
+//! Per frame:
+//! 1. **Colour conversion**, once per searched region for all targets: BGR -> HSV. HSV
+//!    because the table-top light changes in brightness (vignetting, flicker, shadows) far
+//!    more than in colour, and a multiplicative brightness change moves V only: hue and
+//!    saturation thresholds stay valid. (A chromaticity space would do as well; HSV is what
+//!    OpenCV converts fastest and what the thesis tuned.)
+//! 2. **Threshold** per target colour (`inRange`, hue wrapping through 0 for reds), AND the
+//!    **track mask** (the track widened by a margin: objects of the car's colour off the
+//!    track are ignored), then **dilate** and **erode** with a 3x3 kernel (one iteration
+//!    each by default: each one moves a border by a pixel, the other moves it back). The
+//!    default order is a closing (dilate first), not the thesis's opening: a 1:43 car's
+//!    coloured body is a ring a few pixels wide around its dark windows, which an erosion
+//!    first would cut into pieces, while speckles of the car's saturated colour are rare
+//!    on asphalt and fail the size filter anyway. `morphology = "open"` restores the
+//!    thesis's order.
+//! 3. **Contours** (`findContours`, outer only: the car's windows are holes), `minAreaRect`
+//!    per contour and a **size filter** in track metres (the rectangle's corners mapped by
+//!    the calibration), the best candidate by size and distance from the prediction.
+//! 4. **Position and heading**: the centroid and the long-axis angle come from the
+//!    contour's area moments rather than from the rectangle: they use every boundary pixel,
+//!    so they are sub-pixel (the rectangle's angle jumps by a pixel's worth, ~1.5 deg on a
+//!    40-pixel car). The centre goes to track metres by the calibration at the target's roof
+//!    height; the axis is mapped too, and the half-turn is resolved by the caller
+//!    ([`crate::tracker`], section 1.2.3).
+//!
+//! **Search regions.** A target with a prediction is searched only in a square region of
+//! interest around it, at full resolution. Without one (first frame, lost, or not found in
+//! its region) the whole frame is searched at `full_frame_scale` (half resolution by
+//! default: 4x fewer pixels), and each coarse find is refined by a region pass at full
+//! resolution, so every measurement is a full-resolution one.
+
+use opencv::core::{self, Mat, Point, Rect, Scalar, Size, Vector};
+use opencv::imgproc;
+use opencv::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+use thiserror::Error;
+
+use crate::calibration::Calibration;
+use racecars_track::Track;
+
+/// What a target is to the VCU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// The controlled car (exactly one).
+    #[default]
+    Car,
+    /// Another car, reported in the obstacle list.
+    Obstacle,
+}
+
+/// One coloured object to find.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetConfig {
+    /// Name for logs and overlays.
+    pub name: String,
+    /// Controlled car or obstacle.
+    #[serde(default)]
+    pub role: Role,
+    /// Obstacle id sent to the VCU (ignored for the car).
+    #[serde(default)]
+    pub id: u32,
+    /// Lower HSV bound (OpenCV scale: H 0-179, S and V 0-255). A lower hue above the
+    /// upper one wraps through 0 (reds).
+    pub hsv_min: [u8; 3],
+    /// Upper HSV bound.
+    pub hsv_max: [u8; 3],
+    /// Body length as seen from above, m.
+    pub length_m: f64,
+    /// Body width, m.
+    pub width_m: f64,
+    /// Accepted relative size deviation (motion blur lengthens, erosion shrinks).
+    #[serde(default = "default_size_tolerance")]
+    pub size_tolerance: f64,
+    /// Height of the coloured top face above the track, m (parallax correction).
+    #[serde(default)]
+    pub roof_height_m: f64,
+}
+
+fn default_size_tolerance() -> f64 {
+    0.4
+}
+
+/// The order of the morphological operations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Morphology {
+    /// Dilate, then erode: closes gaps and thin holes (the default).
+    #[default]
+    Close,
+    /// Erode, then dilate: removes specks (the thesis's order).
+    Open,
+}
+
+/// Settings of the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PipelineConfig {
+    /// Order of erosion and dilation.
+    pub morphology: Morphology,
+    /// Scale of the full-frame search (1 = full resolution).
+    pub full_frame_scale: f64,
+    /// Erosion iterations (3x3).
+    pub erode_iterations: u32,
+    /// Dilation iterations (3x3).
+    pub dilate_iterations: u32,
+    /// Half side of a region of interest, m (converted to pixels at the prediction).
+    pub roi_half_m: f64,
+    /// Margin around the track borders inside which targets are accepted, m.
+    pub track_margin_m: f64,
+    /// Apply the track mask at all.
+    pub use_track_mask: bool,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self {
+            morphology: Morphology::Close,
+            full_frame_scale: 0.5,
+            erode_iterations: 1,
+            dilate_iterations: 1,
+            roi_half_m: 0.12,
+            track_margin_m: 0.05,
+            use_track_mask: true,
+        }
+    }
+}
+
+/// Why a pipeline cannot be built or run.
+#[derive(Debug, Error)]
+pub enum DetectError {
+    /// A setting is out of range; `key` names it.
+    #[error("`{key}`: {message}")]
+    Config {
+        /// The key, e.g. `targets[1].length_m`.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The frame is not 8-bit BGR or has another size than the pipeline's.
+    #[error("frame: {0}")]
+    Frame(String),
+    /// OpenCV failed.
+    #[error("opencv: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+/// A found target, in full-resolution pixels and track metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// Centroid, pixels.
+    pub pixel: [f64; 2],
+    /// Minimum-area rectangle: centre (px), size (px), angle (deg), for overlays.
+    pub rect: core::RotatedRect,
+    /// Centre on the track, m.
+    pub track: [f64; 2],
+    /// Long-axis direction on the track, rad, in (-pi/2, pi/2] (the half-turn is open).
+    pub axis: f64,
+    /// Size on the track: length and width, m.
+    pub size_m: [f64; 2],
+    /// Contour area, px^2.
+    pub area_px: f64,
+}
+
+/// Where to look for one target this frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Search {
+    /// Around this track point (the filter's prediction).
+    Near([f64; 2]),
+    /// Everywhere.
+    Everywhere,
+    /// Not at all (the target is disabled).
+    Skip,
+}
+
+/// Phase times of one frame's detection, s (Figure 1.8's split).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct DetectPhases {
+    /// Resize and BGR -> HSV.
+    pub convert_s: f64,
+    /// inRange, track mask, erode, dilate.
+    pub threshold_s: f64,
+    /// findContours, minAreaRect, moments, size filter, mapping.
+    pub contours_s: f64,
+    /// Whether any target needed the full frame.
+    pub full_frame: bool,
+}
+
+/// The pipeline with its working images (allocated once for the frame size).
+pub struct Pipeline {
+    cfg: PipelineConfig,
+    targets: Vec<TargetConfig>,
+    calibration: Calibration,
+    size: Size,
+    small_size: Size,
+    track_mask: Mat,
+    track_mask_small: Mat,
+    kernel: Mat,
+    small: Mat,
+    hsv: Mat,
+    mask: Mat,
+    mask2: Mat,
+    masked: Mat,
+    contours: Vector<Vector<Point>>,
+    results: Vec<Option<Detection>>,
+    coarse: Vec<Option<[f64; 2]>>,
+}
+
+fn config_err(key: impl Into<String>, message: impl Into<String>) -> DetectError {
+    DetectError::Config {
+        key: key.into(),
+        message: message.into(),
+    }
+}
+
+impl Pipeline {
+    /// A pipeline for `width` x `height` BGR frames. The track mask is drawn from `track`
+    /// through the calibration (at the lowest roof height of the targets).
+    pub fn new(
+        cfg: PipelineConfig,
+        targets: Vec<TargetConfig>,
+        calibration: Calibration,
+        track: &Track,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, DetectError> {
+        validate(&cfg, &targets)?;
+        if width < 16 || height < 16 || width > 16384 || height > 16384 {
+            return Err(config_err(
+                "camera size",
+                format!("{width}x{height} is not a usable frame size"),
+            ));
+        }
+        let size = Size::new(width as i32, height as i32);
+        let small_size = Size::new(
+            ((width as f64 * cfg.full_frame_scale).round() as i32).max(8),
+            ((height as f64 * cfg.full_frame_scale).round() as i32).max(8),
+        );
+        let roof = targets
+            .iter()
+            .map(|t| t.roof_height_m)
+            .fold(f64::INFINITY, f64::min);
+        let track_mask = draw_track_mask(track, &calibration, size, cfg.track_margin_m, roof)?;
+        let mut track_mask_small = Mat::default();
+        imgproc::resize(
+            &track_mask,
+            &mut track_mask_small,
+            small_size,
+            0.0,
+            0.0,
+            imgproc::INTER_NEAREST,
+        )?;
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_RECT,
+            Size::new(3, 3),
+            Point::new(-1, -1),
+        )?;
+        let n = targets.len();
+        Ok(Self {
+            cfg,
+            targets,
+            calibration,
+            size,
+            small_size,
+            track_mask,
+            track_mask_small,
+            kernel,
+            small: Mat::default(),
+            hsv: Mat::default(),
+            mask: Mat::default(),
+            mask2: Mat::default(),
+            masked: Mat::default(),
+            contours: Vector::new(),
+            results: vec![None; n],
+            coarse: vec![None; n],
+        })
+    }
+
+    /// The targets, in the order of [`Self::detect`]'s results.
+    pub fn targets(&self) -> &[TargetConfig] {
+        &self.targets
+    }
+
+    /// The calibration in use.
+    pub fn calibration(&self) -> &Calibration {
+        &self.calibration
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PipelineConfig {
+        &self.cfg
+    }
+
+    /// The track mask (255 where targets are accepted), full resolution.
+    pub fn track_mask(&self) -> &Mat {
+        &self.track_mask
+    }
+
+    /// The region of interest around a track point for target `i`, in pixels (clamped to
+    /// the frame), or `None` when the point is not in view.
+    pub fn roi_for(&self, i: usize, p: [f64; 2]) -> Option<Rect> {
+        let t = self.targets.get(i)?;
+        let h = t.roof_height_m;
+        let c = self.calibration.track_to_pixel(p, h)?;
+        let e = self.calibration.track_to_pixel([p[0] + 0.01, p[1]], h)?;
+        let n = self.calibration.track_to_pixel([p[0], p[1] + 0.01], h)?;
+        // Pixels per metre here, the larger axis (perspective and distortion differ by axis).
+        let ppm = 100.0 * dist(c, e).max(dist(c, n));
+        let half = (self.cfg.roi_half_m * ppm).ceil();
+        if !(c[0].is_finite() && c[1].is_finite() && half.is_finite()) {
+            return None;
+        }
+        let x0 = (c[0] - half).floor().max(0.0);
+        let y0 = (c[1] - half).floor().max(0.0);
+        let x1 = (c[0] + half).ceil().min(self.size.width as f64);
+        let y1 = (c[1] + half).ceil().min(self.size.height as f64);
+        if x1 - x0 < 4.0 || y1 - y0 < 4.0 {
+            return None;
+        }
+        Some(Rect::new(
+            x0 as i32,
+            y0 as i32,
+            (x1 - x0) as i32,
+            (y1 - y0) as i32,
+        ))
+    }
+
+    /// Finds the targets in a BGR frame; `search[i]` says where to look for target `i`
+    /// (missing entries: everywhere). Returns one entry per target.
+    pub fn detect(
+        &mut self,
+        frame: &Mat,
+        search: &[Search],
+        phases: &mut DetectPhases,
+    ) -> Result<&[Option<Detection>], DetectError> {
+        if frame.typ() != core::CV_8UC3 {
+            return Err(DetectError::Frame(format!(
+                "expected 8-bit BGR (CV_8UC3), got type {}",
+                frame.typ()
+            )));
+        }
+        if frame.cols() != self.size.width || frame.rows() != self.size.height {
+            return Err(DetectError::Frame(format!(
+                "expected {}x{}, got {}x{}",
+                self.size.width,
+                self.size.height,
+                frame.cols(),
+                frame.rows()
+            )));
+        }
+        *phases = DetectPhases::default();
+        let n = self.targets.len();
+        for i in 0..n {
+            self.results[i] = None;
+            self.coarse[i] = None;
+        }
+        // Full-frame pass for the targets without a usable region.
+        let mut need_full = false;
+        for i in 0..n {
+            let s = search.get(i).copied().unwrap_or(Search::Everywhere);
+            let has_roi = matches!(s, Search::Near(p) if self.roi_for(i, p).is_some());
+            if !has_roi && s != Search::Skip {
+                need_full = true;
+            }
+        }
+        if need_full {
+            phases.full_frame = true;
+            self.full_frame_pass(frame, search, phases)?;
+        }
+        for i in 0..n {
+            let around = match search.get(i).copied().unwrap_or(Search::Everywhere) {
+                Search::Near(p) => self.coarse[i].or(Some(p)),
+                Search::Everywhere => self.coarse[i],
+                Search::Skip => None,
+            };
+            let Some(p) = around else { continue };
+            let Some(rect) = self.roi_for(i, p) else {
+                continue;
+            };
+            self.results[i] = self.roi_pass(frame, i, rect, p, phases)?;
+            // Not in its region: the full frame once more (found coarse if it is anywhere).
+            if self.results[i].is_none() && self.coarse[i].is_none() && !phases.full_frame {
+                phases.full_frame = true;
+                self.full_frame_single(frame, i, phases)?;
+                if let Some(q) = self.coarse[i]
+                    && let Some(rect) = self.roi_for(i, q)
+                {
+                    self.results[i] = self.roi_pass(frame, i, rect, q, phases)?;
+                }
+            }
+        }
+        Ok(&self.results)
+    }
+
+    fn full_frame_pass(
+        &mut self,
+        frame: &Mat,
+        search: &[Search],
+        phases: &mut DetectPhases,
+    ) -> Result<(), DetectError> {
+        let t0 = Instant::now();
+        self.convert_full(frame)?;
+        phases.convert_s += t0.elapsed().as_secs_f64();
+        for i in 0..self.targets.len() {
+            let s = search.get(i).copied().unwrap_or(Search::Everywhere);
+            let has_roi = matches!(s, Search::Near(p) if self.roi_for(i, p).is_some());
+            if has_roi || s == Search::Skip {
+                continue;
+            }
+            self.coarse_find(i, phases)?;
+        }
+        Ok(())
+    }
+
+    fn full_frame_single(
+        &mut self,
+        frame: &Mat,
+        i: usize,
+        phases: &mut DetectPhases,
+    ) -> Result<(), DetectError> {
+        let t0 = Instant::now();
+        self.convert_full(frame)?;
+        phases.convert_s += t0.elapsed().as_secs_f64();
+        self.coarse_find(i, phases)
+    }
+
+    fn convert_full(&mut self, frame: &Mat) -> Result<(), DetectError> {
+        if self.small_size == self.size {
+            imgproc::cvt_color(frame, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        } else {
+            imgproc::resize(
+                frame,
+                &mut self.small,
+                self.small_size,
+                0.0,
+                0.0,
+                imgproc::INTER_AREA,
+            )?;
+            imgproc::cvt_color(&self.small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        }
+        Ok(())
+    }
+
+    /// Coarse find of target `i` in the converted (scaled) full frame: its centre on the
+    /// track, in `self.coarse[i]`.
+    fn coarse_find(&mut self, i: usize, phases: &mut DetectPhases) -> Result<(), DetectError> {
+        let t1 = Instant::now();
+        threshold(
+            &self.hsv,
+            &self.targets[i],
+            if self.cfg.use_track_mask {
+                Some(&self.track_mask_small)
+            } else {
+                None
+            },
+            &self.kernel,
+            &self.cfg,
+            [&mut self.mask, &mut self.mask2, &mut self.masked],
+        )?;
+        let t2 = Instant::now();
+        phases.threshold_s += (t2 - t1).as_secs_f64();
+        self.contours.clear();
+        imgproc::find_contours(
+            &self.masked,
+            &mut self.contours,
+            imgproc::RETR_EXTERNAL,
+            imgproc::CHAIN_APPROX_SIMPLE,
+            Point::new(0, 0),
+        )?;
+        // Scaled-frame pixel (i) covers full pixels [i/s, (i+1)/s): centre (i + 0.5)/s - 0.5.
+        let sx = self.size.width as f64 / self.small_size.width as f64;
+        let sy = self.size.height as f64 / self.small_size.height as f64;
+        let to_full = |p: [f64; 2]| [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5];
+        let best = best_candidate(
+            &self.contours,
+            &self.targets[i],
+            &self.calibration,
+            None,
+            to_full,
+            (sx * sy).sqrt(),
+        )?;
+        self.coarse[i] = best.map(|d| d.track);
+        phases.contours_s += t2.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    fn roi_pass(
+        &mut self,
+        frame: &Mat,
+        i: usize,
+        rect: Rect,
+        near: [f64; 2],
+        phases: &mut DetectPhases,
+    ) -> Result<Option<Detection>, DetectError> {
+        let t0 = Instant::now();
+        let roi = Mat::roi(frame, rect)?;
+        imgproc::cvt_color(&roi, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        let t1 = Instant::now();
+        phases.convert_s += (t1 - t0).as_secs_f64();
+        let mask_roi = Mat::roi(&self.track_mask, rect)?;
+        threshold(
+            &self.hsv,
+            &self.targets[i],
+            if self.cfg.use_track_mask {
+                Some(&mask_roi)
+            } else {
+                None
+            },
+            &self.kernel,
+            &self.cfg,
+            [&mut self.mask, &mut self.mask2, &mut self.masked],
+        )?;
+        let t2 = Instant::now();
+        phases.threshold_s += (t2 - t1).as_secs_f64();
+        self.contours.clear();
+        imgproc::find_contours(
+            &self.masked,
+            &mut self.contours,
+            imgproc::RETR_EXTERNAL,
+            imgproc::CHAIN_APPROX_NONE,
+            Point::new(rect.x, rect.y),
+        )?;
+        let found = best_candidate(
+            &self.contours,
+            &self.targets[i],
+            &self.calibration,
+            Some(near),
+            |p| p,
+            1.0,
+        )?;
+        phases.contours_s += t2.elapsed().as_secs_f64();
+        Ok(found)
+    }
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+fn validate(cfg: &PipelineConfig, targets: &[TargetConfig]) -> Result<(), DetectError> {
+    if !(cfg.full_frame_scale.is_finite()
+        && cfg.full_frame_scale > 0.05
+        && cfg.full_frame_scale <= 1.0)
+    {
+        return Err(config_err(
+            "pipeline.full_frame_scale",
+            format!("must be in (0.05, 1], got {}", cfg.full_frame_scale),
+        ));
+    }
+    if cfg.erode_iterations > 5 || cfg.dilate_iterations > 5 {
+        return Err(config_err(
+            "pipeline.erode_iterations",
+            "erode and dilate iterations above 5 move the borders too far",
+        ));
+    }
+    if !(cfg.roi_half_m.is_finite() && cfg.roi_half_m > 0.0) {
+        return Err(config_err("pipeline.roi_half_m", "must be finite and > 0"));
+    }
+    if !(cfg.track_margin_m.is_finite() && cfg.track_margin_m >= 0.0) {
+        return Err(config_err(
+            "pipeline.track_margin_m",
+            "must be finite and >= 0",
+        ));
+    }
+    if targets.is_empty() {
+        return Err(config_err(
+            "targets",
+            "at least the controlled car is needed",
+        ));
+    }
+    let cars = targets.iter().filter(|t| t.role == Role::Car).count();
+    if cars != 1 {
+        return Err(config_err(
+            "targets",
+            format!("exactly one target must have role = \"car\", found {cars}"),
+        ));
+    }
+    if targets.len() > 1 + racecars_protocol::MAX_OBSTACLES {
+        return Err(config_err(
+            "targets",
+            format!("at most {} targets", 1 + racecars_protocol::MAX_OBSTACLES),
+        ));
+    }
+    for (k, t) in targets.iter().enumerate() {
+        let key = |f: &str| format!("targets[{k}].{f}");
+        for (f, v) in [("length_m", t.length_m), ("width_m", t.width_m)] {
+            if !(v.is_finite() && v > 0.0 && v < 2.0) {
+                return Err(config_err(key(f), format!("must be in (0, 2) m, got {v}")));
+            }
+        }
+        if !(t.size_tolerance.is_finite() && t.size_tolerance > 0.0 && t.size_tolerance < 1.0) {
+            return Err(config_err(key("size_tolerance"), "must be in (0, 1)"));
+        }
+        if !(t.roof_height_m.is_finite() && t.roof_height_m >= 0.0 && t.roof_height_m < 0.5) {
+            return Err(config_err(key("roof_height_m"), "must be in [0, 0.5) m"));
+        }
+        if t.hsv_min[0] > 179 || t.hsv_max[0] > 179 {
+            return Err(config_err(key("hsv_min"), "hue is 0-179 in OpenCV's scale"));
+        }
+        if t.hsv_min[1] > t.hsv_max[1] || t.hsv_min[2] > t.hsv_max[2] {
+            return Err(config_err(
+                key("hsv_min"),
+                "saturation and value minima must not exceed the maxima",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// inRange (with hue wrap), track mask, erode, dilate: the result is in `bufs[2]`.
+fn threshold<M: core::ToInputArray>(
+    hsv: &Mat,
+    t: &TargetConfig,
+    track_mask: Option<&M>,
+    kernel: &Mat,
+    cfg: &PipelineConfig,
+    bufs: [&mut Mat; 3],
+) -> Result<(), DetectError> {
+    let [mask, mask2, out] = bufs;
+    let lo = |h: u8| Scalar::new(h as f64, t.hsv_min[1] as f64, t.hsv_min[2] as f64, 0.0);
+    let hi = |h: u8| Scalar::new(h as f64, t.hsv_max[1] as f64, t.hsv_max[2] as f64, 0.0);
+    if t.hsv_min[0] <= t.hsv_max[0] {
+        core::in_range(hsv, &lo(t.hsv_min[0]), &hi(t.hsv_max[0]), mask)?;
+    } else {
+        core::in_range(hsv, &lo(t.hsv_min[0]), &hi(179), mask)?;
+        core::in_range(hsv, &lo(0), &hi(t.hsv_max[0]), mask2)?;
+        let a = mask.try_clone()?;
+        core::bitwise_or(&a, &*mask2, mask, &core::no_array())?;
+    }
+    if let Some(m) = track_mask {
+        core::bitwise_and(&*mask, m, mask2, &core::no_array())?;
+    } else {
+        mask.copy_to(mask2)?;
+    }
+    let border = imgproc::morphology_default_border_value()?;
+    let anchor = Point::new(-1, -1);
+    let (e, d) = (cfg.erode_iterations as i32, cfg.dilate_iterations as i32);
+    // mask2 -> mask -> out, the two operations in the configured order (0 iterations: copy).
+    let op = |src: &Mat, dst: &mut Mat, erode: bool| -> opencv::Result<()> {
+        let n = if erode { e } else { d };
+        if n == 0 {
+            src.copy_to(dst)
+        } else if erode {
+            imgproc::erode(src, dst, kernel, anchor, n, core::BORDER_CONSTANT, border)
+        } else {
+            imgproc::dilate(src, dst, kernel, anchor, n, core::BORDER_CONSTANT, border)
+        }
+    };
+    let erode_first = cfg.morphology == Morphology::Open;
+    op(mask2, mask, erode_first)?;
+    op(mask, out, !erode_first)?;
+    Ok(())
+}
+
+/// The contour that best matches the target's size (and is nearest `near`), measured.
+/// `to_full` maps contour pixels to full-resolution pixels; `px_scale` is the full pixels
+/// per contour pixel.
+fn best_candidate(
+    contours: &Vector<Vector<Point>>,
+    t: &TargetConfig,
+    cal: &Calibration,
+    near: Option<[f64; 2]>,
+    to_full: impl Fn([f64; 2]) -> [f64; 2],
+    px_scale: f64,
+) -> Result<Option<Detection>, DetectError> {
+    let h = t.roof_height_m;
+    let mut best: Option<(f64, Detection)> = None;
+    for c in contours.iter() {
+        if c.len() < 4 {
+            continue;
+        }
+        let m = imgproc::moments(&c, false)?;
+        if m.m00 < 4.0 {
+            continue;
+        }
+        let rect = imgproc::min_area_rect(&c)?;
+        let mut corners = [core::Point2f::default(); 4];
+        rect.points(&mut corners)?;
+        let mut tc = [[0.0; 2]; 4];
+        let mut mapped = true;
+        for (k, p) in corners.iter().enumerate() {
+            match cal.pixel_to_track(to_full([p.x as f64, p.y as f64]), h) {
+                Some(q) => tc[k] = q,
+                None => mapped = false,
+            }
+        }
+        if !mapped {
+            continue;
+        }
+        let (a, b) = (dist(tc[0], tc[1]), dist(tc[1], tc[2]));
+        // Contours run through boundary pixel centres: the blob is one pixel wider.
+        let (len, wid) = (a.max(b), a.min(b));
+        let tol = t.size_tolerance;
+        let dl = (len - t.length_m) / t.length_m;
+        let dw = (wid - t.width_m) / t.width_m;
+        if dl.abs() > tol || dw.abs() > tol {
+            continue;
+        }
+        let centroid = to_full([m.m10 / m.m00, m.m01 / m.m00]);
+        let Some(track) = cal.pixel_to_track(centroid, h) else {
+            continue;
+        };
+        // Long-axis angle of the area (second central moments), in pixel space.
+        let ang = 0.5 * (2.0 * m.mu11).atan2(m.mu20 - m.mu02);
+        let step = 5.0 * px_scale;
+        let ahead = [
+            centroid[0] + step * ang.cos(),
+            centroid[1] + step * ang.sin(),
+        ];
+        let Some(q) = cal.pixel_to_track(ahead, h) else {
+            continue;
+        };
+        let mut axis = (q[1] - track[1]).atan2(q[0] - track[0]);
+        if axis > std::f64::consts::FRAC_PI_2 {
+            axis -= std::f64::consts::PI;
+        } else if axis <= -std::f64::consts::FRAC_PI_2 {
+            axis += std::f64::consts::PI;
+        }
+        let mut score = dl * dl + dw * dw;
+        if let Some(p) = near {
+            // A car length away costs as much as a 100 % size error.
+            score += (dist(track, p) / t.length_m).powi(2);
+        }
+        let rect_full = core::RotatedRect {
+            center: {
+                let c = to_full([rect.center.x as f64, rect.center.y as f64]);
+                core::Point2f::new(c[0] as f32, c[1] as f32)
+            },
+            size: core::Size2f::new(
+                rect.size.width * px_scale as f32,
+                rect.size.height * px_scale as f32,
+            ),
+            angle: rect.angle,
+        };
+        let d = Detection {
+            pixel: centroid,
+            rect: rect_full,
+            track,
+            axis,
+            size_m: [len, wid],
+            area_px: m.m00 * px_scale * px_scale,
+        };
+        if best.as_ref().is_none_or(|(s, _)| score < *s) {
+            best = Some((score, d));
+        }
+    }
+    Ok(best.map(|(_, d)| d))
+}
+
+/// 255 on the track widened by `margin` (borders sampled every 1 cm, mapped at `height`).
+fn draw_track_mask(
+    track: &Track,
+    cal: &Calibration,
+    size: Size,
+    margin: f64,
+    height: f64,
+) -> Result<Mat, DetectError> {
+    let mut mask = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0))?;
+    let samples = track.samples(0.01);
+    let n = samples.len();
+    let to_px = |p: [f64; 2]| -> Option<Point> {
+        let q = cal.track_to_pixel(p, height)?;
+        // 4 fractional bits (shift = 4).
+        let (x, y) = (q[0] * 16.0, q[1] * 16.0);
+        if !(x.is_finite() && y.is_finite() && x.abs() < 1e8 && y.abs() < 1e8) {
+            return None;
+        }
+        Some(Point::new(x.round() as i32, y.round() as i32))
+    };
+    let corner = |s: &racecars_track::TrackSample, right: bool| -> [f64; 2] {
+        let p = if right {
+            s.position + (s.width_right + margin) * s.normal
+        } else {
+            s.position - (s.width_left + margin) * s.normal
+        };
+        [p[0], p[1]]
+    };
+    let mut quad: Vector<Point> = Vector::with_capacity(4);
+    for k in 0..n {
+        let (a, b) = (&samples[k], &samples[(k + 1) % n]);
+        quad.clear();
+        let pts = [
+            corner(a, false),
+            corner(b, false),
+            corner(b, true),
+            corner(a, true),
+        ];
+        let mut ok = true;
+        for p in pts {
+            match to_px(p) {
+                Some(q) => quad.push(q),
+                None => ok = false,
+            }
+        }
+        if ok {
+            imgproc::fill_convex_poly(&mut mask, &quad, Scalar::all(255.0), imgproc::LINE_8, 4)?;
+        }
+    }
+    Ok(mask)
+}

@@ -1,0 +1,6 @@
+//! One module per subcommand.
+
+pub mod bench;
+pub mod calibrate;
+pub mod eval;
+pub mod run;

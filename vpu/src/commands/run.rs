@@ -1,0 +1,477 @@
+//! `vpu run --config FILE`: the VPU as a service.
+//!
+//! Each frame: acquire, detect (convert, threshold and morphology, contours), filter, send one
+//! StateEstimate stamped with the frame's capture time. Per-frame phase times go to the
+//! `--log` CSV and into the summary (a table, or `--json`), printed when the source ends,
+//! after `--frames`/`--duration`, or on SIGINT/SIGTERM.
+//!
+//! A frame the pipeline refuses (wrong size or type from a misbehaving source) is counted
+//! and answered with a Lost estimate (the VCU stops the car), never with a panic. Until the
+//! car is found, every estimate says Lost too: the VCU never drives on a guess.
+//!
+//! `--show` opens a window with the overlays of Figures 1.6/1.7 (box, heading, state text)
+//! when a display exists (DISPLAY or WAYLAND_DISPLAY), and is ignored with a warning
+//! otherwise; `--record FILE` writes the annotated frames as an MJPEG AVI.
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use opencv::core::{Mat, Point, Scalar, Size};
+use opencv::prelude::*;
+use opencv::{highgui, imgproc, videoio};
+use racecars_protocol::{Encoder, Key, MAX_DATAGRAM_LEN, Message, Timestamp, TrackingStatus};
+use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
+use racecars_vision::tracker::{TargetResult, Tracker, TrackerPhases};
+use serde::Serialize;
+use std::io::Write;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use crate::config::{SourceConfig, VpuConfig};
+use crate::setup;
+use crate::source::{self, FrameSource, SyntheticSource};
+use crate::stats::{FramePhases, PhaseReport, PhaseStats};
+
+/// `vpu run` options.
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Configuration file (configs/vpu/*.toml).
+    #[arg(long, default_value = "configs/vpu/default.toml")]
+    pub config: PathBuf,
+    /// Where the estimates go (overrides `net.send_to`).
+    #[arg(long)]
+    pub send_to: Option<SocketAddr>,
+    /// Synthetic source: where Truth arrives (overrides `source.listen`; port 0: any).
+    #[arg(long)]
+    pub listen: Option<SocketAddr>,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// Stop after this many seconds of wall time.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Per-frame CSV: estimate, search mode and phase times.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// A window with the overlays (where a display exists).
+    #[arg(long)]
+    pub show: bool,
+    /// Write the annotated frames to this video file (MJPEG AVI).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+/// SIGINT and SIGTERM raise the stop flag (the summary is still printed).
+pub fn install_signal_handlers() {
+    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
+/// Counts of the run.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RunSummary {
+    /// Frames processed.
+    pub frames: u64,
+    /// Estimates sent.
+    pub sent: u64,
+    /// Sends that failed (e.g. nobody listening yet).
+    pub send_errors: u64,
+    /// Frames the pipeline refused (wrong size or type).
+    pub bad_frames: u64,
+    /// Frames where the controlled car was measured.
+    pub car_found: u64,
+    /// Frames sent as Coasting.
+    pub coasting: u64,
+    /// Frames sent as Lost (including before the first find).
+    pub lost: u64,
+    /// Frames that needed a full-frame search.
+    pub full_frame: u64,
+    /// Synthetic source: Truths overtaken before they were rendered.
+    pub truths_skipped: u64,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Frames per second of wall time.
+    pub fps: f64,
+    /// Phase times, ms.
+    pub phases: Option<PhaseReport>,
+}
+
+/// Runs the service.
+pub fn run(args: &Args) -> Result<()> {
+    install_signal_handlers();
+    let mut cfg = VpuConfig::from_file(&args.config)?;
+    if let Some(a) = args.send_to {
+        cfg.net.send_to = a;
+    }
+    let track = setup::load_track(&cfg.track)?;
+    let key = match &cfg.net.key_file {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("net.key_file: reading {}", p.display()))?;
+            Some(
+                Key::from_hex(text.trim())
+                    .with_context(|| format!("net.key_file {}", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    let (mut src, calibration): (Box<dyn FrameSource>, _) = match &cfg.source {
+        SourceConfig::Synthetic { scene, listen } => {
+            let scene_cfg = match scene {
+                Some(p) => SceneConfig::from_file(p)?,
+                None => SceneConfig::default(),
+            };
+            let camera = SyntheticCamera::new(&scene_cfg, &track)?;
+            let cal = setup::calibration(&cfg, Some(&camera), &track)?;
+            let s = SyntheticSource::bind(camera, args.listen.unwrap_or(*listen))?;
+            eprintln!("vpu: truth on {}", s.local_addr());
+            (Box::new(s), cal)
+        }
+        other => {
+            let cal = setup::calibration(&cfg, None, &track)?;
+            (source::open(other, &track)?, cal)
+        }
+    };
+    tracing::info!("source: {}", src.describe());
+    let socket = UdpSocket::bind(if cfg.net.send_to.is_ipv4() {
+        "0.0.0.0:0"
+    } else {
+        "[::]:0"
+    })
+    .context("binding the estimate socket")?;
+    eprintln!("vpu: sending to {}", cfg.net.send_to);
+    let mut encoder = Encoder::with_random_sender(key);
+    let mut buf = vec![0u8; MAX_DATAGRAM_LEN];
+    let mut log = match &args.log {
+        Some(p) => {
+            let f = std::fs::File::create(p).with_context(|| format!("--log {}", p.display()))?;
+            let mut w = std::io::BufWriter::new(f);
+            writeln!(
+                w,
+                "frame,capture_s,status,x,y,yaw,vx,vy,yaw_rate,found,full_frame,acquire_ms,convert_ms,threshold_ms,contours_ms,filter_ms,send_ms"
+            )?;
+            Some(w)
+        }
+        None => None,
+    };
+    let show = args.show && display_available();
+    if args.show && !show {
+        tracing::warn!("--show: no display (DISPLAY/WAYLAND_DISPLAY unset); running headless");
+    }
+    let mut frame = Mat::default();
+    let mut tracker: Option<Tracker> = None;
+    let mut calibration = Some(calibration);
+    let mut writer: Option<videoio::VideoWriter> = None;
+    let mut overlay = Mat::default();
+    let mut stats = PhaseStats::default();
+    let mut summary = RunSummary::default();
+    let mut phases = TrackerPhases::default();
+    let start = Instant::now();
+    let mut last_report = Instant::now();
+    let mut seq: u64 = 0;
+    loop {
+        if args.frames.is_some_and(|n| summary.frames >= n)
+            || args
+                .duration
+                .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+        {
+            break;
+        }
+        let t0 = Instant::now();
+        let Some(meta) = src.next_frame(&mut frame, &STOP)? else {
+            break;
+        };
+        let acquire_s = t0.elapsed().as_secs_f64();
+        if tracker.is_none() {
+            let (w, h) = (frame.cols() as u32, frame.rows() as u32);
+            let cal = calibration.take().context("calibration already used")?;
+            tracker = Some(setup::tracker(&cfg, cal, track.clone(), w, h)?);
+            tracing::info!("frames are {w}x{h}");
+        }
+        let Some(tr) = tracker.as_mut() else {
+            bail!("no tracker");
+        };
+        summary.frames += 1;
+        seq += 1;
+        let ok = match tr.process(&frame, meta.capture.as_secs_f64(), &mut phases) {
+            Ok(_) => true,
+            Err(e) => {
+                summary.bad_frames += 1;
+                tracing::warn!("frame {seq}: {e}");
+                false
+            }
+        };
+        let t_send = Instant::now();
+        let send_time = if meta.truth.is_some() {
+            // Simulation clock: the capture plus what this frame has taken here.
+            Timestamp::from_secs_f64(
+                meta.capture.as_secs_f64() + meta.received.elapsed().as_secs_f64(),
+            )
+        } else {
+            source::realtime_now()
+        };
+        let mut est = tr.state_estimate(seq, meta.capture, send_time);
+        if !ok {
+            est.status = TrackingStatus::Lost;
+        }
+        match encoder.encode(&Message::StateEstimate(est.clone()), &mut buf) {
+            Ok(n) => match socket.send_to(&buf[..n], cfg.net.send_to) {
+                Ok(_) => summary.sent += 1,
+                Err(e) => {
+                    summary.send_errors += 1;
+                    if summary.send_errors == 1 {
+                        tracing::warn!("sending to {}: {e}", cfg.net.send_to);
+                    }
+                }
+            },
+            Err(e) => {
+                summary.send_errors += 1;
+                tracing::warn!("frame {seq}: encoding: {e}");
+            }
+        }
+        let send_s = t_send.elapsed().as_secs_f64();
+        let fp = FramePhases::new(acquire_s, &phases, send_s);
+        stats.record(&fp);
+        let car = tr.results()[tr.car_index()];
+        if car.detection.is_some() {
+            summary.car_found += 1;
+        }
+        match est.status {
+            TrackingStatus::Coasting(_) => summary.coasting += 1,
+            TrackingStatus::Lost => summary.lost += 1,
+            TrackingStatus::Tracking => {}
+        }
+        if phases.detect.full_frame {
+            summary.full_frame += 1;
+        }
+        if let Some(w) = log.as_mut() {
+            writeln!(
+                w,
+                "{seq},{:.6},{},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                meta.capture.as_secs_f64(),
+                status_name(est.status),
+                est.pose.x,
+                est.pose.y,
+                est.pose.yaw,
+                est.vx,
+                est.vy,
+                est.yaw_rate,
+                car.detection.is_some() as u8,
+                phases.detect.full_frame as u8,
+                fp.acquire_s * 1e3,
+                fp.convert_s * 1e3,
+                fp.threshold_s * 1e3,
+                fp.contours_s * 1e3,
+                fp.filter_s * 1e3,
+                fp.send_s * 1e3,
+            )?;
+        }
+        if show || args.record.is_some() {
+            draw_overlay(&frame, tr, &mut overlay, &est)?;
+            if show {
+                highgui::imshow("vpu", &overlay)?;
+                if highgui::wait_key(1)? == 27 {
+                    break; // Esc
+                }
+            }
+            if let Some(path) = &args.record {
+                if writer.is_none() {
+                    let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?;
+                    let w = videoio::VideoWriter::new(
+                        path.as_os_str(),
+                        fourcc,
+                        100.0,
+                        Size::new(overlay.cols(), overlay.rows()),
+                        true,
+                    )?;
+                    if !w.is_opened()? {
+                        bail!("--record {}: cannot write this video file", path.display());
+                    }
+                    writer = Some(w);
+                }
+                if let Some(w) = writer.as_mut() {
+                    w.write(&overlay)?;
+                }
+            }
+        }
+        if last_report.elapsed().as_secs_f64() >= 5.0 {
+            last_report = Instant::now();
+            let r = stats.report();
+            tracing::info!(
+                "{} frames, car {:?}, processing median {:.3} ms p99 {:.3} ms",
+                summary.frames,
+                est.status,
+                r.processing.median,
+                r.processing.p99
+            );
+        }
+    }
+    if let Some(mut w) = log {
+        w.flush()?;
+    }
+    summary.truths_skipped = src.skipped();
+    summary.wall_s = start.elapsed().as_secs_f64();
+    summary.fps = summary.frames as f64 / summary.wall_s.max(1e-9);
+    summary.phases = Some(stats.report());
+    print_summary(&summary, args.json)
+}
+
+fn status_name(s: TrackingStatus) -> &'static str {
+    match s {
+        TrackingStatus::Tracking => "tracking",
+        TrackingStatus::Coasting(_) => "coasting",
+        TrackingStatus::Lost => "lost",
+    }
+}
+
+fn display_available() -> bool {
+    std::env::var_os("DISPLAY").is_some_and(|v| !v.is_empty())
+        || std::env::var_os("WAYLAND_DISPLAY").is_some_and(|v| !v.is_empty())
+}
+
+fn print_summary(s: &RunSummary, json: bool) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    if json {
+        serde_json::to_writer_pretty(&mut out, s)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "vpu run: {} frames in {:.1} s ({:.1} fps)",
+        s.frames, s.wall_s, s.fps
+    )?;
+    writeln!(
+        out,
+        "  sent {} (errors {}), car found in {} frames, coasting {}, lost {}, full-frame searches {}, bad frames {}, truths skipped {}",
+        s.sent,
+        s.send_errors,
+        s.car_found,
+        s.coasting,
+        s.lost,
+        s.full_frame,
+        s.bad_frames,
+        s.truths_skipped
+    )?;
+    if let Some(p) = &s.phases {
+        write!(out, "{}", p.table())?;
+    }
+    Ok(())
+}
+
+/// The overlays of Figures 1.6/1.7: each found target's box, the filtered heading as an
+/// arrow, and the car's state as text.
+pub fn draw_overlay(
+    frame: &Mat,
+    tracker: &Tracker,
+    out: &mut Mat,
+    est: &racecars_protocol::StateEstimate,
+) -> Result<()> {
+    frame.copy_to(out)?;
+    let cal = tracker.pipeline().calibration();
+    let green = Scalar::new(0.0, 255.0, 0.0, 0.0);
+    let red = Scalar::new(0.0, 0.0, 255.0, 0.0);
+    for (i, r) in tracker.results().iter().enumerate() {
+        let t = &tracker.pipeline().targets()[i];
+        draw_target(out, r, t.roof_height_m, cal, green, red)?;
+        if let Some(d) = r.detection {
+            imgproc::put_text(
+                out,
+                &t.name,
+                Point::new(d.pixel[0] as i32 + 12, d.pixel[1] as i32 - 12),
+                imgproc::FONT_HERSHEY_SIMPLEX,
+                0.5,
+                green,
+                1,
+                imgproc::LINE_AA,
+                false,
+            )?;
+        }
+    }
+    let text = format!(
+        "{:?}  x {:+.3} m  y {:+.3} m  yaw {:+.1} deg  vx {:+.2} m/s  vy {:+.2} m/s  r {:+.2} rad/s",
+        est.status,
+        est.pose.x,
+        est.pose.y,
+        est.pose.yaw.to_degrees(),
+        est.vx,
+        est.vy,
+        est.yaw_rate
+    );
+    imgproc::put_text(
+        out,
+        &text,
+        Point::new(10, 24),
+        imgproc::FONT_HERSHEY_SIMPLEX,
+        0.6,
+        Scalar::new(255.0, 255.0, 255.0, 0.0),
+        1,
+        imgproc::LINE_AA,
+        false,
+    )?;
+    Ok(())
+}
+
+fn draw_target(
+    out: &mut Mat,
+    r: &TargetResult,
+    height: f64,
+    cal: &racecars_vision::calibration::Calibration,
+    box_colour: Scalar,
+    arrow_colour: Scalar,
+) -> Result<()> {
+    if let Some(d) = r.detection {
+        let mut pts = [opencv::core::Point2f::default(); 4];
+        d.rect.points(&mut pts)?;
+        for k in 0..4 {
+            let (a, b) = (pts[k], pts[(k + 1) % 4]);
+            imgproc::line(
+                out,
+                Point::new(a.x.round() as i32, a.y.round() as i32),
+                Point::new(b.x.round() as i32, b.y.round() as i32),
+                box_colour,
+                1,
+                imgproc::LINE_AA,
+                0,
+            )?;
+        }
+    }
+    let e = &r.estimate;
+    if matches!(
+        e.status,
+        racecars_vision::kalman::TrackStatus::Tracking
+            | racecars_vision::kalman::TrackStatus::Coasting(_)
+    ) {
+        let tip = [e.x + 0.08 * e.theta.cos(), e.y + 0.08 * e.theta.sin()];
+        if let (Some(a), Some(b)) = (
+            cal.track_to_pixel([e.x, e.y], height),
+            cal.track_to_pixel(tip, height),
+        ) {
+            imgproc::arrowed_line(
+                out,
+                Point::new(a[0].round() as i32, a[1].round() as i32),
+                Point::new(b[0].round() as i32, b[1].round() as i32),
+                arrow_colour,
+                2,
+                imgproc::LINE_AA,
+                0,
+                0.3,
+            )?;
+        }
+    }
+    Ok(())
+}
