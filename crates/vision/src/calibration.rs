@@ -417,7 +417,12 @@ impl Distortion {
             if !(g.is_finite() && g > 0.0) {
                 break;
             }
-            (x, y) = (xd / g, yd / g);
+            let (nx, ny) = (xd / g, yd / g);
+            let done = (nx - x).abs() + (ny - y).abs() < 1e-14;
+            (x, y) = (nx, ny);
+            if done {
+                break;
+            }
         }
         [
             self.centre[0] + self.focal_px * x,

@@ -114,6 +114,11 @@ pub struct PipelineConfig {
     pub track_margin_m: f64,
     /// Apply the track mask at all.
     pub use_track_mask: bool,
+    /// An obstacle not seen (lost, or never found) is looked for in the full frame only
+    /// every this many frames, so that a configured obstacle colour with no car on the
+    /// table does not cost a full-frame search per frame. The controlled car is looked
+    /// for in every frame.
+    pub obstacle_search_every: u32,
 }
 
 impl Default for PipelineConfig {
@@ -126,6 +131,7 @@ impl Default for PipelineConfig {
             roi_half_m: 0.12,
             track_margin_m: 0.05,
             use_track_mask: true,
+            obstacle_search_every: 10,
         }
     }
 }
@@ -196,6 +202,7 @@ pub struct Pipeline {
     targets: Vec<TargetConfig>,
     calibration: Calibration,
     size: Size,
+    window: Rect,
     small_size: Size,
     track_mask: Mat,
     track_mask_small: Mat,
@@ -205,6 +212,8 @@ pub struct Pipeline {
     mask: Mat,
     mask2: Mat,
     masked: Mat,
+    region: Mat,
+    chroma: Mat,
     contours: Vector<Vector<Point>>,
     results: Vec<Option<Detection>>,
     coarse: Vec<Option<[f64; 2]>>,
@@ -236,18 +245,45 @@ impl Pipeline {
             ));
         }
         let size = Size::new(width as i32, height as i32);
-        let small_size = Size::new(
-            ((width as f64 * cfg.full_frame_scale).round() as i32).max(8),
-            ((height as f64 * cfg.full_frame_scale).round() as i32).max(8),
-        );
         let roof = targets
             .iter()
             .map(|t| t.roof_height_m)
             .fold(f64::INFINITY, f64::min);
         let track_mask = draw_track_mask(track, &calibration, size, cfg.track_margin_m, roof)?;
+        // The full-frame search covers the track mask's bounding box (nothing outside it
+        // can be found): on a wide, flat track that is half the picture.
+        let window = if cfg.use_track_mask {
+            let r = imgproc::bounding_rect(&track_mask)?;
+            if r.width < 8 || r.height < 8 {
+                return Err(config_err(
+                    "calibration",
+                    "the track is not in the picture (its mask is empty)",
+                ));
+            }
+            r
+        } else {
+            Rect::new(0, 0, size.width, size.height)
+        };
+        // With an integer factor 1/scale, align the window to it: resizing by exactly 1/n
+        // takes OpenCV's fast path (twice as fast as a fractional ratio).
+        let inv = 1.0 / cfg.full_frame_scale;
+        let window = if (inv - inv.round()).abs() < 1e-9 && inv.round() >= 2.0 {
+            let n = inv.round() as i32;
+            let x0 = window.x / n * n;
+            let y0 = window.y / n * n;
+            let x1 = ((window.x + window.width + n - 1) / n * n).min(size.width / n * n);
+            let y1 = ((window.y + window.height + n - 1) / n * n).min(size.height / n * n);
+            Rect::new(x0, y0, x1 - x0, y1 - y0)
+        } else {
+            window
+        };
+        let small_size = Size::new(
+            ((window.width as f64 * cfg.full_frame_scale).round() as i32).max(8),
+            ((window.height as f64 * cfg.full_frame_scale).round() as i32).max(8),
+        );
         let mut track_mask_small = Mat::default();
         imgproc::resize(
-            &track_mask,
+            &Mat::roi(&track_mask, window)?,
             &mut track_mask_small,
             small_size,
             0.0,
@@ -265,6 +301,7 @@ impl Pipeline {
             targets,
             calibration,
             size,
+            window,
             small_size,
             track_mask,
             track_mask_small,
@@ -274,6 +311,8 @@ impl Pipeline {
             mask: Mat::default(),
             mask2: Mat::default(),
             masked: Mat::default(),
+            region: Mat::default(),
+            chroma: Mat::default(),
             contours: Vector::new(),
             results: vec![None; n],
             coarse: vec![None; n],
@@ -429,11 +468,12 @@ impl Pipeline {
     }
 
     fn convert_full(&mut self, frame: &Mat) -> Result<(), DetectError> {
-        if self.small_size == self.size {
-            imgproc::cvt_color(frame, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        let window = Mat::roi(frame, self.window)?;
+        if self.small_size == self.window.size() {
+            imgproc::cvt_color(&window, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
         } else {
             imgproc::resize(
-                frame,
+                &window,
                 &mut self.small,
                 self.small_size,
                 0.0,
@@ -472,9 +512,10 @@ impl Pipeline {
             Point::new(0, 0),
         )?;
         // Scaled-frame pixel (i) covers full pixels [i/s, (i+1)/s): centre (i + 0.5)/s - 0.5.
-        let sx = self.size.width as f64 / self.small_size.width as f64;
-        let sy = self.size.height as f64 / self.small_size.height as f64;
-        let to_full = |p: [f64; 2]| [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5];
+        let sx = self.window.width as f64 / self.small_size.width as f64;
+        let sy = self.window.height as f64 / self.small_size.height as f64;
+        let (ox, oy) = (self.window.x as f64, self.window.y as f64);
+        let to_full = |p: [f64; 2]| [ox + (p[0] + 0.5) * sx - 0.5, oy + (p[1] + 0.5) * sy - 0.5];
         let best = best_candidate(
             &self.contours,
             &self.targets[i],
@@ -483,7 +524,7 @@ impl Pipeline {
             to_full,
             (sx * sy).sqrt(),
         )?;
-        self.coarse[i] = best.map(|d| d.track);
+        self.coarse[i] = best.map(|(_, d)| d.track);
         phases.contours_s += t2.elapsed().as_secs_f64();
         Ok(())
     }
@@ -532,8 +573,142 @@ impl Pipeline {
             |p| p,
             1.0,
         )?;
+        let refined = match found {
+            Some((index, d)) => Some(self.refine(rect, index, i, d)?),
+            None => None,
+        };
         phases.contours_s += t2.elapsed().as_secs_f64();
-        Ok(found)
+        Ok(refined)
+    }
+
+    /// Sub-pixel centre and axis: moments, taken on the track plane, of the chroma
+    /// `max - min` of B, G, R (in OpenCV's HSV, `S V / 255`) over the chosen blob grown by a
+    /// pixel. A pixel that is part car, part grey asphalt has a chroma in proportion to the
+    /// car's share of it, so the edge pixels that the binary mask rounds to 0 or 1 count by
+    /// their true coverage (on a car 10 pixels wide that is most of the heading's
+    /// precision); the dark windows and wheels weigh little either way. The pixel-space
+    /// covariance is carried to the track plane through the map's local Jacobian, so a
+    /// tilted camera's perspective does not lean the axis (in pixel space it does, by up to
+    /// 1.5 degrees at the image edges with a 3-degree tilt). Falls back to the contour's
+    /// values when the weights vanish.
+    fn refine(
+        &mut self,
+        rect: Rect,
+        index: usize,
+        target: usize,
+        d: Detection,
+    ) -> Result<Detection, DetectError> {
+        let size = rect.size();
+        if self.region.size()? != size {
+            self.region = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0))?;
+        } else {
+            self.region.set_to(&Scalar::all(0.0), &core::no_array())?;
+        }
+        imgproc::draw_contours(
+            &mut self.region,
+            &self.contours,
+            index as i32,
+            Scalar::all(255.0),
+            imgproc::FILLED,
+            imgproc::LINE_8,
+            &core::no_array(),
+            i32::MAX,
+            Point::new(-rect.x, -rect.y),
+        )?;
+        imgproc::dilate(
+            &self.region,
+            &mut self.mask2,
+            &self.kernel,
+            Point::new(-1, -1),
+            1,
+            core::BORDER_CONSTANT,
+            imgproc::morphology_default_border_value()?,
+        )?;
+        core::extract_channel(&self.hsv, &mut self.mask, 1)?;
+        core::extract_channel(&self.hsv, &mut self.masked, 2)?;
+        core::multiply(
+            &self.mask,
+            &self.masked,
+            &mut self.chroma,
+            1.0 / 255.0,
+            core::CV_32F,
+        )?;
+        let (Ok(chroma), Ok(region)) = (
+            self.chroma.data_typed::<f32>(),
+            self.mask2.data_typed::<u8>(),
+        ) else {
+            return Ok(d);
+        };
+        let h = self.targets[target].roof_height_m;
+        let cols = size.width as usize;
+        // Pixel-space moments about the contour's centroid.
+        let (u0, v0) = (d.pixel[0] - rect.x as f64, d.pixel[1] - rect.y as f64);
+        let (mut sw, mut su, mut sv, mut suu, mut svv, mut suv) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for (k, (&w, &inside)) in chroma.iter().zip(region).enumerate() {
+            if inside == 0 || w <= 0.0 {
+                continue;
+            }
+            let (u, v, w) = ((k % cols) as f64 - u0, (k / cols) as f64 - v0, w as f64);
+            sw += w;
+            su += w * u;
+            sv += w * v;
+            suu += w * u * u;
+            svv += w * v * v;
+            suv += w * u * v;
+        }
+        if !(sw.is_finite() && sw > 1.0) {
+            return Ok(d);
+        }
+        let (mu, mv) = (su / sw, sv / sw);
+        let centroid = [d.pixel[0] + mu, d.pixel[1] + mv];
+        let (cuu, cvv, cuv) = (suu / sw - mu * mu, svv / sw - mv * mv, suv / sw - mu * mv);
+        // The map's Jacobian at the centroid (central differences over +-2 px): over a car's
+        // few dozen pixels the pixel -> track map is affine to well under a thousandth, so
+        // the track-plane covariance is J C J^T.
+        let map = |du: f64, dv: f64| {
+            self.calibration
+                .pixel_to_track([centroid[0] + du, centroid[1] + dv], h)
+        };
+        let (Some(c), Some(xp), Some(xm), Some(yp), Some(ym)) = (
+            map(0.0, 0.0),
+            map(2.0, 0.0),
+            map(-2.0, 0.0),
+            map(0.0, 2.0),
+            map(0.0, -2.0),
+        ) else {
+            return Ok(d);
+        };
+        let j = [
+            [(xp[0] - xm[0]) / 4.0, (yp[0] - ym[0]) / 4.0],
+            [(xp[1] - xm[1]) / 4.0, (yp[1] - ym[1]) / 4.0],
+        ];
+        let cov = [[cuu, cuv], [cuv, cvv]];
+        let mut t = [[0.0; 2]; 2];
+        for r in 0..2 {
+            for q in 0..2 {
+                let mut acc = 0.0;
+                for a in 0..2 {
+                    for b in 0..2 {
+                        acc += j[r][a] * cov[a][b] * j[q][b];
+                    }
+                }
+                t[r][q] = acc;
+            }
+        }
+        let mut axis = 0.5 * (2.0 * t[0][1]).atan2(t[0][0] - t[1][1]);
+        if axis > std::f64::consts::FRAC_PI_2 {
+            axis -= std::f64::consts::PI;
+        } else if axis <= -std::f64::consts::FRAC_PI_2 {
+            axis += std::f64::consts::PI;
+        }
+        let track = c;
+        let pixel = centroid;
+        Ok(Detection {
+            track,
+            axis,
+            pixel,
+            ..d
+        })
     }
 }
 
@@ -556,6 +731,9 @@ fn validate(cfg: &PipelineConfig, targets: &[TargetConfig]) -> Result<(), Detect
             "pipeline.erode_iterations",
             "erode and dilate iterations above 5 move the borders too far",
         ));
+    }
+    if cfg.obstacle_search_every == 0 {
+        return Err(config_err("pipeline.obstacle_search_every", "must be >= 1"));
     }
     if !(cfg.roi_half_m.is_finite() && cfg.roi_half_m > 0.0) {
         return Err(config_err("pipeline.roi_half_m", "must be finite and > 0"));
@@ -666,10 +844,10 @@ fn best_candidate(
     near: Option<[f64; 2]>,
     to_full: impl Fn([f64; 2]) -> [f64; 2],
     px_scale: f64,
-) -> Result<Option<Detection>, DetectError> {
+) -> Result<Option<(usize, Detection)>, DetectError> {
     let h = t.roof_height_m;
-    let mut best: Option<(f64, Detection)> = None;
-    for c in contours.iter() {
+    let mut best: Option<(f64, usize, Detection)> = None;
+    for (index, c) in contours.iter().enumerate() {
         if c.len() < 4 {
             continue;
         }
@@ -744,11 +922,11 @@ fn best_candidate(
             size_m: [len, wid],
             area_px: m.m00 * px_scale * px_scale,
         };
-        if best.as_ref().is_none_or(|(s, _)| score < *s) {
-            best = Some((score, d));
+        if best.as_ref().is_none_or(|(s, _, _)| score < *s) {
+            best = Some((score, index, d));
         }
     }
-    Ok(best.map(|(_, d)| d))
+    Ok(best.map(|(_, i, d)| (i, d)))
 }
 
 /// 255 on the track widened by `margin` (borders sampled every 1 cm, mapped at `height`).

@@ -14,7 +14,8 @@
 //! Obstacles are sent with world-frame velocities, as the protocol's `Obstacle` defines.
 //!
 //! **Search.** A target the filter tracks (or coasts) is searched near its prediction for
-//! this frame's capture time; a lost or new one in the full frame.
+//! this frame's capture time; a lost or new one in the full frame (a lost obstacle only
+//! every `obstacle_search_every` frames).
 
 use opencv::core::Mat;
 use racecars_protocol::{
@@ -64,6 +65,7 @@ pub struct Tracker {
     results: Vec<TargetResult>,
     car_index: usize,
     hints: Vec<Option<f64>>,
+    frame_count: u64,
 }
 
 /// The filter's first interval when no previous frame exists, s (only its sign matters:
@@ -106,6 +108,7 @@ impl Tracker {
             results: vec![blank; n],
             car_index,
             hints: vec![None; n],
+            frame_count: 0,
         })
     }
 
@@ -153,6 +156,9 @@ impl Tracker {
             None => FIRST_DT,
         };
         // Where to look, and the heading each measurement is compared with.
+        let every = u64::from(self.pipeline.config().obstacle_search_every.max(1));
+        let obstacle_full_frame = self.frame_count.is_multiple_of(every);
+        self.frame_count += 1;
         for (i, f) in self.filters.iter().enumerate() {
             let (search, hint) = match f.status() {
                 TrackStatus::Tracking | TrackStatus::Coasting(_) => {
@@ -160,6 +166,11 @@ impl Tracker {
                     let p = [e.x + e.v_world[0] * dt, e.y + e.v_world[1] * dt];
                     let heading = wrap_angle(e.theta + e.yaw_rate * dt);
                     (Search::Near(p), Some(heading))
+                }
+                TrackStatus::Uninitialised | TrackStatus::Lost
+                    if i != self.car_index && !obstacle_full_frame =>
+                {
+                    (Search::Skip, None)
                 }
                 TrackStatus::Uninitialised | TrackStatus::Lost => (Search::Everywhere, None),
             };

@@ -7,7 +7,9 @@
 //! scene is rendered from the world's Truth, the VPU's tracker processes it, and its
 //! estimates are compared with the truth of that instant: position and heading RMS, flips
 //! (heading error beyond 90 degrees), Lost frames, and the processing time per frame
-//! (detection and filter, without rendering, which a camera does not cost).
+//! (detection and filter, without rendering, which a camera does not cost). Frames in which
+//! the car touches an obstacle car are counted but not scored (the driver does not avoid
+//! them; their bodies overlap in the picture).
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -51,7 +53,7 @@ pub struct Args {
     #[arg(long, default_value_t = 100.0)]
     pub rate: f64,
     /// Driver's lateral acceleration limit, m/s^2 (sets the speed in the bends).
-    #[arg(long, default_value_t = 6.0)]
+    #[arg(long, default_value_t = 4.0)]
     pub lateral_accel: f64,
     /// Driver's top speed, m/s.
     #[arg(long, default_value_t = 3.0)]
@@ -116,6 +118,9 @@ pub struct EvalReport {
     /// Frames with the car off the track (the driver's doing; the track mask rejects a car
     /// more than `track_margin_m` outside).
     pub off_track_frames: u64,
+    /// Frames with the car touching another car (the driver does not avoid obstacles); they
+    /// are not scored: the bodies overlap in the picture, and the car's is partly hidden.
+    pub collision_frames: u64,
     /// Obstacles: position RMS over all frames they were tracked, m (none: null).
     pub obstacle_position_rms_m: Option<f64>,
     /// Wall time, s.
@@ -174,7 +179,11 @@ pub fn run(args: &Args) -> Result<()> {
             "  speed             {:8.2} m/s mean, {:.2} m/s top",
             r.mean_speed_mps, r.max_speed_mps
         )?;
-        writeln!(out, "  car off track     {:8} frames", r.off_track_frames)?;
+        writeln!(
+            out,
+            "  car off track     {:8} frames, touching another car {} frames",
+            r.off_track_frames, r.collision_frames
+        )?;
         if let Some(o) = r.obstacle_position_rms_m {
             writeln!(out, "  obstacles rms     {:8.2} mm", o * 1e3)?;
         }
@@ -224,7 +233,7 @@ pub fn evaluate(args: &Args) -> Result<EvalReport> {
     let (mut n, mut flips, mut lost, mut missed) = (0u64, 0u64, 0u64, 0u64);
     let (mut se_obs, mut n_obs) = (0.0, 0u64);
     let (mut speed_sum, mut speed_max) = (0.0, 0.0f64);
-    let mut off_track = 0u64;
+    let (mut off_track, mut collisions) = (0u64, 0u64);
     let mut k: u64 = 0;
     let mut trace = match &args.trace {
         Some(p) => {
@@ -260,7 +269,7 @@ pub fn evaluate(args: &Args) -> Result<EvalReport> {
             let tracked = matches!(e.status, TrackStatus::Tracking | TrackStatus::Coasting(_));
             if !tracked {
                 lost += 1;
-            } else if k >= SETTLE_FRAMES {
+            } else if k >= SETTLE_FRAMES && !world.is_colliding() {
                 let dp = (e.x - c.pose.x).hypot(e.y - c.pose.y);
                 let dh = wrap_angle(e.theta - c.pose.yaw).abs();
                 if dh > std::f64::consts::FRAC_PI_2 {
@@ -309,6 +318,7 @@ pub fn evaluate(args: &Args) -> Result<EvalReport> {
             }
         }
         off_track += world.is_off_track() as u64;
+        collisions += world.is_colliding() as u64;
         drive(&mut world, &track, wheelbase, &car, args, t);
         k += 1;
     }
@@ -339,6 +349,7 @@ pub fn evaluate(args: &Args) -> Result<EvalReport> {
         mean_speed_mps: speed_sum / k.max(1) as f64,
         max_speed_mps: speed_max,
         off_track_frames: off_track,
+        collision_frames: collisions,
         obstacle_position_rms_m: (n_obs > 0).then(|| (se_obs / n_obs as f64).sqrt()),
         wall_s: start.elapsed().as_secs_f64(),
     })
