@@ -32,6 +32,7 @@ ensure_rust() {
     fi
 }
 
-# Build dependencies of the workspace (C toolchain and pkg-config for -sys crates) and the font
-# `vcu plot` labels its PNGs with.
-RACECARS_APT_PACKAGES=(build-essential pkg-config fonts-dejavu-core)
+# Build dependencies of the workspace (C toolchain and pkg-config for -sys crates; OpenCV 4.6
+# with clang/libclang 14, which the opencv crate's binding generator needs, for the VPU) and
+# the font `vcu plot` labels its PNGs with.
+RACECARS_APT_PACKAGES=(build-essential pkg-config fonts-dejavu-core libopencv-dev clang libclang-dev)

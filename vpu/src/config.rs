@@ -158,6 +158,10 @@ impl VpuConfig {
         {
             bail!("config {source}: key `source.frame_interval_s` must be finite and > 0");
         }
+        racecars_vision::detect::validate(&c.pipeline, &c.targets)
+            .with_context(|| format!("config {source}"))?;
+        racecars_vision::kalman::KalmanFilter::new(c.kalman)
+            .with_context(|| format!("config {source}: [kalman]"))?;
         if c.calibration.is_none() && !matches!(c.source, SourceConfig::Synthetic { .. }) {
             bail!(
                 "config {source}: key `calibration` is required for a camera, file or directory source (make one with `vpu calibrate`)"

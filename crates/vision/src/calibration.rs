@@ -1040,4 +1040,101 @@ mod tests {
             .to_string();
         assert!(err.starts_with("/nonexistent/cal.toml"), "{err}");
     }
+
+    #[test]
+    fn distortion_round_trips_and_k1_is_estimated() {
+        let lens = Distortion {
+            k1: -0.08,
+            k2: 0.01,
+            centre: [640.0, 512.0],
+            focal_px: 900.0,
+        };
+        for p in [[0.0, 0.0], [1279.0, 1023.0], [640.0, 512.0], [100.0, 900.0]] {
+            let back = lens.distort(lens.undistort(p));
+            // Fixed-point iteration to 1e-14 in normalised units: ~1e-11 px.
+            assert!(
+                (back[0] - p[0]).abs() < 1e-9 && (back[1] - p[1]).abs() < 1e-9,
+                "{p:?}"
+            );
+        }
+        // Markers seen through the true homography and a k1 = -0.08 lens: the estimate
+        // recovers k1 (k2 = 0 here: the estimate fits k1 only).
+        let h = truth();
+        let lens = Distortion { k2: 0.0, ..lens };
+        let pts: Vec<Correspondence> = grid(&h, 6, 5)
+            .into_iter()
+            .map(|c| Correspondence {
+                pixel: lens.distort(c.pixel),
+                track: c.track,
+            })
+            .collect();
+        let cal = Calibration::estimate(
+            pts.clone(),
+            Some(Distortion::lens(lens.centre, 900.0)),
+            None,
+        )
+        .expect("calibration");
+        let k1 = cal.distortion.expect("lens").k1;
+        // Noise-free points: the search's bracket and the DLT's rounding leave ~1e-9.
+        assert!((k1 + 0.08).abs() < 1e-6, "k1 {k1}");
+        assert!(cal.report().rms < 1e-9, "rms {}", cal.report().rms);
+        // Without the lens the same points leave a residual: distortion is really modelled.
+        let plain = Calibration::from_points(pts).expect("plain");
+        assert!(
+            plain.report().rms > 1e-4,
+            "plain rms {}",
+            plain.report().rms
+        );
+    }
+
+    #[test]
+    fn parallax_correction_inverts_and_the_file_keeps_lens_and_camera() {
+        let mut cal = Calibration::from_points(grid(&truth(), 3, 3)).expect("calibration");
+        cal.camera_position = Some([0.5, 0.2, 2.0]);
+        cal.distortion = Some(Distortion {
+            k1: -0.05,
+            k2: 0.0,
+            centre: [640.0, 512.0],
+            focal_px: 800.0,
+        });
+        for (p, h) in [([0.3, -0.4], 0.03), ([-1.0, 0.8], 0.05), ([0.5, 0.2], 0.03)] {
+            let px = cal.track_to_pixel(p, h).expect("in view");
+            let back = cal.pixel_to_track(px, h).expect("maps");
+            assert!((back[0] - p[0]).abs() < 1e-9 && (back[1] - p[1]).abs() < 1e-9);
+            // Seen at roof height, the point's plane position is pushed away from the nadir
+            // by h / (z - h) of its distance (the correction undoes exactly that).
+            let on_plane = cal.pixel_to_track(px, 0.0).expect("maps");
+            let d = ((p[0] - 0.5f64).hypot(p[1] - 0.2)) * h / (2.0 - h);
+            let got = (on_plane[0] - p[0]).hypot(on_plane[1] - p[1]);
+            assert!((got - d).abs() < 1e-9, "{got} vs {d}");
+        }
+        assert_eq!(
+            cal.track_to_pixel([0.0, 0.0], 2.5),
+            None,
+            "above the camera"
+        );
+        let text = cal.to_toml_string();
+        let back = Calibration::from_toml_str(&text, "e.toml").expect("round trip");
+        assert_eq!(back.camera_position, cal.camera_position);
+        assert_eq!(back.distortion, cal.distortion);
+        let bad = text.replace(
+            "camera_position_m = [0.5, 0.2, 2.0]",
+            "camera_position_m = [0.5, 0.2, -2.0]",
+        );
+        let err = Calibration::from_toml_str(&bad, "f.toml")
+            .expect_err("below the table")
+            .to_string();
+        assert!(
+            err.starts_with("f.toml") && err.contains("camera_position_m"),
+            "{err}"
+        );
+        let bad = text.replace("focal_px = 800.0", "focal_px = 0.0");
+        let err = Calibration::from_toml_str(&bad, "g.toml")
+            .expect_err("zero focal")
+            .to_string();
+        assert!(
+            err.contains("distortion") && err.contains("focal_px"),
+            "{err}"
+        );
+    }
 }

@@ -716,7 +716,9 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
-fn validate(cfg: &PipelineConfig, targets: &[TargetConfig]) -> Result<(), DetectError> {
+/// Checks the settings and targets as [`Pipeline::new`] does, before any frame exists
+/// (a service refuses a bad file at start-up, not at its first frame).
+pub fn validate(cfg: &PipelineConfig, targets: &[TargetConfig]) -> Result<(), DetectError> {
     if !(cfg.full_frame_scale.is_finite()
         && cfg.full_frame_scale > 0.05
         && cfg.full_frame_scale <= 1.0)

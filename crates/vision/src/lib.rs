@@ -14,10 +14,10 @@
 #![warn(missing_docs)]
 
 pub mod calibration;
-pub mod heading;
-pub mod kalman;
 pub mod camera;
 pub mod detect;
+pub mod heading;
+pub mod kalman;
+pub mod markers;
 pub mod synthetic;
 pub mod tracker;
-pub mod markers;

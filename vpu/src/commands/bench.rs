@@ -94,7 +94,7 @@ pub fn run(args: &Args) -> Result<()> {
     let mut camera = SyntheticCamera::new(&scene, &track)?;
     let calibration = calibrate_synthetic(&camera, &track, 3.0)?.calibration;
     let (w, h) = (camera.camera().width(), camera.camera().height());
-    let all = vec![
+    let all = [
         target("car", Role::Car, 0, (98, 118), (0.06, 0.03)),
         target("green", Role::Obstacle, 1, (50, 70), (0.10, 0.05)),
         target("yellow", Role::Obstacle, 2, (18, 34), (0.10, 0.05)),

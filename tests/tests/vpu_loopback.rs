@@ -1,0 +1,537 @@
+//! `vpu` as a separate process: Truth from `racecars-sim` in, StateEstimates out over
+//! loopback; `vpu calibrate` on a rendered marker image; `vpu eval` and `vpu bench` reports;
+//! clear errors for unreadable sources and bad files.
+
+use racecars_integration::{Service, repo_file};
+use racecars_protocol::{
+    Command, Encoder, Message, Receiver, StateEstimate, Timestamp, TrackingStatus,
+};
+use std::net::UdpSocket;
+use std::time::{Duration, Instant};
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("racecars-vpu-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+fn stderr_text(s: &Service) -> String {
+    s.stderr.lock().expect("stderr").join("\n")
+}
+
+/// Waits for a process to end and returns (success, stdout, stderr).
+fn outcome(mut s: Service, timeout: Duration) -> (bool, String, String) {
+    let until = Instant::now() + timeout;
+    loop {
+        if let Some(status) = s.child.try_wait().expect("wait") {
+            std::thread::sleep(Duration::from_millis(50)); // stderr reader catches up
+            let mut out = String::new();
+            if let Some(mut o) = s.child.stdout.take() {
+                use std::io::Read;
+                let _ = o.read_to_string(&mut out);
+            }
+            return (status.success(), out, stderr_text(&s));
+        }
+        assert!(
+            Instant::now() < until,
+            "did not finish: {}",
+            stderr_text(&s)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The three-process chain without the VCU: the test drives the simulated car with a
+/// constant command, the simulator sends Truth to the VPU, the VPU's estimates come to the
+/// test and are compared with the simulator's own log of the true pose.
+#[test]
+fn truth_in_estimates_out_match_the_simulated_car() {
+    let dir = temp_dir("loop");
+    let log = dir.join("sim.csv");
+    let me = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    me.set_read_timeout(Some(Duration::from_millis(200)))
+        .expect("timeout");
+    let me_addr = me.local_addr().expect("addr").to_string();
+    let vpu = Service::start(
+        "vpu",
+        &[
+            "run",
+            "--config",
+            "configs/vpu/default.toml",
+            "--listen",
+            "127.0.0.1:0",
+            "--send-to",
+            &me_addr,
+        ],
+    );
+    let truth_addr = vpu.wait_for_stderr("vpu: truth on ", Duration::from_secs(60));
+    let log_s = log.display().to_string();
+    let sim = Service::start(
+        "racecars-sim",
+        &[
+            "--mode",
+            "truth",
+            "--clock",
+            "realtime",
+            "--listen",
+            "127.0.0.1:0",
+            "--send-to",
+            &truth_addr,
+            "--duration",
+            "2.5",
+            "--log",
+            &log_s,
+        ],
+    );
+    let sim_addr = sim.listening_addr();
+    let mut enc = Encoder::with_random_sender(None);
+    let mut rx = Receiver::new(None, 4);
+    let mut buf = vec![0u8; racecars_protocol::MAX_DATAGRAM_LEN];
+    let mut out = vec![0u8; racecars_protocol::MAX_DATAGRAM_LEN];
+    let mut estimates: Vec<StateEstimate> = Vec::new();
+    let start = Instant::now();
+    let mut next_cmd = Instant::now();
+    while start.elapsed() < Duration::from_secs(4) {
+        if Instant::now() >= next_cmd {
+            // Slowly along the start straight (the failsafe stops the car without commands).
+            let cmd = Command {
+                seq: enc.next_seq(),
+                steering: 0.0,
+                duty_cycle: 0.12,
+                estimate_seq: 0,
+                issue_time: Timestamp(0),
+            };
+            let n = enc
+                .encode(&Message::Command(cmd), &mut out)
+                .expect("encode");
+            me.send_to(&out[..n], sim_addr).expect("send");
+            next_cmd += Duration::from_millis(20);
+        }
+        if let Ok(n) = me.recv(&mut buf)
+            && let Some((_, Message::StateEstimate(e))) = rx.receive(&buf[..n])
+        {
+            estimates.push(e);
+        }
+    }
+    drop(sim);
+    drop(vpu);
+    assert!(estimates.len() > 100, "only {} estimates", estimates.len());
+    let text = std::fs::read_to_string(&log).expect("sim log");
+    let truth: Vec<[f64; 4]> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let v: Vec<f64> = l
+                .split(',')
+                .take(4)
+                .filter_map(|x| x.parse().ok())
+                .collect();
+            (v.len() == 4).then(|| [v[0], v[1], v[2], v[3]])
+        })
+        .collect();
+    assert!(truth.len() > 100);
+    let mut compared = 0;
+    let mut last_capture = 0u64;
+    for e in &estimates {
+        assert!(
+            e.capture_time.0 > last_capture || last_capture == 0,
+            "capture times increase"
+        );
+        last_capture = e.capture_time.0;
+        if e.status != TrackingStatus::Tracking || e.frame_seq < 10 {
+            continue;
+        }
+        let t = e.capture_time.as_secs_f64();
+        let Some(tr) = truth
+            .iter()
+            .min_by(|a, b| (a[0] - t).abs().total_cmp(&(b[0] - t).abs()))
+        else {
+            continue;
+        };
+        if (tr[0] - t).abs() > 1e-3 {
+            continue; // the log has no line for this instant
+        }
+        let dp = (e.pose.x - tr[1]).hypot(e.pose.y - tr[2]);
+        // The issue's 3 mm goal, on the controlled car seen through the synthetic camera.
+        assert!(
+            dp < 3e-3,
+            "t {t}: estimate {:?} vs truth {:?}: {dp} m",
+            e.pose,
+            tr
+        );
+        let dh = (e.pose.yaw - tr[3]).sin().asin().abs();
+        assert!(
+            dh.to_degrees() < 3.0,
+            "t {t}: heading off by {} deg",
+            dh.to_degrees()
+        );
+        compared += 1;
+    }
+    assert!(
+        compared > 50,
+        "only {compared} estimates compared with the log"
+    );
+    // The car moved: the estimate followed it along the straight.
+    let moved = estimates
+        .iter()
+        .filter(|e| e.status == TrackingStatus::Tracking)
+        .map(|e| e.pose.x)
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        moved > 0.05,
+        "the car did not move in the estimates ({moved} m)"
+    );
+}
+
+#[test]
+fn calibrate_finds_markers_in_an_image_and_names_bad_ones() {
+    use racecars_vision::markers::synthetic_marker_grid;
+    use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
+    let dir = temp_dir("cal");
+    let text = std::fs::read_to_string(repo_file("configs/tracks/default.csv")).expect("track");
+    let track = racecars_track::Track::from_tum_csv(&text, "default.csv")
+        .expect("track")
+        .track;
+    let camera = SyntheticCamera::new(&SceneConfig::default(), &track).expect("scene");
+    let markers: Vec<[f64; 2]> = synthetic_marker_grid(&camera, &track, 0.4);
+    let mut img = opencv::core::Mat::default();
+    camera.render_markers(&markers, &mut img).expect("render");
+    let img_path = dir.join("markers.png");
+    opencv::imgcodecs::imwrite(img_path.as_os_str(), &img, &opencv::core::Vector::new())
+        .expect("png");
+    let cam = camera.camera();
+    let mut file = format!(
+        "focal_px = {}\nprincipal = [{}, {}]\ncamera_position_m = [{}, {}, {}]\n",
+        cam.focal_px(),
+        cam.principal()[0],
+        cam.principal()[1],
+        cam.position()[0],
+        cam.position()[1],
+        cam.position()[2]
+    );
+    for (k, m) in markers.iter().enumerate() {
+        let p = cam.project([m[0], m[1], 0.0]).expect("in view");
+        // Hints as a hand would click them: 4 px off, in turning directions.
+        let a = k as f64;
+        file.push_str(&format!(
+            "[[markers]]\ntrack = [{}, {}]\npixel = [{}, {}]\n",
+            m[0],
+            m[1],
+            p[0] + 4.0 * a.cos(),
+            p[1] + 4.0 * a.sin()
+        ));
+    }
+    let mfile = dir.join("markers.toml");
+    std::fs::write(&mfile, &file).expect("write");
+    let out = dir.join("cal.toml");
+    let args = [
+        "calibrate",
+        "--markers",
+        &mfile.display().to_string(),
+        "--image",
+        &img_path.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+        "--json",
+    ]
+    .map(String::from);
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (ok, stdout, err) = outcome(Service::start("vpu", &refs), Duration::from_secs(60));
+    assert!(ok, "{err}");
+    let report: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+    assert_eq!(
+        report["used"].as_u64(),
+        Some(markers.len() as u64),
+        "{stdout}"
+    );
+    // Sub-pixel disc centroids: ~0.5 mm RMS here (see the vision tests); 1.5 mm is the
+    // allowance for a 4 px hint error.
+    assert!(report["rms_m"].as_f64().expect("rms") < 1.5e-3, "{stdout}");
+    let k1 = report["k1"].as_f64().expect("k1");
+    assert!(
+        (k1 - SceneConfig::default().camera.k1).abs() < 0.01,
+        "k1 {k1}"
+    );
+    let cal =
+        racecars_vision::calibration::Calibration::from_file(&out).expect("written file loads");
+    assert!(cal.camera_position.is_some() && cal.distortion.is_some());
+
+    // Four markers, three on a line: refused, naming them.
+    let bad = dir.join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[[markers]]\ntrack = [0, 0]\npixel = [0, 0]\n[[markers]]\ntrack = [1, 0]\npixel = [10, 0]\n\
+         [[markers]]\ntrack = [0, 1]\npixel = [0, 10]\n[[markers]]\ntrack = [2, 0]\npixel = [20, 0]\n",
+    )
+    .expect("write");
+    let args = [
+        "calibrate",
+        "--markers",
+        &bad.display().to_string(),
+        "--out",
+        &out.display().to_string(),
+    ]
+    .map(String::from);
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (ok, _, err) = outcome(Service::start("vpu", &refs), Duration::from_secs(30));
+    assert!(!ok);
+    assert!(
+        err.contains("markers[0], markers[1] and markers[3]"),
+        "{err}"
+    );
+}
+
+#[test]
+fn unreadable_sources_and_bad_files_give_clear_errors() {
+    let dir = temp_dir("errors");
+    let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
+    let cal = dir.join("cal.toml");
+    let args = [
+        "calibrate",
+        "--synthetic",
+        "default",
+        "--out",
+        &cal.display().to_string(),
+    ]
+    .map(String::from);
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (ok, _, err) = outcome(Service::start("vpu", &refs), Duration::from_secs(60));
+    assert!(ok, "{err}");
+    let with_source = |source: &str| {
+        let mut text = format!("calibration = \"{}\"\n", cal.display());
+        let mut in_source = false;
+        for line in base.lines() {
+            if line.starts_with("[source]") {
+                in_source = true;
+                text.push_str("[source]\n");
+                text.push_str(source);
+                text.push('\n');
+                continue;
+            }
+            if in_source && line.starts_with('[') {
+                in_source = false;
+            }
+            if !in_source {
+                text.push_str(line);
+                text.push('\n');
+            }
+        }
+        text
+    };
+    let cases = [
+        (
+            with_source("kind = \"dir\"\npath = \"/nonexistent/frames\""),
+            "source.path",
+        ),
+        (
+            with_source("kind = \"file\"\npath = \"/nonexistent/run.avi\""),
+            "source.path",
+        ),
+        (
+            with_source("kind = \"camera\"\ndevice = \"/dev/racecars-no-such-camera\""),
+            "could not be opened",
+        ),
+        (
+            base.replace(
+                "size_tolerance = 0.45",
+                "size_tolerance = 0.45\nsize_tolerence = 1",
+            ),
+            "size_tolerence",
+        ),
+        (
+            base.replace("length_m = 0.06", "length_m = -0.06"),
+            "targets[0].length_m",
+        ),
+    ];
+    for (k, (text, expect)) in cases.iter().enumerate() {
+        let path = dir.join(format!("case{k}.toml"));
+        std::fs::write(&path, text).expect("write");
+        let p = path.display().to_string();
+        let (ok, _, err) = outcome(
+            Service::start(
+                "vpu",
+                &[
+                    "run",
+                    "--config",
+                    &p,
+                    "--frames",
+                    "1",
+                    "--send-to",
+                    "127.0.0.1:9",
+                ],
+            ),
+            Duration::from_secs(60),
+        );
+        assert!(!ok, "case {k} should fail");
+        assert!(err.contains(expect), "case {k}: {err}");
+        assert!(!err.contains("panicked"), "case {k}: {err}");
+    }
+    // A bad calibration file names its key.
+    let badcal = dir.join("badcal.toml");
+    std::fs::write(
+        &badcal,
+        "matrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\ncamera_position_m = [0, 0, -1]\n",
+    )
+    .expect("write");
+    let text = base.replace(
+        "# calibration = \"configs/vision/calibration.toml\"",
+        &format!("calibration = \"{}\"", badcal.display()),
+    );
+    let path = dir.join("badcal_config.toml");
+    std::fs::write(&path, text).expect("write");
+    let p = path.display().to_string();
+    let (ok, _, err) = outcome(
+        Service::start(
+            "vpu",
+            &[
+                "run",
+                "--config",
+                &p,
+                "--frames",
+                "1",
+                "--send-to",
+                "127.0.0.1:9",
+            ],
+        ),
+        Duration::from_secs(60),
+    );
+    assert!(!ok);
+    assert!(
+        err.contains("camera_position_m") && err.contains("badcal.toml"),
+        "{err}"
+    );
+}
+
+/// Frames from a directory of images: the car is found in each, the summary counts them.
+#[test]
+fn a_directory_of_frames_is_processed() {
+    use racecars_protocol::{CarList, CarTruth, Pose, Truth};
+    use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
+    let dir = temp_dir("dir");
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).expect("dir");
+    let text = std::fs::read_to_string(repo_file("configs/tracks/default.csv")).expect("track");
+    let track = racecars_track::Track::from_tum_csv(&text, "default.csv")
+        .expect("track")
+        .track;
+    let mut camera = SyntheticCamera::new(&SceneConfig::default(), &track).expect("scene");
+    let mut img = opencv::core::Mat::default();
+    for k in 0..4 {
+        let s = 0.5 + 0.02 * k as f64;
+        let p = track.position(s);
+        let t = track.tangent(s);
+        let mut cars = CarList::new();
+        cars.push(CarTruth {
+            id: 0,
+            pose: Pose {
+                x: p[0],
+                y: p[1],
+                yaw: t[1].atan2(t[0]),
+            },
+            vx: 2.0 * t[0],
+            vy: 2.0 * t[1],
+            yaw_rate: 0.0,
+            length: 0.06,
+            width: 0.03,
+        })
+        .expect("one car");
+        camera
+            .render(
+                &Truth {
+                    sim_time: Timestamp::from_secs_f64(0.01 * k as f64),
+                    cars,
+                },
+                &mut img,
+            )
+            .expect("render");
+        let f = frames.join(format!("frame{k:03}.png"));
+        opencv::imgcodecs::imwrite(f.as_os_str(), &img, &opencv::core::Vector::new()).expect("png");
+    }
+    let cal = dir.join("cal.toml");
+    let args = [
+        "calibrate",
+        "--synthetic",
+        "default",
+        "--out",
+        &cal.display().to_string(),
+    ]
+    .map(String::from);
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (ok, _, err) = outcome(Service::start("vpu", &refs), Duration::from_secs(60));
+    assert!(ok, "{err}");
+    let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
+    let text = format!(
+        "calibration = \"{}\"\n{}",
+        cal.display(),
+        base.replace(
+            "kind = \"synthetic\"",
+            &format!("kind = \"dir\"\npath = \"{}\"", frames.display())
+        )
+        .replace("scene = \"configs/vision/scene.toml\"\n", "")
+        .replace(
+            "listen = \"127.0.0.1:7704\"           # where racecars-sim sends Truth\n",
+            ""
+        )
+    );
+    let path = dir.join("dir.toml");
+    std::fs::write(&path, text).expect("write");
+    let p = path.display().to_string();
+    let (ok, stdout, err) = outcome(
+        Service::start(
+            "vpu",
+            &["run", "--config", &p, "--send-to", "127.0.0.1:9", "--json"],
+        ),
+        Duration::from_secs(60),
+    );
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+    assert_eq!(v["frames"].as_u64(), Some(4), "{stdout}");
+    assert_eq!(v["car_found"].as_u64(), Some(4), "{stdout}");
+    assert_eq!(v["bad_frames"].as_u64(), Some(0), "{stdout}");
+    assert!(
+        v["phases"]["processing"]["median"].as_f64().is_some(),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn eval_and_bench_report_their_keys() {
+    let (ok, stdout, err) = outcome(
+        Service::start("vpu", &["eval", "--laps", "1", "--json"]),
+        Duration::from_secs(240),
+    );
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+    // The issue's accuracy goals on the synthetic camera (one lap here; `vpu eval --laps 10`
+    // is the README's figure).
+    assert!(
+        v["position_rms_m"].as_f64().expect("position") <= 3e-3,
+        "{stdout}"
+    );
+    assert!(
+        v["heading_rms_deg"].as_f64().expect("heading") <= 1.5,
+        "{stdout}"
+    );
+    assert_eq!(v["flips"].as_u64(), Some(0), "{stdout}");
+    assert_eq!(v["lost_frames"].as_u64(), Some(0), "{stdout}");
+    assert!(v["frame_ms"]["median"].as_f64().is_some() && v["frame_ms"]["p99"].as_f64().is_some());
+
+    let (ok, stdout, err) = outcome(
+        Service::start("vpu", &["bench", "--frames", "20", "--json"]),
+        Duration::from_secs(240),
+    );
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        assert!(r["mode"].is_string() && r["targets"].is_u64(), "{r}");
+        assert!(
+            r["median_ms"].as_f64().is_some() && r["p99_ms"].as_f64().is_some(),
+            "{r}"
+        );
+        // Every frame's targets were found: the timed work is the real one.
+        assert_eq!(r["found_all"], r["frames"], "{r}");
+    }
+}
