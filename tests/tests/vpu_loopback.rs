@@ -42,6 +42,21 @@ fn outcome(mut s: Service, timeout: Duration) -> (bool, String, String) {
     }
 }
 
+/// `vpu run --config CONFIG --frames 1`: (success, stderr).
+fn run_one_frame(config: &str) -> (bool, String) {
+    let args = [
+        "run",
+        "--config",
+        config,
+        "--frames",
+        "1",
+        "--send-to",
+        "127.0.0.1:9",
+    ];
+    let (ok, _, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+    (ok, err)
+}
+
 /// The three-process chain without the VCU: the test drives the simulated car with a
 /// constant command, the simulator sends Truth to the VPU, the VPU's estimates come to the
 /// test and are compared with the simulator's own log of the true pose.
@@ -348,21 +363,7 @@ fn unreadable_sources_and_bad_files_give_clear_errors() {
         let path = dir.join(format!("case{k}.toml"));
         std::fs::write(&path, text).expect("write");
         let p = path.display().to_string();
-        let (ok, _, err) = outcome(
-            Service::start(
-                "vpu",
-                &[
-                    "run",
-                    "--config",
-                    &p,
-                    "--frames",
-                    "1",
-                    "--send-to",
-                    "127.0.0.1:9",
-                ],
-            ),
-            Duration::from_secs(60),
-        );
+        let (ok, err) = run_one_frame(&p);
         assert!(!ok, "case {k} should fail");
         assert!(err.contains(expect), "case {k}: {err}");
         assert!(!err.contains("panicked"), "case {k}: {err}");
@@ -381,21 +382,7 @@ fn unreadable_sources_and_bad_files_give_clear_errors() {
     let path = dir.join("badcal_config.toml");
     std::fs::write(&path, text).expect("write");
     let p = path.display().to_string();
-    let (ok, _, err) = outcome(
-        Service::start(
-            "vpu",
-            &[
-                "run",
-                "--config",
-                &p,
-                "--frames",
-                "1",
-                "--send-to",
-                "127.0.0.1:9",
-            ],
-        ),
-        Duration::from_secs(60),
-    );
+    let (ok, err) = run_one_frame(&p);
     assert!(!ok);
     assert!(
         err.contains("camera_position_m") && err.contains("badcal.toml"),
@@ -477,13 +464,22 @@ fn a_directory_of_frames_is_processed() {
     let path = dir.join("dir.toml");
     std::fs::write(&path, text).expect("write");
     let p = path.display().to_string();
-    let (ok, stdout, err) = outcome(
-        Service::start(
-            "vpu",
-            &["run", "--config", &p, "--send-to", "127.0.0.1:9", "--json"],
-        ),
-        Duration::from_secs(60),
-    );
+    let video = dir.join("annotated.avi");
+    let csv = dir.join("frames.csv");
+    let (v_s, c_s) = (video.display().to_string(), csv.display().to_string());
+    let args = [
+        "run",
+        "--config",
+        &p,
+        "--send-to",
+        "127.0.0.1:9",
+        "--json",
+        "--record",
+        &v_s,
+        "--log",
+        &c_s,
+    ];
+    let (ok, stdout, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
     assert_eq!(v["frames"].as_u64(), Some(4), "{stdout}");
@@ -492,6 +488,20 @@ fn a_directory_of_frames_is_processed() {
     assert!(
         v["phases"]["processing"]["median"].as_f64().is_some(),
         "{stdout}"
+    );
+    // The annotated video has the four frames (MJPEG: tens of kB each, not an empty file).
+    let size = std::fs::metadata(&video).expect("video written").len();
+    assert!(size > 4 * 10_000, "video of {size} bytes");
+    // The per-frame log: a header and one line per frame, with every phase time.
+    let log = std::fs::read_to_string(&csv).expect("log written");
+    let lines: Vec<&str> = log.lines().collect();
+    assert_eq!(lines.len(), 5, "{log}");
+    assert!(lines[0].ends_with("acquire_ms,convert_ms,threshold_ms,contours_ms,filter_ms,send_ms"));
+    assert!(
+        lines[1..]
+            .iter()
+            .all(|l| l.contains(",tracking,") || l.starts_with("1,")),
+        "{log}"
     );
 }
 

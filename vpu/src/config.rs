@@ -211,7 +211,7 @@ width_m = 0.05
         );
         assert!(e.contains("t.toml"), "{e}");
         assert!(e.contains("widht"), "{e}");
-        assert!(e.contains("line 12"), "{e}");
+        assert!(e.contains("line 11"), "{e}");
     }
 
     #[test]

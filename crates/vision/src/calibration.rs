@@ -662,26 +662,12 @@ impl Calibration {
     /// non-finite point coordinates are refused with their key.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, FileError> {
         let raw: RawFile = toml::from_str(text).map_err(|e| {
-            let start = e.span().map(|s| s.start.min(text.len()));
+            let at = crate::toml_error::locate(text, &e);
             FileError::Parse {
                 file: file.to_owned(),
-                line: start.map(|st| {
-                    1 + text.as_bytes()[..st]
-                        .iter()
-                        .filter(|&&b| b == b'\n')
-                        .count()
-                }),
-                message: e.message().trim_end().to_owned(),
-                // The offending line as written, which names the key.
-                at: start
-                    .and_then(|st| {
-                        text.get(..st)
-                            .map(|head| head.rfind('\n').map_or(0, |i| i + 1))
-                    })
-                    .and_then(|ls| text.get(ls..))
-                    .and_then(|rest| rest.lines().next())
-                    .map(|l| l.trim().chars().take(80).collect())
-                    .unwrap_or_default(),
+                line: at.line,
+                message: at.message,
+                at: at.at,
             }
         })?;
         let value_err = |key: String, source| FileError::Value {

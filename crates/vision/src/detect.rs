@@ -489,28 +489,18 @@ impl Pipeline {
     /// track, in `self.coarse[i]`.
     fn coarse_find(&mut self, i: usize, phases: &mut DetectPhases) -> Result<(), DetectError> {
         let t1 = Instant::now();
-        threshold(
+        let mask = self.cfg.use_track_mask.then_some(&self.track_mask_small);
+        let t2 = segment(
             &self.hsv,
             &self.targets[i],
-            if self.cfg.use_track_mask {
-                Some(&self.track_mask_small)
-            } else {
-                None
-            },
+            mask,
             &self.kernel,
             &self.cfg,
             [&mut self.mask, &mut self.mask2, &mut self.masked],
-        )?;
-        let t2 = Instant::now();
-        phases.threshold_s += (t2 - t1).as_secs_f64();
-        self.contours.clear();
-        imgproc::find_contours(
-            &self.masked,
             &mut self.contours,
-            imgproc::RETR_EXTERNAL,
-            imgproc::CHAIN_APPROX_SIMPLE,
-            Point::new(0, 0),
+            (Point::new(0, 0), imgproc::CHAIN_APPROX_SIMPLE),
         )?;
+        phases.threshold_s += (t2 - t1).as_secs_f64();
         // Scaled-frame pixel (i) covers full pixels [i/s, (i+1)/s): centre (i + 0.5)/s - 0.5.
         let sx = self.window.width as f64 / self.small_size.width as f64;
         let sy = self.window.height as f64 / self.small_size.height as f64;
@@ -543,28 +533,17 @@ impl Pipeline {
         let t1 = Instant::now();
         phases.convert_s += (t1 - t0).as_secs_f64();
         let mask_roi = Mat::roi(&self.track_mask, rect)?;
-        threshold(
+        let t2 = segment(
             &self.hsv,
             &self.targets[i],
-            if self.cfg.use_track_mask {
-                Some(&mask_roi)
-            } else {
-                None
-            },
+            self.cfg.use_track_mask.then_some(&mask_roi),
             &self.kernel,
             &self.cfg,
             [&mut self.mask, &mut self.mask2, &mut self.masked],
-        )?;
-        let t2 = Instant::now();
-        phases.threshold_s += (t2 - t1).as_secs_f64();
-        self.contours.clear();
-        imgproc::find_contours(
-            &self.masked,
             &mut self.contours,
-            imgproc::RETR_EXTERNAL,
-            imgproc::CHAIN_APPROX_NONE,
-            Point::new(rect.x, rect.y),
+            (Point::new(rect.x, rect.y), imgproc::CHAIN_APPROX_NONE),
         )?;
+        phases.threshold_s += (t2 - t1).as_secs_f64();
         let found = best_candidate(
             &self.contours,
             &self.targets[i],
@@ -789,6 +768,28 @@ pub fn validate(cfg: &PipelineConfig, targets: &[TargetConfig]) -> Result<(), De
         }
     }
     Ok(())
+}
+
+/// Threshold and morphology ([`threshold`]), then the outer contours of the result into
+/// `contours` (offset and chain approximation as given). Returns the instant between the
+/// two, for the phase times.
+#[allow(clippy::too_many_arguments)]
+fn segment<M: core::ToInputArray>(
+    hsv: &Mat,
+    t: &TargetConfig,
+    track_mask: Option<&M>,
+    kernel: &Mat,
+    cfg: &PipelineConfig,
+    bufs: [&mut Mat; 3],
+    contours: &mut Vector<Vector<Point>>,
+    (offset, approx): (Point, i32),
+) -> Result<Instant, DetectError> {
+    let [a, b, out] = bufs;
+    threshold(hsv, t, track_mask, kernel, cfg, [a, b, &mut *out])?;
+    let mid = Instant::now();
+    contours.clear();
+    imgproc::find_contours(&*out, contours, imgproc::RETR_EXTERNAL, approx, offset)?;
+    Ok(mid)
 }
 
 /// inRange (with hue wrap), track mask, erode, dilate: the result is in `bufs[2]`.

@@ -1,16 +1,20 @@
-//! Vision unit (VPU) core for the RaceCars testbed: the parts of thesis
-//! Chapter 1 that need no image library.
+//! Vision unit (VPU) core for the RaceCars testbed (thesis Chapter 1), computation only: no
+//! sockets, no files except the TOML helpers, no windows.
 //!
-//! - [`kalman`]: the linear Kalman filter of section 1.2.3 (eq 1.1-1.8, with
-//!   the corrections of SEED_NOTES), its track status (coasting, lost) and the
-//!   body-frame velocities the VCU's model needs.
-//! - [`calibration`]: the pixel -> track homography from marker
-//!   correspondences (normalised DLT), its reprojection report and its TOML file.
-//! - [`heading`]: the 180-degree disambiguation of a minimum-area rectangle's
-//!   angle against the previous heading (section 1.2.3).
+//! - [`detect`]: the colour detection pipeline of section 1.2 on OpenCV (HSV, inRange, track
+//!   mask, morphology, contours, minAreaRect, sub-pixel moments, regions of interest).
+//! - [`tracker`]: a frame in, a `StateEstimate` out: detection, half-turn, Kalman filters.
+//! - [`kalman`]: the linear Kalman filter of section 1.2.3 (eq 1.1-1.8, with the corrections
+//!   of SEED_NOTES), its track status (coasting, lost) and the body-frame velocities.
+//! - [`calibration`]: the pixel -> track homography from marker correspondences (normalised
+//!   DLT), radial distortion, roof-height parallax, its reprojection report and TOML file.
+//! - [`markers`]: calibration markers found in an image; the synthetic camera's calibration.
+//! - [`heading`]: the 180-degree disambiguation against the previous heading (section 1.2.3).
+//! - [`camera`] and [`synthetic`]: a pinhole camera with tilt and distortion, and frames
+//!   rendered from the simulator's Truth.
 //!
-//! Angles are radians, wrapped to (-pi, pi] by [`heading::wrap_angle`];
-//! positions are track metres; times are seconds.
+//! Angles are radians, wrapped to (-pi, pi] by [`heading::wrap_angle`]; positions are track
+//! metres; times are seconds; pixels are OpenCV's (x right, y down, centres at integers).
 #![warn(missing_docs)]
 
 pub mod calibration;
@@ -20,4 +24,5 @@ pub mod heading;
 pub mod kalman;
 pub mod markers;
 pub mod synthetic;
+mod toml_error;
 pub mod tracker;

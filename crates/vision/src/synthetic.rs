@@ -152,24 +152,12 @@ impl SceneConfig {
     /// Parses and checks a scene file's text; `file` names it in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, SceneError> {
         let cfg: SceneConfig = toml::from_str(text).map_err(|e| {
-            let start = e.span().map(|s| s.start.min(text.len()));
+            let at = crate::toml_error::locate(text, &e);
             SceneError::Parse {
                 file: file.to_string(),
-                line: start.map(|st| text[..st].matches('\n').count() + 1),
-                message: e.message().to_string(),
-                at: start
-                    .map(|st| {
-                        let line_start = text[..st].rfind('\n').map_or(0, |i| i + 1);
-                        text[line_start..]
-                            .lines()
-                            .next()
-                            .unwrap_or("")
-                            .trim()
-                            .chars()
-                            .take(80)
-                            .collect()
-                    })
-                    .unwrap_or_default(),
+                line: at.line,
+                message: at.message,
+                at: at.at,
             }
         })?;
         cfg.validate().map_err(|(key, message)| {
