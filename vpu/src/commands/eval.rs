@@ -101,6 +101,12 @@ pub struct EvalReport {
     pub heading_rms_deg: f64,
     /// Largest heading error, deg.
     pub heading_max_deg: f64,
+    /// Body-frame longitudinal velocity error RMS (what the VCU receives), m/s.
+    pub vx_rms_mps: f64,
+    /// Body-frame lateral velocity error RMS, m/s.
+    pub vy_rms_mps: f64,
+    /// Yaw rate error RMS, rad/s.
+    pub yaw_rate_rms_radps: f64,
     /// Frames with a heading error beyond 90 degrees.
     pub flips: u64,
     /// Frames the car was Lost (or not yet found).
@@ -157,6 +163,11 @@ pub fn run(args: &Args) -> Result<()> {
             out,
             "  heading rms       {:8.2} deg  (max {:.2} deg)",
             r.heading_rms_deg, r.heading_max_deg
+        )?;
+        writeln!(
+            out,
+            "  velocities rms    {:8.3} m/s v_x, {:.3} m/s v_y, {:.3} rad/s yaw rate",
+            r.vx_rms_mps, r.vy_rms_mps, r.yaw_rate_rms_radps
         )?;
         writeln!(out, "  flips             {:8}", r.flips)?;
         writeln!(
@@ -230,6 +241,7 @@ pub fn evaluate(args: &Args) -> Result<EvalReport> {
     let mut phases = TrackerPhases::default();
     let (mut frame_h, mut render_h) = (Histogram::new(), Histogram::new());
     let (mut se_p, mut se_h, mut max_p, mut max_h) = (0.0, 0.0, 0.0f64, 0.0f64);
+    let (mut se_vx, mut se_vy, mut se_r) = (0.0, 0.0, 0.0);
     let (mut n, mut flips, mut lost, mut missed) = (0u64, 0u64, 0u64, 0u64);
     let (mut se_obs, mut n_obs) = (0.0, 0u64);
     let (mut speed_sum, mut speed_max) = (0.0, 0.0f64);
@@ -277,6 +289,12 @@ pub fn evaluate(args: &Args) -> Result<EvalReport> {
                 }
                 se_p += dp * dp;
                 se_h += dh * dh;
+                // The truth's velocities are world-frame; the estimate's body frame.
+                let (sn, cs) = c.pose.yaw.sin_cos();
+                let (bx, by) = (cs * c.vx + sn * c.vy, -sn * c.vx + cs * c.vy);
+                se_vx += (e.v_x_body - bx).powi(2);
+                se_vy += (e.v_y_body - by).powi(2);
+                se_r += (e.yaw_rate - c.yaw_rate).powi(2);
                 max_p = max_p.max(dp);
                 max_h = max_h.max(dh);
                 n += 1;
@@ -341,6 +359,9 @@ pub fn evaluate(args: &Args) -> Result<EvalReport> {
         position_max_m: max_p,
         heading_rms_deg: (se_h / nn).sqrt().to_degrees(),
         heading_max_deg: max_h.to_degrees(),
+        vx_rms_mps: (se_vx / nn).sqrt(),
+        vy_rms_mps: (se_vy / nn).sqrt(),
+        yaw_rate_rms_radps: (se_r / nn).sqrt(),
         flips,
         lost_frames: lost,
         missed_frames: missed,
