@@ -348,6 +348,10 @@ fn unreadable_sources_and_bad_files_give_clear_errors() {
             "could not be opened",
         ),
         (
+            with_source("kind = \"camera\"\ndevice = 0\nbackend = \"xiapi\""),
+            "XIAPI",
+        ),
+        (
             base.replace(
                 "size_tolerance = 0.45",
                 "size_tolerance = 0.45\nsize_tolerence = 1",

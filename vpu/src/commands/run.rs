@@ -9,6 +9,10 @@
 //! and answered with a Lost estimate (the VCU stops the car), never with a panic. Until the
 //! car is found, every estimate says Lost too: the VCU never drives on a guess.
 //!
+//! After the first frames the per-frame path makes no Rust heap allocation (tracker, encoding,
+//! sending, the log line: crates/vision/tests/alloc.rs counts the tracker's part); OpenCV's
+//! C++ side keeps its own small allocations (a `Mat` header per region, contour vectors).
+//!
 //! `--show` opens a window with the overlays of Figures 1.6/1.7 (box, heading, state text)
 //! when a display exists (DISPLAY or WAYLAND_DISPLAY), and is ignored with a warning
 //! otherwise; `--record FILE` writes the annotated frames as an MJPEG AVI.
