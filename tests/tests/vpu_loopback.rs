@@ -175,7 +175,9 @@ fn truth_in_estimates_out_match_the_simulated_car() {
             e.pose,
             tr
         );
-        let dh = (e.pose.yaw - tr[3]).sin().asin().abs();
+        // Wrapped to (-pi, pi]: a flipped heading is 180 degrees off, not 0.
+        let d = e.pose.yaw - tr[3];
+        let dh = d.sin().atan2(d.cos()).abs();
         assert!(
             dh.to_degrees() < 3.0,
             "t {t}: heading off by {} deg",
@@ -188,11 +190,12 @@ fn truth_in_estimates_out_match_the_simulated_car() {
         "only {compared} estimates compared with the log"
     );
     // The car moved: the estimate followed it along the straight.
-    let moved = estimates
+    let xs: Vec<f64> = estimates
         .iter()
         .filter(|e| e.status == TrackingStatus::Tracking)
         .map(|e| e.pose.x)
-        .fold(f64::NEG_INFINITY, f64::max);
+        .collect();
+    let moved = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max) - xs[0];
     assert!(
         moved > 0.05,
         "the car did not move in the estimates ({moved} m)"
@@ -548,4 +551,29 @@ fn eval_and_bench_report_their_keys() {
         // Every frame's targets were found: the timed work is the real one.
         assert_eq!(r["found_all"], r["frames"], "{r}");
     }
+}
+
+/// `--duration` ends the run even when no frame ever comes (no simulator sending Truth), and
+/// the summary is printed.
+#[test]
+fn duration_ends_a_run_that_gets_no_frames() {
+    let started = Instant::now();
+    let args = [
+        "run",
+        "--config",
+        "configs/vpu/default.toml",
+        "--listen",
+        "127.0.0.1:0",
+        "--send-to",
+        "127.0.0.1:9",
+        "--duration",
+        "1",
+        "--json",
+    ];
+    let (ok, stdout, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+    assert_eq!(v["frames"].as_u64(), Some(0), "{stdout}");
+    // Start-up (the synthetic calibration) plus 1 s plus one 100 ms wait; 30 s is far above.
+    assert!(started.elapsed() < Duration::from_secs(30));
 }

@@ -16,7 +16,6 @@ use racecars_track::Track;
 use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::config::{Backend, Device, SourceConfig};
@@ -24,8 +23,14 @@ use crate::config::{Backend, Device, SourceConfig};
 /// What came with a frame.
 #[derive(Debug, Clone)]
 pub struct FrameMeta {
-    /// Capture time on the source's clock (see the module docs).
+    /// Capture time on the source's clock (see the module docs), as sent.
     pub capture: Timestamp,
+    /// The same instant on a clock that never steps back, s, for the filter's intervals: a
+    /// live camera's monotonic clock (CLOCK_REALTIME may be stepped by NTP), the index
+    /// times of a file or directory, the simulation time of a Truth.
+    pub filter_time: f64,
+    /// The source started over (the simulator was restarted): forget the tracks.
+    pub restart: bool,
     /// Wall-clock instant the frame (synthetic: its Truth) was in hand, for the VPU's own
     /// latency.
     pub received: Instant,
@@ -36,8 +41,9 @@ pub struct FrameMeta {
 /// A stream of BGR frames.
 pub trait FrameSource {
     /// Fills `frame` with the next frame; `Ok(None)` at the end of a finite source or when
-    /// `stop` was raised while waiting.
-    fn next_frame(&mut self, frame: &mut Mat, stop: &AtomicBool) -> Result<Option<FrameMeta>>;
+    /// `stop()` turned true while waiting (it is asked at least every 100 ms).
+    fn next_frame(&mut self, frame: &mut Mat, stop: &dyn Fn() -> bool)
+    -> Result<Option<FrameMeta>>;
     /// A line for the log.
     fn describe(&self) -> String;
     /// Inputs overtaken before they became a frame (synthetic: Truths).
@@ -162,6 +168,7 @@ pub struct CaptureSource {
     index: u64,
     realtime: bool,
     failures: u32,
+    started: Instant,
 }
 
 impl CaptureSource {
@@ -178,6 +185,7 @@ impl CaptureSource {
             index: 0,
             realtime: false,
             failures: 0,
+            started: Instant::now(),
         })
     }
 
@@ -196,23 +204,33 @@ impl CaptureSource {
 const MAX_READ_FAILURES: u32 = 50;
 
 impl FrameSource for CaptureSource {
-    fn next_frame(&mut self, frame: &mut Mat, stop: &AtomicBool) -> Result<Option<FrameMeta>> {
+    fn next_frame(
+        &mut self,
+        frame: &mut Mat,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<FrameMeta>> {
         loop {
-            if stop.load(Ordering::Relaxed) {
+            if stop() {
                 return Ok(None);
             }
             let grabbed = self.cap.grab()?;
             let capture = realtime_now();
+            let mono = self.started.elapsed().as_secs_f64();
             let ok = grabbed && self.cap.retrieve(frame, 0)? && !frame.empty();
             if ok {
                 self.failures = 0;
-                let capture = match self.interval {
-                    Some(dt) if !self.realtime => Timestamp::from_secs_f64(self.index as f64 * dt),
-                    _ => capture,
+                let (capture, filter_time) = match self.interval {
+                    Some(dt) if !self.realtime => {
+                        let t = self.index as f64 * dt;
+                        (Timestamp::from_secs_f64(t), t)
+                    }
+                    _ => (capture, mono),
                 };
                 self.index += 1;
                 return Ok(Some(FrameMeta {
                     capture,
+                    filter_time,
+                    restart: false,
                     received: Instant::now(),
                     truth: None,
                 }));
@@ -280,8 +298,12 @@ impl DirSource {
 }
 
 impl FrameSource for DirSource {
-    fn next_frame(&mut self, frame: &mut Mat, stop: &AtomicBool) -> Result<Option<FrameMeta>> {
-        if stop.load(Ordering::Relaxed) || self.next >= self.files.len() {
+    fn next_frame(
+        &mut self,
+        frame: &mut Mat,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<FrameMeta>> {
+        if stop() || self.next >= self.files.len() {
             return Ok(None);
         }
         let path = &self.files[self.next];
@@ -290,10 +312,12 @@ impl FrameSource for DirSource {
             bail!("{}: not a readable image", path.display());
         }
         *frame = img;
-        let capture = Timestamp::from_secs_f64(self.next as f64 * self.interval);
+        let t = self.next as f64 * self.interval;
         self.next += 1;
         Ok(Some(FrameMeta {
-            capture,
+            capture: Timestamp::from_secs_f64(t),
+            filter_time: t,
+            restart: false,
             received: Instant::now(),
             truth: None,
         }))
@@ -307,6 +331,9 @@ impl FrameSource for DirSource {
         )
     }
 }
+
+/// A Truth this far (s) behind the last one means the simulator restarted.
+const RESTART_S: f64 = 0.5;
 
 /// The synthetic camera, rendering the newest Truth that arrived.
 pub struct SyntheticSource {
@@ -366,13 +393,17 @@ impl SyntheticSource {
 }
 
 impl FrameSource for SyntheticSource {
-    fn next_frame(&mut self, frame: &mut Mat, stop: &AtomicBool) -> Result<Option<FrameMeta>> {
+    fn next_frame(
+        &mut self,
+        frame: &mut Mat,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<FrameMeta>> {
         // Wait for a truth newer than the last one rendered, then take the newest of those
         // queued (a camera drops the frames it has no time for, too).
         loop {
             let mut newest: Option<(Truth, Instant)> = None;
             while newest.is_none() {
-                if stop.load(Ordering::Relaxed) {
+                if stop() {
                     return Ok(None);
                 }
                 newest = self.take_truth(true)?.map(|t| (t, Instant::now()));
@@ -384,16 +415,27 @@ impl FrameSource for SyntheticSource {
             let Some((truth, arrived)) = newest else {
                 continue;
             };
-            if self
-                .last_sim_time
-                .is_some_and(|last| truth.sim_time.0 <= last.0)
+            // Out of order or repeated: skipped. Far back: the simulator started over.
+            let mut restart = false;
+            if let Some(last) = self.last_sim_time
+                && truth.sim_time.0 <= last.0
             {
-                continue; // out of order or repeated
+                if last.seconds_since(truth.sim_time) < RESTART_S {
+                    continue;
+                }
+                tracing::warn!(
+                    "Truth went back from {:.3} s to {:.3} s: the simulator restarted; tracks reset",
+                    last.as_secs_f64(),
+                    truth.sim_time.as_secs_f64()
+                );
+                restart = true;
             }
             self.last_sim_time = Some(truth.sim_time);
             self.camera.render(&truth, frame)?;
             return Ok(Some(FrameMeta {
                 capture: truth.sim_time,
+                filter_time: truth.sim_time.as_secs_f64(),
+                restart,
                 received: arrived,
                 truth: Some(truth),
             }));

@@ -405,28 +405,38 @@ impl Distortion {
         ]
     }
 
-    /// The ideal pixel of a seen one (fixed-point iteration; 20 rounds reach
-    /// 1e-9 px for |k1 r^2| below 0.3, far beyond any table-top lens).
+    /// The ideal pixel of a seen one: Newton's method on the radius,
+    /// `r (1 + k1 r^2 + k2 r^4) = r_seen`, from `r = r_seen` (a few rounds to 1e-15 for any
+    /// lens whose map is monotonic out to the point; where it is not, the last iterate).
     pub fn undistort(&self, seen: [f64; 2]) -> [f64; 2] {
         let xd = (seen[0] - self.centre[0]) / self.focal_px;
         let yd = (seen[1] - self.centre[1]) / self.focal_px;
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..20 {
-            let r2 = x * x + y * y;
-            let g = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
-            if !(g.is_finite() && g > 0.0) {
+        let rd = xd.hypot(yd);
+        if !(rd.is_finite() && rd > 0.0) {
+            return seen;
+        }
+        let mut r = rd;
+        for _ in 0..50 {
+            let r2 = r * r;
+            let f = r * (1.0 + self.k1 * r2 + self.k2 * r2 * r2) - rd;
+            let df = 1.0 + 3.0 * self.k1 * r2 + 5.0 * self.k2 * r2 * r2;
+            if !(df.is_finite() && df > 1e-9) {
                 break;
             }
-            let (nx, ny) = (xd / g, yd / g);
-            let done = (nx - x).abs() + (ny - y).abs() < 1e-14;
-            (x, y) = (nx, ny);
-            if done {
+            let step = f / df;
+            r -= step;
+            if step.abs() < 1e-15 * rd.max(1.0) {
                 break;
             }
         }
+        let k = if r.is_finite() && r > 0.0 {
+            r / rd
+        } else {
+            1.0
+        };
         [
-            self.centre[0] + self.focal_px * x,
-            self.centre[1] + self.focal_px * y,
+            self.centre[0] + self.focal_px * xd * k,
+            self.centre[1] + self.focal_px * yd * k,
         ]
     }
 
@@ -1035,6 +1045,21 @@ mod tests {
             centre: [640.0, 512.0],
             focal_px: 900.0,
         };
+        // A strong barrel lens too: k1 r^2 = -0.3 at an ideal point 1000 px out (the map is
+        // still monotonic there: d/dr r (1 + k1 r^2) = 1 - 0.9 > 0); ideal -> seen -> ideal.
+        let strong = Distortion {
+            k1: -0.3,
+            k2: 0.0,
+            centre: [640.0, 512.0],
+            focal_px: 1000.0,
+        };
+        for p in [[1640.0, 512.0], [640.0, 1512.0], [1200.0, 1100.0]] {
+            let back = strong.undistort(strong.distort(p));
+            assert!(
+                (back[0] - p[0]).abs() < 1e-9 && (back[1] - p[1]).abs() < 1e-9,
+                "{p:?}: {back:?}"
+            );
+        }
         for p in [[0.0, 0.0], [1279.0, 1023.0], [640.0, 512.0], [100.0, 900.0]] {
             let back = lens.distort(lens.undistort(p));
             // Fixed-point iteration to 1e-14 in normalised units: ~1e-11 px.

@@ -217,6 +217,7 @@ pub struct Pipeline {
     contours: Vector<Vector<Point>>,
     results: Vec<Option<Detection>>,
     coarse: Vec<Option<[f64; 2]>>,
+    searched: Vec<bool>,
 }
 
 fn config_err(key: impl Into<String>, message: impl Into<String>) -> DetectError {
@@ -316,6 +317,7 @@ impl Pipeline {
             contours: Vector::new(),
             results: vec![None; n],
             coarse: vec![None; n],
+            searched: vec![false; n],
         })
     }
 
@@ -396,6 +398,7 @@ impl Pipeline {
         for i in 0..n {
             self.results[i] = None;
             self.coarse[i] = None;
+            self.searched[i] = false;
         }
         // Full-frame pass for the targets without a usable region.
         let mut need_full = false;
@@ -421,8 +424,10 @@ impl Pipeline {
                 continue;
             };
             self.results[i] = self.roi_pass(frame, i, rect, p, phases)?;
-            // Not in its region: the full frame once more (found coarse if it is anywhere).
-            if self.results[i].is_none() && self.coarse[i].is_none() && !phases.full_frame {
+            // Not in its region: the full frame once more (found coarse if it is anywhere),
+            // unless this target was already searched there this frame. The region passes
+            // have overwritten the converted frame, so it is converted again.
+            if self.results[i].is_none() && !self.searched[i] {
                 phases.full_frame = true;
                 self.full_frame_single(frame, i, phases)?;
                 if let Some(q) = self.coarse[i]
@@ -515,6 +520,7 @@ impl Pipeline {
             (sx * sy).sqrt(),
         )?;
         self.coarse[i] = best.map(|(_, d)| d.track);
+        self.searched[i] = true;
         phases.contours_s += t2.elapsed().as_secs_f64();
         Ok(())
     }
@@ -873,7 +879,14 @@ fn best_candidate(
             continue;
         }
         let (a, b) = (dist(tc[0], tc[1]), dist(tc[1], tc[2]));
-        // Contours run through boundary pixel centres: the blob is one pixel wider.
+        // Contours run through boundary pixel centres: the blob is one (contour) pixel
+        // longer and wider than the rectangle; each side grows by its metres per pixel.
+        let (pa, pb) = (
+            (corners[0].x - corners[1].x).hypot(corners[0].y - corners[1].y) as f64,
+            (corners[1].x - corners[2].x).hypot(corners[1].y - corners[2].y) as f64,
+        );
+        let grow = |m: f64, p: f64| if p > 0.5 { m * (1.0 + 1.0 / p) } else { m };
+        let (a, b) = (grow(a, pa), grow(b, pb));
         let (len, wid) = (a.max(b), a.min(b));
         let tol = t.size_tolerance;
         let dl = (len - t.length_m) / t.length_m;

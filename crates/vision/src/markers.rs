@@ -41,8 +41,10 @@ pub fn find_markers(
     let mut contours: Vector<Vector<Point>> = Vector::new();
     let mut out = Vec::with_capacity(hints.len());
     for hint in hints {
-        if !(hint[0].is_finite() && hint[1].is_finite()) {
-            out.push(None);
+        let r = spec.search_half_px.max(0) as f64;
+        let inside = |v: f64, n: i32| v.is_finite() && v >= -r && v <= n as f64 + r;
+        if !(inside(hint[0], w) && inside(hint[1], h)) {
+            out.push(None); // outside the picture (or not a number): nothing to look at
             continue;
         }
         let (cx, cy) = (hint[0].round() as i64, hint[1].round() as i64);

@@ -191,11 +191,16 @@ impl Tracker {
                 });
                 disambiguate_half_turn(d.axis, previous)
             });
-            let m = d.zip(measured).map(|(d, theta)| Measurement {
-                x: d.track[0],
-                y: d.track[1],
-                theta,
-            });
+            // A non-finite measurement (cannot come from a finite calibration, but the
+            // filter refuses it) counts as a missed frame, so every filter steps together.
+            let m = d
+                .zip(measured)
+                .map(|(d, theta)| Measurement {
+                    x: d.track[0],
+                    y: d.track[1],
+                    theta,
+                })
+                .filter(|m| m.x.is_finite() && m.y.is_finite() && m.theta.is_finite());
             let estimate = self.filters[i]
                 .step(dt, m.as_ref())
                 .map_err(|e| DetectError::Frame(e.to_string()))?;
@@ -233,7 +238,10 @@ impl Tracker {
                 continue;
             }
             let e = &r.estimate;
-            if !matches!(e.status, TrackStatus::Tracking | TrackStatus::Coasting(_)) {
+            let finite = [e.x, e.y, e.theta, e.v_world[0], e.v_world[1]]
+                .iter()
+                .all(|v| v.is_finite());
+            if !finite || !matches!(e.status, TrackStatus::Tracking | TrackStatus::Coasting(_)) {
                 continue;
             }
             let _ = obstacles.push(Obstacle {
@@ -249,7 +257,10 @@ impl Tracker {
                 width: t.width_m,
             });
         }
-        let var = car.variance;
+        // A variance the filter lost (never seen; guarded all the same) is sent as huge, not
+        // as NaN, which the encoder would refuse.
+        let v = |x: f64| if x.is_finite() && x >= 0.0 { x } else { 1e6 };
+        let var = car.variance.map(v);
         StateEstimate {
             frame_seq,
             capture_time,
@@ -269,8 +280,8 @@ impl Tracker {
                     var[0],
                     var[2],
                     var[4],
-                    car.variance_v_body[0],
-                    car.variance_v_body[1],
+                    v(car.variance_v_body[0]),
+                    v(car.variance_v_body[1]),
                     var[5],
                 ]
             },

@@ -218,8 +218,10 @@ fn occlusion_coasts_then_recovers() {
     assert!(statuses[..20].iter().all(|s| *s == TrackStatus::Tracking));
 }
 
-/// With the car off the picture, the distractors of its exact colour outside the track
-/// are never taken for it.
+/// Car-coloured objects off the track are never taken for the car: the scene's distractors
+/// (half of them in the car's exact colour), and a car-sized, car-coloured body parked on the
+/// table 0.21 m outside the border. Without the track mask the parked one is found: the mask
+/// is what rejects it (the test would pass vacuously otherwise).
 #[test]
 fn distractors_off_the_track_are_ignored() {
     let mut r = rig(SceneConfig {
@@ -227,9 +229,25 @@ fn distractors_off_the_track_are_ignored() {
         ..SceneConfig::default()
     });
     assert!(!r.camera.distractor_positions().is_empty());
+    // The bottom straight runs along y = 0 in +x; its right border is at y = -0.19.
+    let mut cars = CarList::new();
+    cars.push(CarTruth {
+        id: 0,
+        pose: Pose {
+            x: 1.0,
+            y: -0.40,
+            yaw: 0.0,
+        },
+        vx: 0.0,
+        vy: 0.0,
+        yaw_rate: 0.0,
+        length: LENGTH,
+        width: WIDTH,
+    })
+    .expect("one car");
     let truth = Truth {
         sim_time: Timestamp::from_secs_f64(0.0),
-        cars: CarList::new(),
+        cars,
     };
     let mut frame = Mat::default();
     r.camera.render(&truth, &mut frame).expect("render");
@@ -241,8 +259,6 @@ fn distractors_off_the_track_are_ignored() {
             .expect("process")[0];
         assert!(res.detection.is_none(), "frame {k}: {:?}", res.detection);
     }
-    // Without the track mask the same frame does show car-coloured objects: the mask is
-    // what rejects them (the test would pass vacuously otherwise).
     let track = r.track.clone();
     let cal = calibrate_synthetic(&r.camera, &track, 0.0).expect("calibration");
     let mut bare = Tracker::new(
@@ -251,10 +267,7 @@ fn distractors_off_the_track_are_ignored() {
             ..PipelineConfig::default()
         },
         KalmanConfig::default(),
-        vec![TargetConfig {
-            size_tolerance: 0.9,
-            ..car_target(0.03)
-        }],
+        vec![car_target(0.03)],
         cal.calibration,
         track,
         frame.cols() as u32,
@@ -262,9 +275,14 @@ fn distractors_off_the_track_are_ignored() {
     )
     .expect("tracker");
     let res = bare.process(&frame, 0.0, &mut phases).expect("process")[0];
+    let d = res
+        .detection
+        .expect("without the mask the parked body is found");
+    // It is that body (within 3 mm), not a distractor.
     assert!(
-        res.detection.is_some(),
-        "no car-coloured distractor in the picture"
+        (d.track[0] - 1.0).hypot(d.track[1] + 0.40) < 3e-3,
+        "{:?}",
+        d.track
     );
 }
 

@@ -196,7 +196,11 @@ pub fn run(args: &Args) -> Result<()> {
             break;
         }
         let t0 = Instant::now();
-        let Some(meta) = src.next_frame(&mut frame, &STOP)? else {
+        let deadline = args
+            .duration
+            .map(|d| start + std::time::Duration::from_secs_f64(d.max(0.0)));
+        let stop = || STOP.load(Ordering::Relaxed) || deadline.is_some_and(|d| Instant::now() >= d);
+        let Some(meta) = src.next_frame(&mut frame, &stop)? else {
             break;
         };
         let acquire_s = t0.elapsed().as_secs_f64();
@@ -211,7 +215,10 @@ pub fn run(args: &Args) -> Result<()> {
         };
         summary.frames += 1;
         seq += 1;
-        let ok = match tr.process(&frame, meta.capture.as_secs_f64(), &mut phases) {
+        if meta.restart {
+            tr.reset();
+        }
+        let ok = match tr.process(&frame, meta.filter_time, &mut phases) {
             Ok(_) => true,
             Err(e) => {
                 summary.bad_frames += 1;
@@ -230,9 +237,18 @@ pub fn run(args: &Args) -> Result<()> {
         };
         let mut est = tr.state_estimate(seq, meta.capture, send_time);
         if !ok {
-            est.status = TrackingStatus::Lost;
+            est = lost_estimate(est);
         }
-        match encoder.encode(&Message::StateEstimate(est.clone()), &mut buf) {
+        let encoded = match encoder.encode(&Message::StateEstimate(est.clone()), &mut buf) {
+            Ok(n) => Ok(n),
+            Err(e) => {
+                // Never silence the car: what cannot be encoded is sent as Lost.
+                tracing::warn!("frame {seq}: encoding: {e}; sending Lost");
+                est = lost_estimate(est);
+                encoder.encode(&Message::StateEstimate(est.clone()), &mut buf)
+            }
+        };
+        match encoded {
             Ok(n) => match socket.send_to(&buf[..n], cfg.net.send_to) {
                 Ok(_) => summary.sent += 1,
                 Err(e) => {
@@ -332,6 +348,20 @@ pub fn run(args: &Args) -> Result<()> {
     summary.fps = summary.frames as f64 / summary.wall_s.max(1e-9);
     summary.phases = Some(stats.report());
     print_summary(&summary, args.json)
+}
+
+/// The estimate as Lost: status, zero pose, velocities and variances, no obstacles.
+fn lost_estimate(e: racecars_protocol::StateEstimate) -> racecars_protocol::StateEstimate {
+    racecars_protocol::StateEstimate {
+        status: TrackingStatus::Lost,
+        pose: racecars_protocol::Pose::default(),
+        vx: 0.0,
+        vy: 0.0,
+        yaw_rate: 0.0,
+        variances: [0.0; 6],
+        obstacles: racecars_protocol::ObstacleList::new(),
+        ..e
+    }
 }
 
 fn status_name(s: TrackingStatus) -> &'static str {
