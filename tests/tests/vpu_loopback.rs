@@ -42,6 +42,14 @@ fn outcome(mut s: Service, timeout: Duration) -> (bool, String, String) {
     }
 }
 
+/// `vpu calibrate --synthetic default --out CAL`: the default scene's calibration file.
+fn synthetic_calibration(cal: &std::path::Path) {
+    let out = cal.display().to_string();
+    let args = ["calibrate", "--synthetic", "default", "--out", &out];
+    let (ok, _, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+    assert!(ok, "{err}");
+}
+
 /// `vpu run --config CONFIG --frames 1`: (success, stderr).
 fn run_one_frame(config: &str) -> (bool, String) {
     let args = [
@@ -305,17 +313,7 @@ fn unreadable_sources_and_bad_files_give_clear_errors() {
     let dir = temp_dir("errors");
     let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
     let cal = dir.join("cal.toml");
-    let args = [
-        "calibrate",
-        "--synthetic",
-        "default",
-        "--out",
-        &cal.display().to_string(),
-    ]
-    .map(String::from);
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let (ok, _, err) = outcome(Service::start("vpu", &refs), Duration::from_secs(60));
-    assert!(ok, "{err}");
+    synthetic_calibration(&cal);
     let with_source = |source: &str| {
         let mut text = format!("calibration = \"{}\"\n", cal.display());
         let mut in_source = false;
@@ -443,17 +441,7 @@ fn a_directory_of_frames_is_processed() {
         opencv::imgcodecs::imwrite(f.as_os_str(), &img, &opencv::core::Vector::new()).expect("png");
     }
     let cal = dir.join("cal.toml");
-    let args = [
-        "calibrate",
-        "--synthetic",
-        "default",
-        "--out",
-        &cal.display().to_string(),
-    ]
-    .map(String::from);
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let (ok, _, err) = outcome(Service::start("vpu", &refs), Duration::from_secs(60));
-    assert!(ok, "{err}");
+    synthetic_calibration(&cal);
     let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
     let text = format!(
         "calibration = \"{}\"\n{}",

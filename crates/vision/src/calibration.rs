@@ -486,18 +486,8 @@ pub enum FileError {
         source: std::io::Error,
     },
     /// Not valid TOML or not the expected schema.
-    #[error("{file}{}: {message}{}", line.map(|l| format!(":{l}")).unwrap_or_default(),
-        if at.is_empty() { String::new() } else { format!(" (at `{at}`)") })]
-    Parse {
-        /// File name.
-        file: String,
-        /// 1-based line, when known.
-        line: Option<usize>,
-        /// The parser's message.
-        message: String,
-        /// The offending line as written (so the key is named), up to 80 characters.
-        at: String,
-    },
+    #[error(transparent)]
+    Parse(#[from] crate::toml_error::ParseError),
     /// The `distortion` or `camera_position_m` table holds unusable values.
     #[error("{file}: key `{key}`: {message}")]
     Lens {
@@ -671,15 +661,8 @@ impl Calibration {
     /// is used as is (not re-estimated); a singular or non-finite matrix and
     /// non-finite point coordinates are refused with their key.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, FileError> {
-        let raw: RawFile = toml::from_str(text).map_err(|e| {
-            let at = crate::toml_error::locate(text, &e);
-            FileError::Parse {
-                file: file.to_owned(),
-                line: at.line,
-                message: at.message,
-                at: at.at,
-            }
-        })?;
+        let raw: RawFile = toml::from_str(text)
+            .map_err(|e| FileError::Parse(crate::toml_error::ParseError::new(file, text, &e)))?;
         let value_err = |key: String, source| FileError::Value {
             file: file.to_owned(),
             key,

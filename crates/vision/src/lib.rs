@@ -24,5 +24,5 @@ pub mod heading;
 pub mod kalman;
 pub mod markers;
 pub mod synthetic;
-mod toml_error;
+pub mod toml_error;
 pub mod tracker;

@@ -118,19 +118,9 @@ pub enum SceneError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// Not valid TOML or not the scene schema.
-    #[error("{file}{}: {message}{}", line.map(|l| format!(":{l}")).unwrap_or_default(),
-        if at.is_empty() { String::new() } else { format!(" (at `{at}`)") })]
-    Parse {
-        /// File name.
-        file: String,
-        /// 1-based line, when known.
-        line: Option<usize>,
-        /// The parser's message.
-        message: String,
-        /// The offending line as written (so the key is named), up to 80 characters.
-        at: String,
-    },
+    /// Not valid TOML or not the expected schema.
+    #[error(transparent)]
+    Parse(#[from] crate::toml_error::ParseError),
     /// A value that parses but cannot be used.
     #[error("{file}{}: {key} {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
     Value {
@@ -151,15 +141,8 @@ pub enum SceneError {
 impl SceneConfig {
     /// Parses and checks a scene file's text; `file` names it in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, SceneError> {
-        let cfg: SceneConfig = toml::from_str(text).map_err(|e| {
-            let at = crate::toml_error::locate(text, &e);
-            SceneError::Parse {
-                file: file.to_string(),
-                line: at.line,
-                message: at.message,
-                at: at.at,
-            }
-        })?;
+        let cfg: SceneConfig = toml::from_str(text)
+            .map_err(|e| SceneError::Parse(crate::toml_error::ParseError::new(file, text, &e)))?;
         cfg.validate().map_err(|(key, message)| {
             let (table, name) = match key.split_once('.') {
                 Some((t, n)) => (Some(t), n),

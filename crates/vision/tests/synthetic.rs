@@ -920,7 +920,7 @@ fn scene_errors_name_file_line_and_key() {
         assert!(msg.contains(place) && msg.contains(key), "{text:?}: {msg}");
         assert!(matches!(
             err,
-            SceneError::Parse { .. } | SceneError::Value { .. }
+            SceneError::Parse(_) | SceneError::Value { .. }
         ));
     }
 }
