@@ -196,9 +196,11 @@ pub fn run(args: &Args) -> Result<()> {
             break;
         }
         let t0 = Instant::now();
+        // An infinite --duration has no deadline (try_: from_secs_f64 would panic on it).
         let deadline = args
             .duration
-            .map(|d| start + std::time::Duration::from_secs_f64(d.max(0.0)));
+            .and_then(|d| std::time::Duration::try_from_secs_f64(d.max(0.0)).ok())
+            .map(|d| start + d);
         let stop = || STOP.load(Ordering::Relaxed) || deadline.is_some_and(|d| Instant::now() >= d);
         let Some(meta) = src.next_frame(&mut frame, &stop)? else {
             break;
