@@ -218,6 +218,8 @@ pub struct Pipeline {
     results: Vec<Option<Detection>>,
     coarse: Vec<Option<[f64; 2]>>,
     searched: Vec<bool>,
+    rois: Vec<Option<(Rect, [f64; 2])>>,
+    needs_full: Vec<bool>,
 }
 
 fn config_err(key: impl Into<String>, message: impl Into<String>) -> DetectError {
@@ -318,6 +320,8 @@ impl Pipeline {
             results: vec![None; n],
             coarse: vec![None; n],
             searched: vec![false; n],
+            rois: vec![None; n],
+            needs_full: vec![false; n],
         })
     }
 
@@ -400,36 +404,36 @@ impl Pipeline {
             self.coarse[i] = None;
             self.searched[i] = false;
         }
-        // Full-frame pass for the targets without a usable region.
+        // Each target's region at its prediction, once per frame; the targets without a
+        // usable one (and not skipped) are searched in the full frame.
         let mut need_full = false;
         for i in 0..n {
             let s = search.get(i).copied().unwrap_or(Search::Everywhere);
-            let has_roi = matches!(s, Search::Near(p) if self.roi_for(i, p).is_some());
-            if !has_roi && s != Search::Skip {
-                need_full = true;
-            }
+            self.rois[i] = match s {
+                Search::Near(p) => self.roi_for(i, p).map(|r| (r, p)),
+                _ => None,
+            };
+            self.needs_full[i] = self.rois[i].is_none() && s != Search::Skip;
+            need_full |= self.needs_full[i];
         }
         if need_full {
             phases.full_frame = true;
-            self.full_frame_pass(frame, search, phases)?;
+            self.full_frame_pass(frame, None, phases)?;
         }
         for i in 0..n {
-            let around = match search.get(i).copied().unwrap_or(Search::Everywhere) {
-                Search::Near(p) => self.coarse[i].or(Some(p)),
-                Search::Everywhere => self.coarse[i],
-                Search::Skip => None,
+            // A coarse find is searched around; otherwise the prediction's region.
+            let region = match self.coarse[i] {
+                Some(q) => self.roi_for(i, q).map(|r| (r, q)),
+                None => self.rois[i],
             };
-            let Some(p) = around else { continue };
-            let Some(rect) = self.roi_for(i, p) else {
-                continue;
-            };
+            let Some((rect, p)) = region else { continue };
             self.results[i] = self.roi_pass(frame, i, rect, p, phases)?;
             // Not in its region: the full frame once more (found coarse if it is anywhere),
             // unless this target was already searched there this frame. The region passes
             // have overwritten the converted frame, so it is converted again.
             if self.results[i].is_none() && !self.searched[i] {
                 phases.full_frame = true;
-                self.full_frame_single(frame, i, phases)?;
+                self.full_frame_pass(frame, Some(i), phases)?;
                 if let Some(q) = self.coarse[i]
                     && let Some(rect) = self.roi_for(i, q)
                 {
@@ -440,36 +444,23 @@ impl Pipeline {
         Ok(&self.results)
     }
 
+    /// Converts the full frame (the search window at `full_frame_scale`) and finds coarse
+    /// positions: of target `only`, or of every target that needs the full frame.
     fn full_frame_pass(
         &mut self,
         frame: &Mat,
-        search: &[Search],
+        only: Option<usize>,
         phases: &mut DetectPhases,
     ) -> Result<(), DetectError> {
         let t0 = Instant::now();
         self.convert_full(frame)?;
         phases.convert_s += t0.elapsed().as_secs_f64();
         for i in 0..self.targets.len() {
-            let s = search.get(i).copied().unwrap_or(Search::Everywhere);
-            let has_roi = matches!(s, Search::Near(p) if self.roi_for(i, p).is_some());
-            if has_roi || s == Search::Skip {
-                continue;
+            if only.map_or(self.needs_full[i], |k| k == i) {
+                self.coarse_find(i, phases)?;
             }
-            self.coarse_find(i, phases)?;
         }
         Ok(())
-    }
-
-    fn full_frame_single(
-        &mut self,
-        frame: &Mat,
-        i: usize,
-        phases: &mut DetectPhases,
-    ) -> Result<(), DetectError> {
-        let t0 = Instant::now();
-        self.convert_full(frame)?;
-        phases.convert_s += t0.elapsed().as_secs_f64();
-        self.coarse_find(i, phases)
     }
 
     fn convert_full(&mut self, frame: &Mat) -> Result<(), DetectError> {
@@ -776,9 +767,9 @@ pub fn validate(cfg: &PipelineConfig, targets: &[TargetConfig]) -> Result<(), De
     Ok(())
 }
 
-/// Threshold and morphology ([`threshold`]), then the outer contours of the result into
-/// `contours` (offset and chain approximation as given). Returns the instant between the
-/// two, for the phase times.
+/// inRange (with hue wrap), track mask, erode and dilate in the configured order (into
+/// `bufs[2]`), then the outer contours of the result into `contours` (offset and chain
+/// approximation as given). Returns the instant between the two, for the phase times.
 #[allow(clippy::too_many_arguments)]
 fn segment<M: core::ToInputArray>(
     hsv: &Mat,
@@ -790,23 +781,6 @@ fn segment<M: core::ToInputArray>(
     contours: &mut Vector<Vector<Point>>,
     (offset, approx): (Point, i32),
 ) -> Result<Instant, DetectError> {
-    let [a, b, out] = bufs;
-    threshold(hsv, t, track_mask, kernel, cfg, [a, b, &mut *out])?;
-    let mid = Instant::now();
-    contours.clear();
-    imgproc::find_contours(&*out, contours, imgproc::RETR_EXTERNAL, approx, offset)?;
-    Ok(mid)
-}
-
-/// inRange (with hue wrap), track mask, erode, dilate: the result is in `bufs[2]`.
-fn threshold<M: core::ToInputArray>(
-    hsv: &Mat,
-    t: &TargetConfig,
-    track_mask: Option<&M>,
-    kernel: &Mat,
-    cfg: &PipelineConfig,
-    bufs: [&mut Mat; 3],
-) -> Result<(), DetectError> {
     let [mask, mask2, out] = bufs;
     let lo = |h: u8| Scalar::new(h as f64, t.hsv_min[1] as f64, t.hsv_min[2] as f64, 0.0);
     let hi = |h: u8| Scalar::new(h as f64, t.hsv_max[1] as f64, t.hsv_max[2] as f64, 0.0);
@@ -840,7 +814,10 @@ fn threshold<M: core::ToInputArray>(
     let erode_first = cfg.morphology == Morphology::Open;
     op(mask2, mask, erode_first)?;
     op(mask, out, !erode_first)?;
-    Ok(())
+    let mid = Instant::now();
+    contours.clear();
+    imgproc::find_contours(&*out, contours, imgproc::RETR_EXTERNAL, approx, offset)?;
+    Ok(mid)
 }
 
 /// The contour that best matches the target's size (and is nearest `near`), measured.
