@@ -35,6 +35,27 @@ pub struct CarMeasurement {
     pub duty_cycle: f64,
 }
 
+impl CarMeasurement {
+    /// The car as a VPU estimated it (pose, body-frame velocities, yaw rate), with the
+    /// actuator state the VCU knows itself (the last command it applied).
+    pub fn from_estimate(
+        e: &racecars_protocol::StateEstimate,
+        steering: f64,
+        duty_cycle: f64,
+    ) -> Self {
+        CarMeasurement {
+            x: e.pose.x,
+            y: e.pose.y,
+            yaw: e.pose.yaw,
+            vx: e.vx,
+            vy: e.vy,
+            yaw_rate: e.yaw_rate,
+            steering,
+            duty_cycle,
+        }
+    }
+}
+
 /// What a tracker answers in one step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TrackerAnswer {

@@ -286,15 +286,11 @@ pub fn run_loop<T: Tracker>(
         };
         let m = if estimates {
             while let Some(e) = world.pop_estimate() {
-                last_estimate = Some(CarMeasurement {
-                    x: e.pose.x,
-                    y: e.pose.y,
-                    yaw: e.pose.yaw,
-                    vx: e.vx,
-                    vy: e.vy,
-                    yaw_rate: e.yaw_rate,
-                    ..truth
-                });
+                last_estimate = Some(CarMeasurement::from_estimate(
+                    &e,
+                    truth.steering,
+                    truth.duty_cycle,
+                ));
             }
             last_estimate.unwrap_or(truth)
         } else {

@@ -350,16 +350,7 @@ impl<T: Tracker> Service<T> {
             self.driving = true;
             tracing::info!("estimates fresh: driving");
         }
-        let measured = CarMeasurement {
-            x: e.pose.x,
-            y: e.pose.y,
-            yaw: e.pose.yaw,
-            vx: e.vx,
-            vy: e.vy,
-            yaw_rate: e.yaw_rate,
-            steering: self.last.steering,
-            duty_cycle: self.last.duty_cycle,
-        };
+        let measured = CarMeasurement::from_estimate(e, self.last.steering, self.last.duty_cycle);
         let frame_seq = e.frame_seq;
         let (lat, comparable) = predict::latency(
             e.capture_time,
