@@ -19,7 +19,7 @@ pub fn repo_file(rel: &str) -> PathBuf {
 
 /// Path of a workspace binary in the target directory the tests were built into. Cargo does
 /// not build other packages' binaries for a test, so `scripts/test` runs
-/// `cargo build --workspace --bins` first; do the same when running these tests by hand.
+/// `cargo build --workspace --bins --tests` first; do the same when running these tests by hand.
 pub fn binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("current test executable");
     // target/<profile>/deps/<test> -> target/<profile>/<name>
@@ -30,7 +30,7 @@ pub fn binary(name: &str) -> PathBuf {
     let path = dir.join(name);
     assert!(
         path.exists(),
-        "{} not found: run `cargo build --workspace --bins` first (scripts/test does)",
+        "{} not found: run `cargo build --workspace --bins --tests` first (scripts/test does)",
         path.display()
     );
     path

@@ -165,19 +165,12 @@ fn invalid_track_reports_valid_false_and_exits_non_zero() {
     );
 }
 
-/// The peer tracks in ../shared/anchors/tracks/ with the figures of its README (polyline
-/// lengths, shoelace direction). The spline's length exceeds the polyline's by a fraction of a
-/// per mille on these (the track crate measures +0.01 to +0.03 %), so 0.1 % is the tolerance.
+/// The peer tracks in tests/data/peers/ with the figures of its README (polyline lengths,
+/// shoelace direction). The spline's length exceeds the polyline's by a fraction of a per mille
+/// on these (the track crate measures +0.01 to +0.03 %), so 0.1 % is the tolerance.
 #[test]
 fn json_report_of_the_anchor_tracks() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/anchors/tracks");
-    if !dir.is_dir() {
-        eprintln!(
-            "note: {} not present; anchor tracks not checked",
-            dir.display()
-        );
-        return;
-    }
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/data/peers");
     for (file, length, direction) in [
         ("tumftm_Spielberg.csv", 4315.0, "cw"),
         ("tumftm_Norisring.csv", 2296.0, "ccw"),

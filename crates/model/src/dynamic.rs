@@ -28,7 +28,7 @@ pub type DynamicInput = SVector<f64, 2>;
 /// alpha_r = atan((omega l_r - v_y) / v_x)                           (2.44)
 /// ```
 ///
-/// Errata followed (SEED_NOTES): eq 2.39 prints `- F_fx cos delta`, read `+ F_fy cos delta` (as
+/// Errata followed (docs/ERRATA.md): eq 2.39 prints `- F_fx cos delta`, read `+ F_fy cos delta` (as
 /// eq 2.4); eq 2.40 prints `F_fl`, read `F_fy`; eq 2.41-2.42 print `alpha_i`, read `alpha_f`
 /// and `alpha_r`; eq 2.43's `F_rx` is a force (Table 2.1 times m), written here in ORCA's form
 /// `F_rx = C_m1 D - C_m2 D v_x`, `F_fric = -C_r0 - C_r2 v_x^2`.
@@ -251,7 +251,7 @@ pub type AugmentedInput = SVector<f64, 2>;
 /// D'     = dD/dt                                               (3.39)
 /// ```
 ///
-/// Errata followed (SEED_NOTES): as for the dynamic model (eq 3.36 `+ F_fy cos delta`, eq 3.37
+/// Errata followed (docs/ERRATA.md): as for the dynamic model (eq 3.36 `+ F_fy cos delta`, eq 3.37
 /// `F_fy`, eq 3.40-3.41 `alpha_f`/`alpha_r`), and eq 3.43 prints `phi l_r`: read
 /// `omega l_r`, omega the yaw rate.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -21,7 +21,7 @@ pub type KinematicInput = SVector<f64, 2>;
 /// ```
 ///
 /// with `F_rx + F_fric` as in [`CarParams::longitudinal_force`] (forces in N; eq 2.19's
-/// per-mass bracket times m, SEED_NOTES). `v` is the speed of the centre of gravity, whose
+/// per-mass bracket times m, docs/ERRATA.md). `v` is the speed of the centre of gravity, whose
 /// velocity points at `phi + C1 delta`. Two departures from the printed equation, both for low
 /// and negative speeds: the rolling resistance is `C_r0 tanh(v / eps)` so that a car at rest
 /// with D = 0 stays at rest, and `v^2` is written `v |v|` (identical for v >= 0) so that

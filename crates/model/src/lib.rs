@@ -53,7 +53,7 @@
 //! take 2 substeps ([`rk4_substeps_with_sensitivities`]). The blend ends at 0.5 m/s, the
 //! thesis's lowest target speed, and below it the slip model and the no-slip model differ by
 //! the slip correction `K v^2 / l` of at most 3 % (thesis) and 4.5 % (ORCA) in radius, so the blend
-//! changes little; ORCA's own code uses a similar fix (it linearises at 0.3-0.5 m/s, figures.md).
+//! changes little; ORCA's own code uses a similar fix (it linearises at 0.3-0.5 m/s in alexliniger/MPCC).
 //!
 //! So a car at rest with `D = 0` stays exactly at rest (`f = 0`), with `D > 0` it moves forward,
 //! and below 0.15 m/s the dynamic model is the no-slip model (tests/behaviour.rs).
@@ -72,7 +72,7 @@
 //! [`CarParams::understeer_gradient`] (ORCA understeers, the thesis's Table 2.3 oversteers, with
 //! a critical speed of 2.9 m/s, just under its top speed).
 //!
-//! # Errata followed (shared/SEED_NOTES.md)
+//! # Errata followed (docs/ERRATA.md)
 //!
 //! - eq 2.39 / 3.36: `v_y' = (F_ry + F_fy cos delta - m v_x omega) / m` (printed `- F_fx cos delta`).
 //! - eq 2.40 / 3.37: `F_fy` (printed `F_fl`).

@@ -95,7 +95,7 @@ pub enum DrivetrainUnits {
 /// `F_rx = C_m1 D - C_m2 D v_x` and `F_fric = -C_r0 - C_r2 v_x^2` (ORCA's form of thesis eq 2.43).
 ///
 /// Thesis Table 2.1 is written per unit mass (eq 2.19 is an acceleration) and its eq 2.43 is a
-/// force, i.e. m times the bracket (SEED_NOTES); with `units = "per_mass"` every coefficient is
+/// force, i.e. m times the bracket (docs/ERRATA.md); with `units = "per_mass"` every coefficient is
 /// multiplied by `chassis.mass_kg` when the file is loaded, so the models hold one set of forces.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Drivetrain {
@@ -678,7 +678,7 @@ impl CarParams {
     /// reaches its [`Pacejka::peak_force`] first sets the limit:
     /// `a_y,max = min(F_f,peak l / (m l_r), F_r,peak l / (m l_f))`, i.e. the smaller of the
     /// axles' peak force over their share of the weight, times g. ORCA: 8.8 m/s^2 (front-limited);
-    /// thesis Table 2.3: 24 m/s^2 (rear-limited; SEED_NOTES explains why it is so high).
+    /// thesis Table 2.3: 24 m/s^2 (rear-limited; docs/ERRATA.md explains why it is so high).
     pub fn lateral_acceleration_limit(&self) -> f64 {
         let c = &self.chassis;
         let l = c.wheelbase_m();

@@ -4,7 +4,7 @@ use crate::dual::Real;
 
 /// Lateral tyre force of one axle, `F_y = D sin(C atan(B alpha))` (thesis eq 2.41 / 2.42 with
 /// E = 0; the thesis prints `alpha_i` in both, read `alpha_f` for the front and `alpha_r` for the
-/// rear, SEED_NOTES).
+/// rear, docs/ERRATA.md).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pacejka {
     /// Stiffness factor B [1/rad].

@@ -133,7 +133,7 @@ fn circle_at_speed_departs_as_the_steer_balance_says() {
 }
 
 /// From rest at D = 1 the car reaches the root of the longitudinal force balance: about
-/// 4.20 m/s for ORCA (figures.md: 4.20) and about 3.0 m/s for the thesis set (SEED_NOTES:
+/// 4.20 m/s for ORCA (ORCA's published model gives 4.20) and about 3.0 m/s for the thesis set (docs/ERRATA.md:
 /// "near 3 m/s"). The simulated speed after 30 s (over 40 time constants) must equal
 /// `max_speed(1)` to 1e-6 relative: the steady state is a fixed point of RK4.
 #[test]
@@ -286,7 +286,7 @@ fn starts_from_rest_and_stays_at_rest() {
     }
 }
 
-/// The peak forces and the lateral limit have the values SEED_NOTES and figures.md quote:
+/// The peak forces and the lateral limit have the values docs/ERRATA.md and ORCA's model quote:
 /// thesis 0.80 N front / 0.57 N rear (D sin(C pi/2)); ORCA D = 0.192 / 0.1737 N and
 /// Df / Fz = 0.90, Dr / Fz = 0.92. a_y,max is then min over axles of peak / share of weight:
 /// about 0.9 g for ORCA.
@@ -305,7 +305,7 @@ fn tyre_limits_match_the_published_figures() {
         (ay / racecars_model::GRAVITY - 0.897).abs() < 0.002,
         "ORCA a_y,max {ay}"
     );
-    // Below the limit a steady circle exists; the thesis set's limit is ~2.5 g (SEED_NOTES).
+    // Below the limit a steady circle exists; the thesis set's limit is ~2.5 g (docs/ERRATA.md).
     assert!(t.lateral_acceleration_limit() / racecars_model::GRAVITY > 2.0);
 }
 

@@ -3,7 +3,7 @@
 //! # The path
 //! At the corridor samples (centre-line arc lengths s_i) the path point is
 //! `p_i = r_right(s_i) + alpha_i Delta(s_i)`, `Delta = r_left - r_right` (eq 3.19-3.20 as
-//! corrected in SEED_NOTES: alpha = 0 is the right border, 1 the left). alpha is bounded by the
+//! corrected in docs/ERRATA.md: alpha = 0 is the right border, 1 the left). alpha is bounded by the
 //! borders shrunk by the margin (half the car's width plus a safety margin), see [`Corridor`].
 //!
 //! # The objective

@@ -1,7 +1,7 @@
 //! Time-optimal trajectory planner of the RaceCars thesis, section 3.2 (eq 3.14-3.30).
 //!
 //! The path is `r(s) = r_right(s) + alpha(s) Delta(s)`, alpha in [0, 1] between the borders
-//! (alpha = 0 the right border, SEED_NOTES), sampled along the centre line.
+//! (alpha = 0 the right border, docs/ERRATA.md), sampled along the centre line.
 //!
 //! - [`geometry`]: the convex QP in alpha mixing `lambda` x squared curvature (eq 3.27/3.28,
 //!   with the true curvature linearised and iterated, see the module) and `(1 - lambda)` x

@@ -2,7 +2,7 @@
 //!
 //! - Lateral: `a_y,max = a_y_scale * CarParams::lateral_acceleration_limit()` (the axle that
 //!   reaches its Pacejka peak force first in a steady turn: 8.8 m/s^2 for ORCA, 24 m/s^2 for the
-//!   thesis's Table 2.3, which SEED_NOTES explains is about 3 g), or `a_y_max_mps2` from the
+//!   thesis's Table 2.3, which docs/ERRATA.md explains is about 3 g), or `a_y_max_mps2` from the
 //!   planner file when given.
 //! - Speed: `V_limit` from the planner file, else the car's top speed at full duty,
 //!   `CarParams::max_speed(D_max)` (4.20 m/s ORCA, 3.00 m/s thesis).
@@ -115,7 +115,7 @@ impl VehicleLimits {
             .max(0.0)
     }
 
-    /// V_max,i of eq 3.30 as corrected in SEED_NOTES: `min(sqrt(a_y,max / |kappa|), V_limit)`.
+    /// V_max,i of eq 3.30 as corrected in docs/ERRATA.md: `min(sqrt(a_y,max / |kappa|), V_limit)`.
     pub fn v_max(&self, kappa: f64) -> f64 {
         let k = kappa.abs();
         if k * self.v_limit * self.v_limit <= self.a_y_max {

@@ -14,7 +14,7 @@
 //! - [`SpeedProfiler::qp_profile`]: the velocity-profile QP of eq 3.29,
 //!   `min W_dv sum (V_(i+1) - V_i)^2 / dl_i + W_v sum ds_i (V_i - V_ss)^2`, `V_ss = V_limit`
 //!   (the spacing-independent form of `|DeltaV|^2_W + |V - V_ss|^2_W`), subject to
-//!   `0 <= V_i <= V_max,i` (eq 3.30 as corrected in SEED_NOTES) and speed increments bounded by
+//!   `0 <= V_i <= V_max,i` (eq 3.30 as corrected in docs/ERRATA.md) and speed increments bounded by
 //!   the car: `-d(v) dl / v <= V_(i+1) - V_i <= a(v) dl / v`, which is `v dv = a dl`
 //!   linearised at the reference speed v of the segment (the limit profile without the
 //!   ellipse, at least 5 % of V_limit). The QP has no friction ellipse (the thesis's has none).

@@ -1,5 +1,5 @@
 //! Peer check on real data: the pure minimum-curvature line (lambda = 1) on three TUM tracks
-//! against TUM's published minimum-curvature racelines (shared/anchors/tracks).
+//! against TUM's published minimum-curvature racelines (tests/data/peers, byte copies).
 //!
 //! Spacing 3 m (TUM's `stepsize_reg`). The lateral distance is measured in track coordinates:
 //! both lines are projected onto the centre line and their offsets compared at TUM's points

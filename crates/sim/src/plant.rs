@@ -8,7 +8,7 @@
 //!    servo turns at most `limits.steering_rate_radps`; the motor controller follows the duty cycle
 //!    at once (its time constant is far below the 1 ms plant step);
 //! 4. the battery factor, which scales the motor's voltage term C_m1;
-//! 5. the dynamic model (thesis eq 2.35-2.45, read as SEED_NOTES says), integrated with RK4 at
+//! 5. the dynamic model (thesis eq 2.35-2.45, read as docs/ERRATA.md says), integrated with RK4 at
 //!    the plant rate (>= 1 kHz).
 
 use crate::config::PlantConfig;

@@ -39,7 +39,7 @@ impl Eval {
     }
 }
 
-/// Right-pointing unit normal of a unit tangent (SEED_NOTES: n0 points to the
+/// Right-pointing unit normal of a unit tangent (docs/ERRATA.md: n0 points to the
 /// right of the driving direction).
 #[inline]
 pub(crate) fn right_normal(t: Vec2) -> Vec2 {

@@ -1,7 +1,7 @@
 //! Track geometry for the RaceCars testbed (thesis section 3.2, eq 3.14-3.20).
 //!
 //! A track is a closed centre line r0(s) with a unit normal n0(s) pointing to
-//! the RIGHT of the driving direction (SEED_NOTES) and the distances
+//! the RIGHT of the driving direction (docs/ERRATA.md) and the distances
 //! w_right(s), w_left(s) from the centre to the two borders, as in the TUM
 //! racetrack-database format. The lateral position alpha in [0, 1] runs from
 //! the right border (alpha = 0) to the left border (alpha = 1).
@@ -20,7 +20,7 @@
 //!   curvature positive when turning left (counter-clockwise).
 //! - Borders r0 + w_right n0 (right) and r0 - w_left n0 (left); a point at
 //!   lateral position alpha is r_right + alpha (r_left - r_right) (eq
-//!   3.17-3.20 as corrected in SEED_NOTES); a projection's offset is along
+//!   3.17-3.20 as corrected in docs/ERRATA.md); a projection's offset is along
 //!   n0, positive to the right.
 //!
 //! # Measured figures (default options, `examples/track_figures.rs`)

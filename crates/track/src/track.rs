@@ -137,7 +137,7 @@ pub struct TrackSample {
     pub position: Vec2,
     /// Unit tangent (driving direction).
     pub tangent: Vec2,
-    /// Unit normal n0(s) pointing to the right (eq 3.15, SEED_NOTES).
+    /// Unit normal n0(s) pointing to the right (eq 3.15, docs/ERRATA.md).
     pub normal: Vec2,
     /// Signed curvature, 1/m, positive turning left.
     pub curvature: f64,
@@ -473,7 +473,7 @@ impl Track {
     }
 
     /// Unit normal n0(s) (eq 3.15), pointing to the RIGHT of the driving
-    /// direction (SEED_NOTES; the thesis's eq 3.17/3.18 read this way).
+    /// direction (docs/ERRATA.md; the thesis's eq 3.17/3.18 read this way).
     pub fn normal(&self, s: f64) -> Vec2 {
         right_normal(self.tangent(s))
     }

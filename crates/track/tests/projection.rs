@@ -55,7 +55,7 @@ fn random_points_project_back_on_the_shipped_tracks() {
 
 #[test]
 fn random_points_project_back_on_full_size_tracks() {
-    let Some(dir) = anchors_tracks() else { return };
+    let dir = anchors_tracks();
     for file in ["tumftm_Monza.csv", "tumftm_Norisring.csv"] {
         let t = load(&dir.join(file)).track;
         let (ds, doff) = check_round_trip(&t, 11, 500);

@@ -17,8 +17,8 @@ const LENGTH_TOLERANCE: f64 = 1e-3;
 
 #[test]
 fn anchor_tracks_have_the_published_length_and_direction() {
-    let Some(dir) = anchors_tracks() else { return };
-    // anchors/tracks/README.md: length and direction from the shoelace sign.
+    let dir = anchors_tracks();
+    // tests/data/peers/README.md: length and direction from the shoelace sign.
     let cases = [
         ("tumftm_Spielberg.csv", 864, 4315.0, Direction::Clockwise),
         (
@@ -70,7 +70,7 @@ fn anchor_tracks_have_the_published_length_and_direction() {
 
 #[test]
 fn full_size_tracks_load_without_smoothing() {
-    let Some(dir) = anchors_tracks() else { return };
+    let dir = anchors_tracks();
     for file in [
         "tumftm_Spielberg.csv",
         "tumftm_Norisring.csv",
@@ -139,9 +139,9 @@ fn orca_track_without_smoothing_is_rejected_as_folding() {
 
 #[test]
 fn orca_json_import_matches_the_converted_csv() {
-    let Some(dir) = anchors_orca() else { return };
-    let json = read_track_data(dir.join("raw/track.json")).expect("json");
-    let csv = read_track_data(dir.join("orca_track_tum.csv")).expect("csv");
+    let dir = anchors_orca();
+    let json = read_track_data(dir.join("track.json")).expect("json");
+    let csv = read_track_data(anchors_tracks().join("liniger_orca_1to43.csv")).expect("csv");
     assert_eq!(json.len(), 489);
     assert_eq!(json.len(), csv.len());
     for i in 0..json.len() {
@@ -175,9 +175,8 @@ fn every_config_track_loads() {
 
 #[test]
 fn shipped_orca_csv_is_the_anchor_byte_for_byte() {
-    let Some(dir) = anchors_orca() else { return };
     let ours = std::fs::read(config_tracks().join("orca.csv")).expect("orca.csv");
-    let anchor = std::fs::read(dir.join("orca_track_tum.csv")).expect("anchor");
+    let anchor = std::fs::read(anchors_tracks().join("liniger_orca_1to43.csv")).expect("anchor");
     assert_eq!(ours, anchor);
 }
 
@@ -235,8 +234,8 @@ fn distance_to_polyline(p: racecars_track::Vec2, poly: &[racecars_track::Vec2]) 
 
 #[test]
 fn smoothed_orca_borders_stay_on_the_data_borders() {
-    let Some(dir) = anchors_orca() else { return };
-    let text = std::fs::read_to_string(dir.join("raw/track.json")).expect("track.json");
+    let dir = anchors_orca();
+    let text = std::fs::read_to_string(dir.join("track.json")).expect("track.json");
     let json: serde_json::Value = serde_json::from_str(&text).expect("json");
     let array = |key: &str| -> Vec<f64> {
         json[key]
@@ -275,7 +274,7 @@ fn smoothed_orca_borders_stay_on_the_data_borders() {
     );
     // The TUM form puts the widths along the spline normal, while the JSON
     // pairs the border points along a direction up to 8.7 deg away at tight
-    // corners (anchors/orca/README.md: up to 3 mm difference). Measured: max
+    // corners (tests/data/peers/README.md: up to 3 mm difference). Measured: max
     // 3.4 mm, mean 0.32 mm, the same with and without smoothing. So the
     // smoothing keeps the borders where the data has them to the accuracy
     // of the format itself.

@@ -4,7 +4,7 @@
 //! frame; a constant-velocity model per axis with the accelerations
 //! `w = [a_x, a_y, omega_dot]` as noise. Measurement `[x, y, theta]` (eq 1.7).
 //!
-//! What is coded differently from the printed thesis (SEED_NOTES and plain
+//! What is coded differently from the printed thesis (docs/ERRATA.md and plain
 //! Kalman filtering):
 //! - Q (eq 1.5) is `B diag(var a_x, var a_y, var omega_dot) B^T`: the inner
 //!   matrix is diagonal and 3x3 (one entry per noise input), not the printed
@@ -76,7 +76,7 @@ pub struct KalmanConfig {
 
 impl Default for KalmanConfig {
     /// Values for a 1:43 car seen at 40 Hz: accelerations up to about 10 m/s^2
-    /// (SEED_NOTES: a_y often above 10 m/s^2), a few millimetres and about one
+    /// (docs/ERRATA.md: a_y often above 10 m/s^2), a few millimetres and about one
     /// degree of measurement noise, 5 frames (125 ms) of coasting.
     fn default() -> Self {
         Self {
@@ -200,7 +200,7 @@ impl KalmanFilter {
                 return Err(ConfigError::Variance { name, value });
             }
         }
-        // eq 1.7, diagonal (SEED_NOTES).
+        // eq 1.7, diagonal (docs/ERRATA.md).
         let r = Matrix3::from_diagonal(&Vector3::new(
             config.var_meas_x,
             config.var_meas_y,
@@ -345,7 +345,7 @@ impl KalmanFilter {
         b[(VY, 1)] = dt;
         b[(THETA, 2)] = h;
         b[(OMEGA, 2)] = dt;
-        // eq 1.5, inner matrix diagonal (SEED_NOTES).
+        // eq 1.5, inner matrix diagonal (docs/ERRATA.md).
         let w = Matrix3::from_diagonal(&Vector3::new(
             self.config.var_accel_x,
             self.config.var_accel_y,

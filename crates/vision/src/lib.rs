@@ -5,7 +5,7 @@
 //!   mask, morphology, contours, minAreaRect, sub-pixel moments, regions of interest).
 //! - [`tracker`]: a frame in, a `StateEstimate` out: detection, half-turn, Kalman filters.
 //! - [`kalman`]: the linear Kalman filter of section 1.2.3 (eq 1.1-1.8, with the corrections
-//!   of SEED_NOTES), its track status (coasting, lost) and the body-frame velocities.
+//!   of docs/ERRATA.md), its track status (coasting, lost) and the body-frame velocities.
 //! - [`calibration`]: the pixel -> track homography from marker correspondences (normalised
 //!   DLT), radial distortion, roof-height parallax, its reprojection report and TOML file.
 //! - [`markers`]: calibration markers found in an image; the synthetic camera's calibration.

@@ -12,11 +12,11 @@ pub fn configs() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
 }
 
-/// shared/anchors/tracks (beside the repository).
+/// The peer tracks and racelines the repository carries (tests/data/peers, see its README).
 pub fn anchors() -> PathBuf {
     PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/anchors/tracks"
+        "/../../tests/data/peers"
     ))
 }
 

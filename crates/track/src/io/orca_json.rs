@@ -23,7 +23,7 @@ struct OrcaTrack {
 /// The driving direction is the array order (the MPCC code starts the car at
 /// point 0 heading to point 1); the loop closes implicitly. The widths are
 /// the distances between each centre point and its paired border points
-/// (the conversion of anchors/orca/README.md). Which border is right and
+/// (the conversion of tests/data/peers/README.md). Which border is right and
 /// which left is decided from the geometry, not from the names: with the
 /// central-difference tangent t_i, a border point b is on the left when
 /// t_i x (b - c_i) > 0. The side that most points of the inner array are on

@@ -5,39 +5,18 @@ use std::path::PathBuf;
 
 use racecars_track::{Track, TrackData, Vec2};
 
-/// The shared anchor tracks (TUM racetrack-database and ORCA), beside the
-/// repository. `None` (with a note) only if the folder does not exist.
-pub fn anchors_tracks() -> Option<PathBuf> {
-    let dir = PathBuf::from(concat!(
+/// The peer tracks the repository carries (tests/data/peers: TUM racetrack-database and
+/// ETH ORCA files, byte copies; their README gives source, commit and licence).
+pub fn anchors_tracks() -> PathBuf {
+    PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/anchors/tracks"
-    ));
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "note: {} does not exist, skipping the anchor tracks",
-            dir.display()
-        );
-        None
-    }
+        "/../../tests/data/peers"
+    ))
 }
 
-/// The ORCA anchor folder (raw/track.json).
-pub fn anchors_orca() -> Option<PathBuf> {
-    let dir = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/anchors/orca"
-    ));
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "note: {} does not exist, skipping the ORCA anchors",
-            dir.display()
-        );
-        None
-    }
+/// The ORCA peer folder (`track.json`, the upstream `C++/Params/track.json`).
+pub fn anchors_orca() -> PathBuf {
+    anchors_tracks().join("orca")
 }
 
 /// The repository's configs/tracks.
