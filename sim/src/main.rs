@@ -83,6 +83,13 @@ pub struct Args {
     /// Write the true state at every publication to this CSV file.
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// Obstacle scene (configs/obstacles/*.toml): its cars replace the settings' obstacles.
+    #[arg(long)]
+    pub obstacles: Option<PathBuf>,
+    /// The racing line (a `vcu plan --out` CSV: x_m, y_m, vx_mps columns) that obstacles with
+    /// `line = "racing"` drive.
+    #[arg(long)]
+    pub raceline: Option<PathBuf>,
     /// Print the summary as JSON on stdout (nothing else goes to stdout).
     #[arg(long)]
     pub json: bool,
@@ -134,8 +141,62 @@ fn run(args: Args) -> Result<()> {
         }
         None => None,
     };
-    let world = racecars_simulator::World::new(&car, track, &cfg)?;
+    if let Some(p) = &args.obstacles {
+        cfg.obstacles = racecars_simulator::SceneConfig::from_file(p)?.obstacles;
+    }
+    let line = match &args.raceline {
+        Some(p) => Some(read_raceline(p, &track)?),
+        None => None,
+    };
+    let world = racecars_simulator::World::with_racing_line(&car, track, &cfg, line)?;
     let summary = service::Service::new(&args, world, key)?.run()?;
     summary.print(args.json)?;
     Ok(())
+}
+
+/// A raceline CSV (`vcu plan --out`: a `# s_m,x_m,y_m,psi_rad,kappa_radpm,vx_mps,ax_mps2`
+/// header, comment lines with `#`) as the racing line of obstacle cars.
+fn read_raceline(
+    path: &std::path::Path,
+    track: &racecars_track::Track,
+) -> Result<racecars_simulator::RacingLine> {
+    let file = path.display();
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {file}"))?;
+    let mut cols: Option<(usize, usize, usize)> = None;
+    let mut points = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        if line.starts_with('#') {
+            let names: Vec<&str> = line
+                .trim_start_matches('#')
+                .split(',')
+                .map(str::trim)
+                .collect();
+            let at = |n: &str| names.iter().position(|x| *x == n);
+            if let (Some(x), Some(y), Some(v)) = (at("x_m"), at("y_m"), at("vx_mps")) {
+                cols = Some((x, y, v));
+            }
+            continue;
+        }
+        let Some((cx, cy, cv)) = cols else {
+            anyhow::bail!(
+                "{file}: line {}: data before a header naming x_m, y_m and vx_mps",
+                i + 1
+            );
+        };
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let num = |c: usize| -> Result<f64> {
+            let v = f
+                .get(c)
+                .with_context(|| format!("{file}: line {}: too few columns", i + 1))?;
+            v.parse::<f64>()
+                .with_context(|| format!("{file}: line {}: not a number: {v:?}", i + 1))
+        };
+        points.push((num(cx)?, num(cy)?, num(cv)?));
+    }
+    racecars_simulator::RacingLine::from_points(track, &points)
+        .map_err(|e| anyhow::anyhow!("{file}: {e}"))
 }

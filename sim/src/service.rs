@@ -58,7 +58,7 @@ impl Summary {
             return Ok(());
         }
         writeln!(out, "racecars-sim summary")?;
-        let rows: [(&str, String); 12] = [
+        let rows: [(&str, String); 13] = [
             ("simulation time", format!("{:.3} s", self.sim_time_s)),
             ("wall time", format!("{:.3} s", self.wall_time_s)),
             ("completed laps", self.completed_laps.to_string()),
@@ -77,6 +77,12 @@ impl Summary {
             ),
             ("off-track events", self.stats.off_track_events.to_string()),
             ("collisions", self.stats.collisions.to_string()),
+            (
+                "min gap to obstacles",
+                self.stats
+                    .min_gap_m
+                    .map_or("- (no obstacles)".to_string(), |g| format!("{g:.3} m")),
+            ),
             (
                 "max lateral offset",
                 format!("{:.3} m", self.stats.max_lateral_offset_m),

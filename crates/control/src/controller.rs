@@ -9,7 +9,9 @@
 //! E_rr (thesis Chapter 4) is measured at each step as the distance between the car's position
 //! and the position the previous step's reference planned for this instant.
 
+use crate::avoidance::{AvoidStep, Avoidance};
 use crate::stats::RunStats;
+use racecars_avoid::ObstacleState;
 use racecars_model::CarParams;
 use racecars_planner::{CarState, HorizonPlanner, Plan, Reference, TrajectoryPoint};
 use racecars_track::{Track, Vec2};
@@ -102,6 +104,8 @@ pub struct StepOutcome {
     pub e_rr: f64,
     /// Planned speed now, m/s.
     pub v_ref: f64,
+    /// What obstacle avoidance did (all false without it).
+    pub avoid: AvoidStep,
 }
 
 /// The receding-horizon planner of thesis section 3.2 in the loop: every step the geometry
@@ -141,6 +145,7 @@ pub struct Controller<T: Tracker> {
     tracker: T,
     reference: Reference,
     replanner: Option<Replanner>,
+    avoidance: Option<Avoidance>,
     car: CarParams,
     buf: Vec<TrajectoryPoint>,
     planned_next: Option<Vec2>,
@@ -155,6 +160,7 @@ impl<T: Tracker> Controller<T> {
             tracker,
             reference,
             replanner: None,
+            avoidance: None,
             car: car.clone(),
             buf: Vec::with_capacity(n),
             planned_next: None,
@@ -167,6 +173,18 @@ impl<T: Tracker> Controller<T> {
     pub fn with_replanner(mut self, replanner: Replanner) -> Self {
         self.replanner = Some(replanner);
         self
+    }
+
+    /// Avoid obstacles (thesis Chapter 5): where one is on the grid, follow the horizon plan
+    /// in the narrowed borders (see [`crate::avoidance`]).
+    pub fn with_avoidance(mut self, avoidance: Avoidance) -> Self {
+        self.avoidance = Some(avoidance);
+        self
+    }
+
+    /// The avoidance, when there is one.
+    pub fn avoidance(&self) -> Option<&Avoidance> {
+        self.avoidance.as_ref()
     }
 
     /// The replanner, when there is one.
@@ -188,10 +206,20 @@ impl<T: Tracker> Controller<T> {
     pub fn reset(&mut self) {
         self.tracker.reset();
         self.planned_next = None;
+        if let Some(a) = &mut self.avoidance {
+            a.reset();
+        }
     }
 
-    /// One control step at time `t` for the car in state `m` on `track`.
-    pub fn step(&mut self, t: f64, m: &CarMeasurement, track: &Track) -> StepOutcome {
+    /// One control step at time `t` for the car in state `m` on `track` among `obstacles`
+    /// (ignored without [`Controller::with_avoidance`]).
+    pub fn step(
+        &mut self,
+        t: f64,
+        m: &CarMeasurement,
+        track: &Track,
+        obstacles: &[ObstacleState],
+    ) -> StepOutcome {
         let p = Vec2::new(m.x, m.y);
         let pr = track.project(p, self.s_hint);
         self.s_hint = Some(pr.s);
@@ -199,13 +227,23 @@ impl<T: Tracker> Controller<T> {
         let n = self.tracker.horizon() + 1;
         let ts = self.tracker.ts();
         let mut reference = &self.reference;
-        if let Some(r) = &mut self.replanner {
-            let car = CarState {
-                x: m.x,
-                y: m.y,
-                phi: m.yaw,
-                vx: m.vx,
-            };
+        let car = CarState {
+            x: m.x,
+            y: m.y,
+            phi: m.yaw,
+            vx: m.vx,
+        };
+        let mut avoid = AvoidStep::default();
+        let mut avoided = false;
+        if let Some(a) = &mut self.avoidance {
+            let (r, step) = a.step(track, &car, pr.s, obstacles);
+            avoid = step;
+            if let Some(r) = r {
+                reference = r;
+                avoided = true;
+            }
+        }
+        if let (Some(r), false) = (&mut self.replanner, avoided || avoid.active) {
             let planned = match r.planner.plan(track, &r.global, &car, &[]) {
                 Ok(plan) => r.reference.update(plan, r.v_min).is_ok(),
                 Err(_) => false,
@@ -226,6 +264,7 @@ impl<T: Tracker> Controller<T> {
                 s: pr.s,
                 offset: pr.offset,
                 e_rr,
+                avoid,
                 ..Default::default()
             };
         }
@@ -237,9 +276,10 @@ impl<T: Tracker> Controller<T> {
         } else {
             0.0
         };
-        a.duty_cycle = if a.duty_cycle.is_finite() {
+        a.duty_cycle = if a.duty_cycle.is_finite() && !avoid.stop {
             lim.duty_cycle.clamp(a.duty_cycle)
         } else {
+            // Not finite, or stopping before a blockage: no drive.
             0.0_f64.clamp(lim.duty_cycle.lo, lim.duty_cycle.hi)
         };
         self.planned_next = self.buf.get(1).map(|q| Vec2::new(q.x, q.y));
@@ -249,6 +289,7 @@ impl<T: Tracker> Controller<T> {
             offset: pr.offset,
             e_rr,
             v_ref: self.buf[0].vx,
+            avoid,
         }
     }
 }

@@ -1,14 +1,17 @@
 //! The VCU's control step without I/O: the watchdog that stops a car whose state is stale or
-//! lost, the statistics a run is judged by, and (with the planner and the NMPC) the controller
-//! that `vcu simulate` runs in lock-step and `vcu run` runs as a service.
+//! lost, the statistics a run is judged by, and (with the planner, the obstacle avoidance and
+//! the NMPC) the controller that `vcu simulate` runs in lock-step and `vcu run` runs as a
+//! service.
 #![warn(missing_docs)]
 
+pub mod avoidance;
 pub mod controller;
 pub mod histogram;
 pub mod nmpc_tracker;
 pub mod stats;
 pub mod watchdog;
 
+pub use avoidance::{AvoidStats, AvoidStep, Avoidance, obstacles_into};
 pub use controller::{CarMeasurement, Controller, Replanner, StepOutcome, Tracker, TrackerAnswer};
 pub use histogram::{Histogram, Percentiles};
 pub use nmpc_tracker::{NmpcTracker, thread_cpu_seconds};

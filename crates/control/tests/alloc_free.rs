@@ -1,9 +1,14 @@
 //! The control step allocates nothing after start-up: projection, reference sampling, the
-//! receding-horizon replanner, the NMPC's two phases, the clamping and the run statistics, in
+//! receding-horizon replanner, obstacle avoidance with its horizon plan in narrowed borders,
+//! the NMPC's two phases, the clamping and the run statistics, in
 //! closed loop with the simulator. A counting allocator (thread-local, armed only around the
 //! measured steps) shows it. One test in this file, so no other test thread allocates meanwhile.
 
-use racecars_control::{CarMeasurement, Controller, NmpcTracker, Replanner, RunStats, controller};
+use racecars_avoid::{AvoidConfig, Avoider, HorizonSpec};
+use racecars_control::{
+    Avoidance, CarMeasurement, Controller, NmpcTracker, Replanner, RunStats, controller,
+    obstacles_into,
+};
 use racecars_model::CarParams;
 use racecars_nmpc::{Preset, SlipNmpc};
 use racecars_planner::{
@@ -11,7 +16,7 @@ use racecars_planner::{
     VehicleLimits,
 };
 use racecars_protocol::{Command, Timestamp};
-use racecars_simulator::{SimConfig, World};
+use racecars_simulator::{SceneConfig, SimConfig, World};
 
 #[global_allocator]
 static GLOBAL: racecars_testkit::CountingAllocator = racecars_testkit::CountingAllocator;
@@ -34,15 +39,54 @@ fn control_steps_allocate_nothing() {
         .plan_track(&track)
         .unwrap();
     let reference = Reference::new(&plan, pcfg.speed.v_min_mps).unwrap();
-    for replan in [false, true] {
+    // Three parked cars in the first 2 s of driving: on the start straight and in the U-turn.
+    let scene = SceneConfig::from_toml_str(
+        "[[obstacles]]\ns_m = 0.8\noffset_m = 0.05\n\
+         [[obstacles]]\ns_m = 1.6\noffset_m = -0.05\n\
+         [[obstacles]]\ns_m = 2.6\noffset_m = 0.06\n",
+        "scene",
+    )
+    .unwrap();
+    let mut obstacles = Vec::with_capacity(racecars_avoid::MAX_OBSTACLES);
+    for (replan, avoid) in [(false, false), (true, false), (false, true)] {
         let tracker = NmpcTracker::new(SlipNmpc::new(&car, &preset).unwrap());
         let mut ctl = Controller::new(tracker, reference.clone(), &car);
+        let horizon = |track: &racecars_track::Track| {
+            let w = GeometryWeights::for_track(track, plan.lambda, pcfg.geometry.spacing_m);
+            HorizonPlanner::new(track, &pcfg, &limits, w.unwrap()).unwrap()
+        };
         if replan {
-            let w = GeometryWeights::for_track(&track, plan.lambda, pcfg.geometry.spacing_m);
-            let hp = HorizonPlanner::new(&track, &pcfg, &limits, w.unwrap()).unwrap();
-            ctl = ctl.with_replanner(Replanner::new(hp, plan.clone(), pcfg.speed.v_min_mps));
+            ctl = ctl.with_replanner(Replanner::new(
+                horizon(&track),
+                plan.clone(),
+                pcfg.speed.v_min_mps,
+            ));
         }
-        let mut world = World::new(&car, track.clone(), &SimConfig::default()).unwrap();
+        let mut sim = SimConfig::default();
+        if avoid {
+            let spec = HorizonSpec {
+                samples: pcfg.horizon.samples,
+                spacing_m: pcfg.horizon.spacing_m,
+            };
+            let margin = 0.5 * car.body.width_m + pcfg.geometry.safety_margin_m;
+            let avoider = Avoider::new(
+                &AvoidConfig::default(),
+                car.body.length_m,
+                car.body.width_m,
+                margin,
+                spec.samples,
+            );
+            ctl = ctl.with_avoidance(Avoidance::new(
+                avoider,
+                horizon(&track),
+                spec,
+                plan.clone(),
+                &car,
+                pcfg.speed.v_min_mps,
+            ));
+            sim.obstacles = scene.obstacles.clone();
+        }
+        let mut world = World::new(&car, track.clone(), &sim).unwrap();
         let mut stats = RunStats::new(track.length(), 0.0, 0.0, 4);
         let mut allocations = 0;
         // 300 steps: the first 100 warm up (buffers reach their working size), the other
@@ -61,7 +105,8 @@ fn control_steps_allocate_nothing() {
                 duty_cycle: c.duty_cycle,
             };
             let (n, out) = racecars_testkit::allocations(|| {
-                let out = ctl.step(t, &m, &track);
+                obstacles_into(world.obstacle_list(), &mut obstacles);
+                let out = ctl.step(t, &m, &track, &obstacles);
                 controller::record(&mut stats, t, &out, false, 0);
                 out
             });
@@ -79,9 +124,14 @@ fn control_steps_allocate_nothing() {
         }
         assert_eq!(
             allocations, 0,
-            "replan {replan}: allocations in 200 control steps"
+            "replan {replan}, avoid {avoid}: allocations in 200 control steps"
         );
         assert!(world.car().vx > 0.5, "the car drives (replan {replan})");
         assert!(!world.is_off_track());
+        if avoid {
+            let stats = ctl.avoidance().expect("avoidance").stats();
+            assert!(stats.avoidance_steps > 50, "{stats:?}");
+            assert_eq!(world.stats().collisions, 0);
+        }
     }
 }

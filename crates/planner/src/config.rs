@@ -122,6 +122,10 @@ pub struct SpeedConfig {
     pub v_limit_mps: Option<f64>,
     /// Speed of the constant mode, m/s.
     pub constant_speed_mps: f64,
+    /// Constant mode only: never above the minimum-time profile at the car's limit (false:
+    /// the thesis's constant target everywhere, section 3.2.2, which leaves the track where
+    /// the target is beyond what the tyres hold).
+    pub constant_capped: bool,
     /// a_y,max as a fraction of the car's tyre limit.
     pub a_y_scale: f64,
     /// a_y,max in m/s^2 (overrides `a_y_scale`).
@@ -177,6 +181,7 @@ impl Default for PlannerConfig {
                 mode: SpeedMode::Qp,
                 v_limit_mps: None,
                 constant_speed_mps: 1.0,
+                constant_capped: false,
                 a_y_scale: 1.0,
                 a_y_max_mps2: None,
                 accel_scale: 1.0,
@@ -235,6 +240,7 @@ struct RawSpeed {
     mode: Option<SpeedMode>,
     v_limit_mps: Option<Num>,
     constant_speed_mps: Option<Num>,
+    constant_capped: Option<bool>,
     a_y_scale: Option<Num>,
     a_y_max_mps2: Option<Num>,
     accel_scale: Option<Num>,
@@ -463,6 +469,7 @@ impl PlannerConfig {
                         true,
                         inf,
                     )?,
+                    constant_capped: s.constant_capped.unwrap_or(d.speed.constant_capped),
                     a_y_scale: c.num(
                         "speed.a_y_scale",
                         &s.a_y_scale,

@@ -9,7 +9,8 @@
 //!   end joins it in position and direction.
 //! - A car outside the shrunk corridor (far off the line, or off the track) is led back: the
 //!   bounds of sample k are widened to include `alpha_car + f (bound - alpha_car)`,
-//!   `f = min(1, k h / reentry_m)`, a funnel that closes at `reentry_m`.
+//!   `f = min(1, k h / reentry_m)`, a funnel that closes at `reentry_m`. Narrowed samples
+//!   (obstacles) are narrowed after the funnel: it never opens a way into an obstacle.
 //! - The linearisation starts from the global line blended into the car's position over
 //!   `reentry_m`; `max_qps` Gauss-Newton steps follow (each one QP).
 //!
@@ -162,9 +163,6 @@ impl HorizonPlanner {
         let m = self.config.horizon.samples;
         let h = self.config.horizon.spacing_m;
         self.corridor.fill_open(track, s0, h, m, self.margin)?;
-        for nw in narrow {
-            self.corridor.narrow(nw.index, nw.lo, nw.hi)?;
-        }
         let reentry = self.config.horizon.reentry_m;
         for k in 1..m {
             let f = (k as f64 * h / reentry).min(1.0);
@@ -175,6 +173,11 @@ impl HorizonPlanner {
             if alpha_car > hi {
                 self.corridor.include(k, alpha_car + f * (hi - alpha_car));
             }
+        }
+        // Narrowings (obstacles) after the re-entry funnel: the funnel leads a car back from
+        // beyond the borders' margin, never into an obstacle.
+        for nw in narrow {
+            self.corridor.narrow(nw.index, nw.lo, nw.hi)?;
         }
         let s = self.corridor.arc_lengths();
         let end = |k: usize| {
@@ -239,6 +242,11 @@ impl HorizonPlanner {
             SpeedMode::Constant => {
                 self.v.clear();
                 self.v.resize(m, self.config.speed.constant_speed_mps);
+                if self.config.speed.constant_capped {
+                    for (v, lim) in self.v.iter_mut().zip(&self.v_lim) {
+                        *v = v.min(*lim);
+                    }
+                }
                 None
             }
             SpeedMode::Qp => Some(self.speed.qp_profile(

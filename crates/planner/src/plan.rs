@@ -450,6 +450,11 @@ impl GlobalPlanner {
                 self.v.clear();
                 self.v
                     .resize(kappa.len(), self.config.speed.constant_speed_mps);
+                if self.config.speed.constant_capped {
+                    for (v, lim) in self.v.iter_mut().zip(&self.v_lim) {
+                        *v = v.min(*lim);
+                    }
+                }
                 None
             }
             SpeedMode::Qp => Some(self.speed.qp_profile(

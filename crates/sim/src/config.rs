@@ -123,20 +123,41 @@ impl Default for FakeVpuConfig {
     }
 }
 
-/// Another car on the track: parked, or driving along the centre line at a set speed.
+/// The line an obstacle car drives along.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObstacleLine {
+    /// At a constant offset from the centre line (`offset_m`), at `speed_mps`.
+    #[default]
+    Centre,
+    /// The controlled car's racing line (given to the world by its caller: `vcu simulate`
+    /// plans it, `racecars-sim --raceline FILE` reads it), at `pace` times the line's own
+    /// speed profile.
+    Racing,
+}
+
+/// Another car on the track: parked, driving along the centre line at a set speed (negative:
+/// against the driving direction), or driving the racing line at a fraction of its pace.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ObstacleConfig {
     /// Starting arc length, m.
     pub s_m: f64,
-    /// Offset to the right of the centre line, m.
+    /// Offset to the right of the centre line, m (line "centre").
     pub offset_m: f64,
-    /// Speed along the track, m/s (0: parked; the thesis used 0.25 m/s).
+    /// Speed along the track, m/s (line "centre"; 0: parked; negative: towards the
+    /// controlled car; the thesis used 0.25 m/s).
     pub speed_mps: f64,
+    /// Which line it drives.
+    pub line: ObstacleLine,
+    /// Fraction of the racing line's speed (line "racing").
+    pub pace: f64,
     /// Body length, m.
     pub length_m: f64,
     /// Body width, m.
     pub width_m: f64,
+    /// Taken off the track at this simulation time, s (a cleared blockage); never by default.
+    pub remove_at_s: Option<f64>,
 }
 
 impl Default for ObstacleConfig {
@@ -145,10 +166,95 @@ impl Default for ObstacleConfig {
             s_m: 0.0,
             offset_m: 0.0,
             speed_mps: 0.0,
+            line: ObstacleLine::Centre,
+            pace: 1.0,
             length_m: 0.1,
             width_m: 0.05,
+            remove_at_s: None,
         }
     }
+}
+
+/// An obstacle scene (`configs/obstacles/*.toml`): the `[[obstacles]]` of a simulator settings
+/// file on their own, so that a scene can be put on any track, car and settings.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SceneConfig {
+    /// What the scene is (free text, for the reports).
+    pub description: String,
+    /// The obstacle cars, at most `racecars_protocol::MAX_OBSTACLES`.
+    pub obstacles: Vec<ObstacleConfig>,
+}
+
+impl SceneConfig {
+    /// Parse and validate; `file` names the source in errors.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let cfg: SceneConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_string(),
+            message: e.to_string(),
+        })?;
+        validate_obstacles(&cfg.obstacles, file)?;
+        Ok(cfg)
+    }
+
+    /// Read, parse and validate a file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &file)
+    }
+}
+
+fn range_check(file: &str, key: &str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid {
+            file: file.to_string(),
+            key: key.to_string(),
+            reason: format!("must be in [{lo}, {hi}], got {v}"),
+        })
+    }
+}
+
+/// The obstacle list's checks, shared by settings and scene files; errors name the key.
+fn validate_obstacles(obstacles: &[ObstacleConfig], file: &str) -> Result<(), ConfigError> {
+    if obstacles.len() > racecars_protocol::MAX_OBSTACLES {
+        return Err(ConfigError::Invalid {
+            file: file.to_string(),
+            key: "obstacles".into(),
+            reason: format!(
+                "at most {} obstacles, got {}",
+                racecars_protocol::MAX_OBSTACLES,
+                obstacles.len()
+            ),
+        });
+    }
+    for (i, o) in obstacles.iter().enumerate() {
+        let key = |k: &str| format!("obstacles[{i}].{k}");
+        range_check(file, &key("s_m"), o.s_m, -1e6, 1e6)?;
+        range_check(file, &key("offset_m"), o.offset_m, -10.0, 10.0)?;
+        range_check(file, &key("speed_mps"), o.speed_mps, -20.0, 20.0)?;
+        range_check(file, &key("pace"), o.pace, 0.01, 2.0)?;
+        range_check(file, &key("length_m"), o.length_m, 0.001, 10.0)?;
+        range_check(file, &key("width_m"), o.width_m, 0.001, 10.0)?;
+        if let Some(t) = o.remove_at_s {
+            range_check(file, &key("remove_at_s"), t, 0.0, 1e9)?;
+        }
+        if o.line == ObstacleLine::Racing && (o.speed_mps != 0.0 || o.offset_m != 0.0) {
+            return Err(ConfigError::Invalid {
+                file: file.to_string(),
+                key: key("line"),
+                reason: "a car on the racing line takes its offset and speed from the line \
+                         (set `pace`), not from `offset_m` / `speed_mps`"
+                    .into(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// All simulator settings.
@@ -238,23 +344,7 @@ impl SimConfig {
             0.0,
             10.0,
         )?;
-        if self.obstacles.len() > racecars_protocol::MAX_OBSTACLES {
-            return Err(bad(
-                "obstacles",
-                format!(
-                    "at most {} obstacles, got {}",
-                    racecars_protocol::MAX_OBSTACLES,
-                    self.obstacles.len()
-                ),
-            ));
-        }
-        for (i, o) in self.obstacles.iter().enumerate() {
-            check(&format!("obstacles[{i}].s_m"), o.s_m, -1e6, 1e6)?;
-            check(&format!("obstacles[{i}].offset_m"), o.offset_m, -10.0, 10.0)?;
-            check(&format!("obstacles[{i}].speed_mps"), o.speed_mps, 0.0, 20.0)?;
-            check(&format!("obstacles[{i}].length_m"), o.length_m, 0.001, 10.0)?;
-            check(&format!("obstacles[{i}].width_m"), o.width_m, 0.001, 10.0)?;
-        }
+        validate_obstacles(&self.obstacles, file)?;
         Ok(())
     }
 }
@@ -276,7 +366,7 @@ mod tests {
         let m = e.to_string();
         assert!(m.contains("a.toml") && m.contains("plant.battery"), "{m}");
 
-        let e = SimConfig::from_toml_str("[[obstacles]]\nspeed_mps = -1\n", "b.toml")
+        let e = SimConfig::from_toml_str("[[obstacles]]\nspeed_mps = -21\n", "b.toml")
             .unwrap_err()
             .to_string();
         assert!(e.contains("obstacles[0].speed_mps"), "{e}");
@@ -296,5 +386,37 @@ mod tests {
             e.contains("d.toml") && e.contains("line 3"),
             "syntax error names line: {e}"
         );
+    }
+
+    #[test]
+    fn scene_files_name_the_file_and_key() {
+        let e = SceneConfig::from_toml_str("[[obstacles]]\nwidth_m = 0\n", "scene.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("scene.toml") && e.contains("obstacles[0].width_m"),
+            "{e}"
+        );
+        let e = SceneConfig::from_toml_str(
+            "[[obstacles]]\nline = \"racing\"\nspeed_mps = 1\n",
+            "r.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("r.toml") && e.contains("obstacles[0].line"),
+            "{e}"
+        );
+        let e = SceneConfig::from_toml_str("[[obstacles]]\nline = \"pit\"\n", "p.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("p.toml") && e.contains("pit"), "{e}");
+        let ok = SceneConfig::from_toml_str(
+            "[[obstacles]]\ns_m = 2\nspeed_mps = -0.25\nremove_at_s = 3\n",
+            "ok.toml",
+        )
+        .expect("valid");
+        assert_eq!(ok.obstacles[0].speed_mps, -0.25);
+        assert_eq!(ok.obstacles[0].remove_at_s, Some(3.0));
     }
 }

@@ -53,6 +53,39 @@ impl OrientedBox {
     }
 }
 
+impl OrientedBox {
+    /// Distance between the two boxes' outlines, m; 0 when they overlap or touch.
+    pub fn distance(&self, other: &OrientedBox) -> f64 {
+        if self.overlaps(other) {
+            return 0.0;
+        }
+        // Apart: the nearest points are a corner of one and an edge of the other.
+        let (a, b) = (self.corners(), other.corners());
+        let mut d = f64::INFINITY;
+        for (pts, poly) in [(&a, &b), (&b, &a)] {
+            for p in pts.iter() {
+                for i in 0..4 {
+                    d = d.min(point_segment(*p, poly[i], poly[(i + 1) % 4]));
+                }
+            }
+        }
+        d
+    }
+}
+
+fn point_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (abx, aby) = (b[0] - a[0], b[1] - a[1]);
+    let (apx, apy) = (p[0] - a[0], p[1] - a[1]);
+    let l2 = abx * abx + aby * aby;
+    let t = if l2 > 0.0 {
+        ((apx * abx + apy * aby) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let (dx, dy) = (apx - t * abx, apy - t * aby);
+    (dx * dx + dy * dy).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -89,5 +122,16 @@ mod tests {
         // half-diagonal projection = (0.05 + 0.025) * cos(45 deg) = 0.053.
         assert!(b(0.0, 0.0, 0.0).overlaps(&b(0.10, 0.0, r)));
         assert!(!b(0.0, 0.0, 0.0).overlaps(&b(0.11, 0.0, r)));
+    }
+
+    #[test]
+    fn distances_between_boxes() {
+        // Side by side, 1 cm apart; nose to tail 2 cm apart; overlapping: 0.
+        assert!((b(0.0, 0.0, 0.0).distance(&b(0.0, 0.06, 0.0)) - 0.01).abs() < 1e-12);
+        assert!((b(0.0, 0.0, 0.0).distance(&b(0.12, 0.0, 0.0)) - 0.02).abs() < 1e-12);
+        assert_eq!(b(0.0, 0.0, 0.0).distance(&b(0.0, 0.04, 0.0)), 0.0);
+        // Corner to corner along the diagonal: (0.01, 0.01) apart -> sqrt(2) cm.
+        let d = b(0.0, 0.0, 0.0).distance(&b(0.11, 0.06, 0.0));
+        assert!((d - 0.01_f64.hypot(0.01)).abs() < 1e-9, "{d}");
     }
 }

@@ -10,8 +10,10 @@ pub mod fake_vpu;
 pub mod geometry;
 pub mod noise;
 pub mod plant;
+pub mod racing_line;
 pub mod world;
 
-pub use config::SimConfig;
+pub use config::{ObstacleLine, SceneConfig, SimConfig};
 pub use plant::{CarState, CommandOutcome, Plant};
+pub use racing_line::RacingLine;
 pub use world::{ObstacleCar, SimError, SimStats, World};

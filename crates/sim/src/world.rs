@@ -5,10 +5,11 @@
 //! wall clock: in real time it advances the world to the elapsed wall time; in lock-step it
 //! advances from one publication to the next as fast as the controller answers.
 
-use crate::config::{ObstacleConfig, SimConfig};
+use crate::config::{ObstacleConfig, ObstacleLine, SimConfig};
 use crate::fake_vpu::{FakeVpu, wrap_angle};
 use crate::geometry::OrientedBox;
 use crate::plant::{CarState, CommandOutcome, Plant};
+use crate::racing_line::RacingLine;
 use nalgebra::Vector2;
 use racecars_model::CarParams;
 use racecars_protocol::{
@@ -24,7 +25,8 @@ pub enum SimError {
     Setup(String),
 }
 
-/// An obstacle car: parked, or driving along the track at constant speed and offset.
+/// An obstacle car: parked, driving along the track at constant speed and offset, or driving
+/// the racing line at a fraction of its pace.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ObstacleCar {
     /// Identifier in Truth and the fake VPU's list (1, 2, ...).
@@ -33,12 +35,18 @@ pub struct ObstacleCar {
     pub s: f64,
     /// Offset to the right of the centre line, m.
     pub offset: f64,
-    /// Speed along the track, m/s.
+    /// Speed along the track, m/s (negative: against the driving direction).
     pub speed: f64,
     /// Body length, m.
     pub length: f64,
     /// Body width, m.
     pub width: f64,
+    /// On the racing line at this fraction of its speed (offset and speed follow the line).
+    pub racing_pace: Option<f64>,
+    /// Taken off the track at this time, s.
+    pub remove_at: f64,
+    /// Still on the track.
+    pub present: bool,
 }
 
 /// Counters of what happened in the run.
@@ -62,6 +70,9 @@ pub struct SimStats {
     pub lap_times_s: Vec<f64>,
     /// Largest distance of the car's centre from the centre line, m.
     pub max_lateral_offset_m: f64,
+    /// Smallest distance between the car's body and any obstacle's body over the run, m (0
+    /// when they touched; none without obstacles).
+    pub min_gap_m: Option<f64>,
 }
 
 /// The simulated scene.
@@ -72,6 +83,8 @@ pub struct World {
     body: (f64, f64),
     obstacles: Vec<ObstacleCar>,
     obstacle_list: ObstacleList,
+    racing_line: Option<RacingLine>,
+    gap: Option<f64>,
     fake_vpu: FakeVpu,
     laps: LapCounter,
     s_hint: f64,
@@ -83,8 +96,19 @@ pub struct World {
 }
 
 impl World {
-    /// The scene at time 0: the car placed at `cfg.start` on `track`.
+    /// The scene at time 0: the car placed at `cfg.start` on `track`. Obstacles on the
+    /// racing line need [`World::with_racing_line`].
     pub fn new(car: &CarParams, track: Track, cfg: &SimConfig) -> Result<Self, SimError> {
+        Self::with_racing_line(car, track, cfg, None)
+    }
+
+    /// [`World::new`] with the racing line that obstacles with `line = "racing"` drive.
+    pub fn with_racing_line(
+        car: &CarParams,
+        track: Track,
+        cfg: &SimConfig,
+        racing_line: Option<RacingLine>,
+    ) -> Result<Self, SimError> {
         if cfg.obstacles.len() > racecars_protocol::MAX_OBSTACLES {
             return Err(SimError::Setup(format!(
                 "at most {} obstacles",
@@ -108,15 +132,28 @@ impl World {
             .obstacles
             .iter()
             .enumerate()
-            .map(|(i, o): (usize, &ObstacleConfig)| ObstacleCar {
-                id: i as u32 + 1,
-                s: o.s_m.rem_euclid(track.length()),
-                offset: o.offset_m,
-                speed: o.speed_mps,
-                length: o.length_m,
-                width: o.width_m,
+            .map(|(i, o): (usize, &ObstacleConfig)| {
+                let racing = o.line == ObstacleLine::Racing;
+                if racing && racing_line.is_none() {
+                    return Err(SimError::Setup(format!(
+                        "obstacle {} drives the racing line, but no racing line was given \
+                         (racecars-sim --raceline FILE, from `vcu plan --out`)",
+                        i + 1
+                    )));
+                }
+                Ok(ObstacleCar {
+                    id: i as u32 + 1,
+                    s: o.s_m.rem_euclid(track.length()),
+                    offset: o.offset_m,
+                    speed: o.speed_mps,
+                    length: o.length_m,
+                    width: o.width_m,
+                    racing_pace: racing.then_some(o.pace),
+                    remove_at: o.remove_at_s.unwrap_or(f64::INFINITY),
+                    present: o.remove_at_s.is_none_or(|t| t > 0.0),
+                })
             })
-            .collect();
+            .collect::<Result<Vec<_>, _>>()?;
         let mut laps = LapCounter::new(track.length());
         laps.update_timed(s0);
         let mut w = World {
@@ -124,6 +161,8 @@ impl World {
             plant,
             obstacles,
             obstacle_list: ObstacleList::new(),
+            racing_line,
+            gap: None,
             fake_vpu: FakeVpu::new(&cfg.fake_vpu),
             laps,
             s_hint: s0,
@@ -179,6 +218,12 @@ impl World {
         self.off_track
     }
 
+    /// The distance between the car's body and the nearest obstacle's now, m (none without
+    /// obstacles on the track).
+    pub fn gap(&self) -> Option<f64> {
+        self.gap
+    }
+
     /// Whether the car's body overlaps an obstacle's now.
     pub fn is_colliding(&self) -> bool {
         self.touching != 0
@@ -228,8 +273,17 @@ impl World {
         self.plant.step();
         let dt = self.plant.dt();
         let len = self.track.length();
+        let now = self.plant.time();
         for o in &mut self.obstacles {
+            if let (Some(pace), Some(line)) = (o.racing_pace, &self.racing_line) {
+                let (offset, v) = line.at(o.s);
+                o.offset = offset;
+                o.speed = pace * v;
+            }
             o.s = (o.s + o.speed * dt).rem_euclid(len);
+            if now >= o.remove_at {
+                o.present = false;
+            }
         }
         self.refresh_obstacle_list();
         self.update_contacts();
@@ -276,16 +330,34 @@ impl World {
         }
     }
 
+    /// The obstacles as the world's truth has them now (those still on the track).
+    pub fn obstacle_list(&self) -> &ObstacleList {
+        &self.obstacle_list
+    }
+
     fn obstacle_pose(&self, o: &ObstacleCar) -> (Vector2<f64>, f64, Vector2<f64>) {
         let t = self.track.tangent(o.s);
         let p = self.track.position(o.s) + self.track.normal(o.s) * o.offset;
-        (p, t.y.atan2(t.x), t * o.speed)
+        let mut yaw = t.y.atan2(t.x);
+        let mut v = t * o.speed;
+        if let (Some(_), Some(line)) = (o.racing_pace, &self.racing_line) {
+            // The line's own heading: the offset grows to the right, so the heading turns
+            // clockwise by atan(d offset / ds); the velocity has the sideways part too.
+            let h = 0.01;
+            let slope = (line.at(o.s + h).0 - line.at(o.s - h).0) / (2.0 * h);
+            yaw -= slope.atan();
+            v += self.track.normal(o.s) * (o.speed * slope);
+        }
+        (p, yaw, v)
     }
 
     fn refresh_obstacle_list(&mut self) {
         self.obstacle_list.clear();
         for i in 0..self.obstacles.len() {
             let o = self.obstacles[i];
+            if !o.present {
+                continue;
+            }
             let (p, yaw, v) = self.obstacle_pose(&o);
             let _ = self.obstacle_list.push(Obstacle {
                 id: o.id,
@@ -343,6 +415,7 @@ impl World {
         }
         self.off_track = off;
         let mut touching = 0u64;
+        self.gap = None;
         for (i, o) in self.obstacle_list.iter().enumerate() {
             let ob = OrientedBox {
                 x: o.pose.x,
@@ -351,7 +424,10 @@ impl World {
                 length: o.length,
                 width: o.width,
             };
-            if car.overlaps(&ob) {
+            let gap = car.distance(&ob);
+            self.gap = Some(self.gap.map_or(gap, |g| g.min(gap)));
+            self.stats.min_gap_m = Some(self.stats.min_gap_m.map_or(gap, |g| g.min(gap)));
+            if gap <= 0.0 {
                 touching |= 1 << i;
             }
         }

@@ -45,6 +45,12 @@ pub enum What {
     /// The service over loopback: `vcu run` + `racecars-sim` as processes, datagram in ->
     /// command out latency, overruns at 100 Hz, over N laps.
     Loop(super::bench_loop::Args),
+    /// The obstacle avoidance's step (threats, grid, DP, borders) for grid sizes 30 x 8 to
+    /// 50 x 14 with 1-3 obstacles on the grid.
+    Avoid(super::bench_avoid::AvoidArgs),
+    /// The whole control step with parked obstacles (avoidance + horizon QPs + NMPC) in
+    /// closed loop.
+    Step(super::bench_avoid::StepArgs),
 }
 
 /// Arguments of `vcu bench nmpc`.
@@ -374,5 +380,7 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     match &args.what {
         What::Nmpc(a) => bench_nmpc(a, out),
         What::Loop(a) => super::bench_loop::run(a, out),
+        What::Avoid(a) => super::bench_avoid::bench_avoid(a, out),
+        What::Step(a) => super::bench_avoid::bench_step(a, out),
     }
 }

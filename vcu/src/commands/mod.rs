@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_avoid;
 pub mod bench_loop;
 pub mod plan;
 pub mod plot;

@@ -161,13 +161,20 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         cfg.realtime.cpu = Some(c);
     }
     cfg.realtime.mlockall |= args.realtime.mlockall;
-    let setup = super::simulate::Setup::load(
+    let setup = super::simulate::Setup::load_with(
         &cfg.track,
         &cfg.car,
         &cfg.preset,
         cfg.planner.as_deref(),
         None,
         super::simulate::StartAt::Config,
+        &super::simulate::Extras {
+            scene: None,
+            avoid_config: cfg.avoidance.config.clone(),
+            no_avoid: !cfg.avoidance.enabled,
+            always: true,
+            constant_speed: None,
+        },
     )?;
     let key = cfg.key_file.as_deref().map(read_key).transpose()?;
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -236,7 +243,10 @@ async fn serve<T: Tracker>(
         }
         LinkKind::DryRun => Box::new(DryRunLink::default()),
     };
-    let ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
+    let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
+    if let Some(a) = setup.avoidance()? {
+        ctl = ctl.with_avoidance(a);
+    }
     let mut svc = Service::new(ServiceParts {
         socket,
         rx: Receiver::new(key, cfg.net.max_senders),
@@ -344,12 +354,28 @@ fn print_table(r: &ServiceReport, out: &mut dyn Write) -> Result<()> {
     for (k, v) in rows {
         writeln!(out, "  {k:<34} {v}")?;
     }
+    if let Some(a) = &r.avoidance {
+        writeln!(
+            out,
+            "  {:<34} {} on the grid / {} blocked / {} stopping / {} failed plans",
+            "avoidance steps", a.avoidance_steps, a.blocked_steps, a.stop_steps, a.plan_failures
+        )?;
+    }
+    if let Some(g) = r.min_gap_m {
+        writeln!(
+            out,
+            "  {:<34} {g:.3} m, {} contacts",
+            "min gap to obstacles (estimate)", r.run.collisions
+        )?;
+    }
     writeln!(out, "  phase [ms]        median      p99      max")?;
     let p = &r.phases_ms;
     for (name, v) in [
         ("receive", p.receive),
         ("predict", p.predict),
         ("reference", p.reference),
+        ("avoid", p.avoid),
+        ("plan (avoiding)", p.plan),
         ("prepare", p.prepare),
         ("feedback", p.feedback),
         ("send", p.send),

@@ -11,6 +11,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
+use racecars_avoid::AvoidConfig;
 use racecars_control::{
     CarMeasurement, Controller, NmpcTracker, RunReport, RunStats, Tracker, controller,
 };
@@ -18,6 +19,7 @@ use racecars_model::CarParams;
 use racecars_nmpc::{KinematicNmpc, Preset, SlipNmpc, SpeedProfile};
 use racecars_planner::{GlobalPlanner, PlannerConfig, Reference, SpeedMode, VehicleLimits};
 use racecars_protocol::{Command, Timestamp};
+use racecars_simulator::SceneConfig;
 use racecars_simulator::{SimConfig, World};
 use racecars_track::Track;
 use std::io::Write;
@@ -86,6 +88,22 @@ pub struct Args {
     /// section 3.2, joined to the global line) instead of following the global plan alone.
     #[arg(long)]
     pub replan: bool,
+    /// Obstacle scene (configs/obstacles/*.toml): its cars replace the simulator settings'
+    /// `[[obstacles]]`.
+    #[arg(long)]
+    pub obstacles: Option<PathBuf>,
+    /// Obstacle-avoidance settings (default: configs/avoid/default.toml when it exists, else
+    /// the built-in defaults). Avoidance runs whenever the scene has obstacles.
+    #[arg(long)]
+    pub avoid_config: Option<PathBuf>,
+    /// Drive as if the track were empty even with obstacles (to see what avoidance prevents).
+    #[arg(long)]
+    pub no_avoid: bool,
+    /// Drive the preset's weights and horizon at this constant speed, m/s, capped where the
+    /// car's tyres cannot hold it (the planner's `constant_capped`; the thesis's constant
+    /// presets hold their target everywhere). The planner's settings are the preset's.
+    #[arg(long)]
+    pub speed: Option<f64>,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -153,27 +171,85 @@ pub struct Setup {
     pub planner_config: PlannerConfig,
     /// The car's limits as the planner sees them.
     pub limits: VehicleLimits,
+    /// Obstacle-avoidance settings, when avoidance is on.
+    pub avoid: Option<AvoidConfig>,
 }
 
 impl Setup {
-    /// A receding-horizon replanner towards the global plan (issue 3's horizon planner).
-    pub fn replanner(&self) -> Result<racecars_control::Replanner> {
+    /// A receding-horizon planner for this track and plan (issue 3's horizon planner).
+    fn horizon_planner(&self) -> Result<racecars_planner::HorizonPlanner> {
         let weights = racecars_planner::GeometryWeights::for_track(
             &self.track,
             self.plan.lambda,
             self.planner_config.geometry.spacing_m,
         )?;
-        let hp = racecars_planner::HorizonPlanner::new(
+        Ok(racecars_planner::HorizonPlanner::new(
             &self.track,
             &self.planner_config,
             &self.limits,
             weights,
-        )?;
+        )?)
+    }
+
+    /// A receding-horizon replanner towards the global plan.
+    pub fn replanner(&self) -> Result<racecars_control::Replanner> {
         Ok(racecars_control::Replanner::new(
-            hp,
+            self.horizon_planner()?,
             self.plan.clone(),
             self.planner_config.speed.v_min_mps,
         ))
+    }
+
+    /// Obstacle avoidance with its own horizon planner, when it is on.
+    pub fn avoidance(&self) -> Result<Option<racecars_control::Avoidance>> {
+        let Some(cfg) = &self.avoid else {
+            return Ok(None);
+        };
+        let pc = &self.planner_config;
+        let horizon = racecars_avoid::HorizonSpec {
+            samples: pc.horizon.samples,
+            spacing_m: pc.horizon.spacing_m,
+        };
+        let margin = 0.5 * self.limits.car_width + pc.geometry.safety_margin_m;
+        let avoider = racecars_avoid::Avoider::new(
+            cfg,
+            self.car.body.length_m,
+            self.car.body.width_m,
+            margin,
+            horizon.samples,
+        );
+        Ok(Some(racecars_control::Avoidance::new(
+            avoider,
+            self.horizon_planner()?,
+            horizon,
+            self.plan.clone(),
+            &self.car,
+            pc.speed.v_min_mps,
+        )))
+    }
+
+    /// The simulated world, with the plan as the racing line of obstacles that drive it.
+    pub fn world(&self) -> Result<World> {
+        let points: Vec<(f64, f64, f64)> =
+            self.plan.points.iter().map(|p| (p.x, p.y, p.vx)).collect();
+        let line = racecars_simulator::RacingLine::from_points(&self.track, &points)
+            .map_err(|e| anyhow::anyhow!("the plan as a racing line: {e}"))?;
+        Ok(World::with_racing_line(
+            &self.car,
+            self.track.clone(),
+            &self.sim,
+            Some(line),
+        )?)
+    }
+}
+
+/// Avoidance settings: `file`, else configs/avoid/default.toml when it exists, else the
+/// built-in defaults.
+pub fn avoid_config(file: Option<&Path>) -> Result<AvoidConfig> {
+    let own = Path::new("configs/avoid/default.toml");
+    match file.or_else(|| own.exists().then_some(own)) {
+        Some(p) => Ok(AvoidConfig::from_file(p)?),
+        None => Ok(AvoidConfig::default()),
     }
 }
 
@@ -187,10 +263,33 @@ impl Setup {
         sim: Option<&Path>,
         start: StartAt,
     ) -> Result<Setup> {
+        Self::load_with(track, car, preset, planner, sim, start, &Extras::default())
+    }
+
+    /// [`Setup::load`] with an obstacle scene and the avoidance settings.
+    #[allow(clippy::too_many_arguments)]
+    pub fn load_with(
+        track: &Path,
+        car: &Path,
+        preset: &str,
+        planner: Option<&Path>,
+        sim: Option<&Path>,
+        start: StartAt,
+        extras: &Extras,
+    ) -> Result<Setup> {
         let car = CarParams::from_file(car)?;
         let track = racecars_track::from_file(track)?.track;
-        let preset = Preset::from_file(preset_path(preset))?;
-        let pcfg = planner_config(planner, &preset)?;
+        let mut preset = Preset::from_file(preset_path(preset))?;
+        if let Some(v) = extras.constant_speed {
+            anyhow::ensure!(
+                v.is_finite() && v > 0.0 && v <= 10.0,
+                "--speed must be in (0, 10] m/s, got {v}"
+            );
+            preset.speed = SpeedProfile::Constant { target_mps: v };
+        }
+        let mut pcfg = planner_config(planner, &preset)?;
+        // `--speed`: a constant target the car can hold, capped where its tyres cannot.
+        pcfg.speed.constant_capped |= extras.constant_speed.is_some();
         let limits = VehicleLimits::new(&car, &pcfg.speed)?;
         let mut gp = GlobalPlanner::new(&pcfg, &limits);
         let plan = gp.plan_track(&track).context("planning the lap")?;
@@ -203,6 +302,14 @@ impl Setup {
             (sim.start.s_m, sim.start.offset_m, sim.start.heading_rad) =
                 start_on_line(&reference, &track);
         }
+        if let Some(scene) = &extras.scene {
+            sim.obstacles = SceneConfig::from_file(scene)?.obstacles;
+        }
+        let avoid = if (sim.obstacles.is_empty() && !extras.always) || extras.no_avoid {
+            None
+        } else {
+            Some(avoid_config(extras.avoid_config.as_deref())?)
+        };
         Ok(Setup {
             car,
             track,
@@ -212,8 +319,26 @@ impl Setup {
             plan,
             planner_config: pcfg,
             limits,
+            avoid,
         })
     }
+}
+
+/// The options of `vcu simulate` beyond car, track and preset (obstacles, avoidance, a
+/// constant speed), for it and the tools built on it.
+#[derive(Debug, Clone, Default)]
+pub struct Extras {
+    /// Drive the preset at this constant speed instead of its own profile, m/s.
+    pub constant_speed: Option<f64>,
+    /// Scene file replacing the simulator settings' obstacles.
+    pub scene: Option<PathBuf>,
+    /// Avoidance settings file.
+    pub avoid_config: Option<PathBuf>,
+    /// Drive as if the track were empty.
+    pub no_avoid: bool,
+    /// Avoid even when the simulator settings have no obstacles (`vcu run`: they come with
+    /// the estimates).
+    pub always: bool,
 }
 
 /// The report of `vcu simulate`.
@@ -241,6 +366,41 @@ pub struct SimulateReport {
     pub sim_time_s: f64,
     /// Wall time of the run, s.
     pub wall_time_s: f64,
+    /// Smallest distance between the car's body and any obstacle's body, m (none without
+    /// obstacles).
+    pub min_gap_m: Option<f64>,
+    /// Steps with a threat on the grid (the horizon plan in narrowed borders was followed).
+    pub avoidance_steps: u64,
+    /// Avoidance's counters and the time of its step, ms (none when it is off).
+    pub avoidance: Option<AvoidReport>,
+}
+
+/// Avoidance in a `vcu simulate` report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AvoidReport {
+    /// Counters.
+    #[serde(flatten)]
+    pub stats: racecars_control::AvoidStats,
+    /// The avoider's step (threats, grid, DP, borders), ms over all steps.
+    pub avoid_ms: racecars_control::Percentiles,
+    /// The horizon plan in the narrowed borders, ms over the steps with a threat.
+    pub plan_ms: racecars_control::Percentiles,
+}
+
+/// What [`run_loop`] measured.
+pub struct LoopResult {
+    /// Laps, errors, step times.
+    pub run: RunReport,
+    /// Control step CPU time, ms.
+    pub cpu: racecars_control::Percentiles,
+    /// Steps on a fallback.
+    pub fallbacks: u64,
+    /// Simulated time, s.
+    pub sim_time: f64,
+    /// Smallest body gap to an obstacle, m.
+    pub min_gap_m: Option<f64>,
+    /// Avoidance, when on.
+    pub avoidance: Option<AvoidReport>,
 }
 
 /// Run the closed loop with `tracker` until `laps` laps or `max_time`.
@@ -252,23 +412,29 @@ pub fn run_loop<T: Tracker>(
     estimates: bool,
     replan: bool,
     mut trace: Option<&mut dyn Write>,
-) -> Result<(RunReport, racecars_control::Percentiles, u64, f64)> {
+) -> Result<LoopResult> {
     let ts = tracker.ts();
-    let mut world = World::new(&setup.car, setup.track.clone(), &setup.sim)?;
+    let mut world = setup.world()?;
     let (s0, _) = world.car_on_track();
     let mut stats = RunStats::new(setup.track.length(), 0.0, s0, laps as usize + 1);
     let mut cpu = racecars_control::Histogram::new();
+    let mut avoid_h = racecars_control::Histogram::new();
+    let mut plan_h = racecars_control::Histogram::new();
     let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
     if replan {
         ctl = ctl.with_replanner(setup.replanner()?);
     }
+    if let Some(a) = setup.avoidance()? {
+        ctl = ctl.with_avoidance(a);
+    }
+    let mut obstacles = Vec::with_capacity(racecars_avoid::MAX_OBSTACLES);
     let mut fallbacks = 0u64;
     let mut seq = 0u64;
-    let mut last_estimate: Option<CarMeasurement> = None;
+    let mut last_estimate: Option<(CarMeasurement, racecars_protocol::ObstacleList)> = None;
     if let Some(w) = trace.as_deref_mut() {
         writeln!(
             w,
-            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms"
+            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms,avoid_active,avoid_blocked,avoid_stop,gap_m"
         )?;
     }
     while stats.completed_laps() < laps as usize && world.time() < max_time {
@@ -286,19 +452,30 @@ pub fn run_loop<T: Tracker>(
         };
         let m = if estimates {
             while let Some(e) = world.pop_estimate() {
-                last_estimate = Some(CarMeasurement::from_estimate(
-                    &e,
-                    truth.steering,
-                    truth.duty_cycle,
-                ));
+                let m = CarMeasurement::from_estimate(&e, truth.steering, truth.duty_cycle);
+                last_estimate = Some((m, e.obstacles));
             }
-            last_estimate.unwrap_or(truth)
+            match &last_estimate {
+                Some((m, list)) => {
+                    racecars_control::obstacles_into(list, &mut obstacles);
+                    *m
+                }
+                None => {
+                    racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
+                    truth
+                }
+            }
         } else {
+            racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
             truth
         };
-        let out = ctl.step(t, &m, &setup.track);
+        let out = ctl.step(t, &m, &setup.track, &obstacles);
         fallbacks += u64::from(out.answer.fallback);
         cpu.record(out.answer.cpu_s);
+        avoid_h.record(out.avoid.avoid_s);
+        if out.avoid.active {
+            plan_h.record(out.avoid.plan_s);
+        }
         seq += 1;
         world.command(&Command {
             seq,
@@ -328,7 +505,7 @@ pub fn run_loop<T: Tracker>(
             let r = ctl.last_reference().first().copied().unwrap_or_default();
             writeln!(
                 w,
-                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4}",
+                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{},{},{},{:.4}",
                 t,
                 car.x,
                 car.y,
@@ -344,16 +521,27 @@ pub fn run_loop<T: Tracker>(
                 out.s,
                 out.offset,
                 out.e_rr,
-                (out.answer.prepare_s + out.answer.feedback_s) * 1e3
+                (out.answer.prepare_s + out.answer.feedback_s) * 1e3,
+                u8::from(out.avoid.active),
+                u8::from(out.avoid.blocked),
+                u8::from(out.avoid.stop),
+                world.gap().unwrap_or(f64::INFINITY),
             )?;
         }
     }
-    Ok((
-        stats.report(),
-        racecars_control::Percentiles::from(&cpu),
+    let avoidance = ctl.avoidance().map(|a| AvoidReport {
+        stats: *a.stats(),
+        avoid_ms: (&avoid_h).into(),
+        plan_ms: (&plan_h).into(),
+    });
+    Ok(LoopResult {
+        run: stats.report(),
+        cpu: racecars_control::Percentiles::from(&cpu),
         fallbacks,
-        world.time(),
-    ))
+        sim_time: world.time(),
+        min_gap_m: world.stats().min_gap_m,
+        avoidance,
+    })
 }
 
 /// [`run_loop`] with the command's options; also returns the tracker's horizon.
@@ -363,9 +551,9 @@ fn drive<T: Tracker>(
     args: &Args,
     max_time: f64,
     trace: Option<&mut dyn Write>,
-) -> Result<(RunReport, racecars_control::Percentiles, u64, f64, usize)> {
+) -> Result<(LoopResult, usize)> {
     let n = tracker.horizon();
-    let (r, c, f, s) = run_loop(
+    let r = run_loop(
         setup,
         tracker,
         args.laps,
@@ -374,7 +562,7 @@ fn drive<T: Tracker>(
         args.replan,
         trace,
     )?;
-    Ok((r, c, f, s, n))
+    Ok((r, n))
 }
 
 /// Run `vcu simulate`.
@@ -382,13 +570,20 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     if args.laps == 0 {
         bail!("--laps must be at least 1");
     }
-    let setup = Setup::load(
+    let setup = Setup::load_with(
         &args.track,
         &args.car,
         &args.preset,
         args.planner.as_deref(),
         args.sim_config.as_deref(),
         args.start,
+        &Extras {
+            scene: args.obstacles.clone(),
+            avoid_config: args.avoid_config.clone(),
+            no_avoid: args.no_avoid,
+            always: false,
+            constant_speed: args.speed,
+        },
     )?;
     let max_time = args.max_time.unwrap_or(60.0 * f64::from(args.laps));
     let mut trace_file = match &args.trace {
@@ -399,7 +594,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     };
     let trace = trace_file.as_mut().map(|w| w as &mut dyn Write);
     let wall = std::time::Instant::now();
-    let (run, cpu, fallbacks, sim_time, horizon) = match args.model {
+    let (r, horizon) = match args.model {
         ModelKind::Slip => {
             let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
             drive(&setup, t, args, max_time, trace)?
@@ -419,13 +614,16 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             ModelKind::Kinematic => "kinematic",
         },
         horizon,
-        run,
-        step_cpu_ms: cpu,
-        fallback_steps: fallbacks,
+        run: r.run,
+        step_cpu_ms: r.cpu,
+        fallback_steps: r.fallbacks,
         limit_lap_s: setup.plan.limit_time,
         plan_lap_s: setup.plan.profile_time,
-        sim_time_s: sim_time,
+        sim_time_s: r.sim_time,
         wall_time_s: wall.elapsed().as_secs_f64(),
+        min_gap_m: r.min_gap_m,
+        avoidance_steps: r.avoidance.as_ref().map_or(0, |a| a.stats.avoidance_steps),
+        avoidance: r.avoidance,
     };
     if args.json {
         serde_json::to_writer_pretty(&mut *out, &report)?;
@@ -462,6 +660,24 @@ fn print_table(r: &SimulateReport, out: &mut dyn Write) -> Result<()> {
     writeln!(out, "  completed laps        {}", r.run.completed_laps)?;
     writeln!(out, "  off-track steps       {}", r.run.off_track_steps)?;
     writeln!(out, "  collisions            {}", r.run.collisions)?;
+    if let Some(g) = r.min_gap_m {
+        writeln!(out, "  min gap to obstacles  {:.4} m", g)?;
+    }
+    if let Some(a) = &r.avoidance {
+        writeln!(
+            out,
+            "  avoidance             {} steps on the grid, {} blocked, {} stopping, {} failed plans",
+            a.stats.avoidance_steps,
+            a.stats.blocked_steps,
+            a.stats.stop_steps,
+            a.stats.plan_failures
+        )?;
+        writeln!(
+            out,
+            "  avoid step [ms]       median {:.3}  p99 {:.3}   horizon plan median {:.3}  p99 {:.3}",
+            a.avoid_ms.median, a.avoid_ms.p99, a.plan_ms.median, a.plan_ms.p99
+        )?;
+    }
     writeln!(
         out,
         "  max lateral offset    {:.3} m",

@@ -172,6 +172,28 @@ pub struct RunConfig {
     /// Real-time flags (all off by default).
     #[serde(default)]
     pub realtime: RealtimeConfig,
+    /// Obstacle avoidance (thesis Chapter 5) of the obstacles the estimates carry.
+    #[serde(default)]
+    pub avoidance: AvoidanceConfig,
+}
+
+/// `[avoidance]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AvoidanceConfig {
+    /// Avoid the obstacles of the estimates (on by default).
+    pub enabled: bool,
+    /// Settings file (default: configs/avoid/default.toml when it exists, else built in).
+    pub config: Option<PathBuf>,
+}
+
+impl Default for AvoidanceConfig {
+    fn default() -> Self {
+        AvoidanceConfig {
+            enabled: true,
+            config: None,
+        }
+    }
 }
 
 fn default_model() -> ModelChoice {

@@ -27,6 +27,8 @@ pub struct Phases {
     receive: Histogram,
     predict: Histogram,
     reference: Histogram,
+    avoid: Histogram,
+    plan: Histogram,
     prepare: Histogram,
     feedback: Histogram,
     send: Histogram,
@@ -43,6 +45,10 @@ pub struct PhaseReport {
     pub predict: Percentiles,
     /// Projection on the track and the reference over the horizon.
     pub reference: Percentiles,
+    /// Obstacle avoidance: threats, grid, dynamic programme, narrowed borders (0 without it).
+    pub avoid: Percentiles,
+    /// The horizon plan in the narrowed borders (steps with a threat on the grid; 0 otherwise).
+    pub plan: Percentiles,
     /// The NMPC's preparation phase.
     pub prepare: Percentiles,
     /// The NMPC's feedback phase.
@@ -62,6 +68,8 @@ impl Phases {
             receive: Histogram::new(),
             predict: Histogram::new(),
             reference: Histogram::new(),
+            avoid: Histogram::new(),
+            plan: Histogram::new(),
             prepare: Histogram::new(),
             feedback: Histogram::new(),
             send: Histogram::new(),
@@ -74,6 +82,8 @@ impl Phases {
             receive: (&self.receive).into(),
             predict: (&self.predict).into(),
             reference: (&self.reference).into(),
+            avoid: (&self.avoid).into(),
+            plan: (&self.plan).into(),
             prepare: (&self.prepare).into(),
             feedback: (&self.feedback).into(),
             send: (&self.send).into(),
@@ -125,6 +135,11 @@ pub struct ServiceReport {
     pub commands: u64,
     /// The link's counters.
     pub link_stats: LinkStats,
+    /// Smallest distance between the car's body and an obstacle's, both as estimated, m (none
+    /// without obstacles).
+    pub min_gap_m: Option<f64>,
+    /// Obstacle avoidance's counters (none when it is off).
+    pub avoidance: Option<racecars_control::AvoidStats>,
     /// Wall time, s.
     pub wall_time_s: f64,
 }
@@ -159,6 +174,9 @@ pub struct Service<T: Tracker> {
     clock_fallbacks: u64,
     preset: String,
     loop_mode: &'static str,
+    obstacles: Vec<racecars_avoid::ObstacleState>,
+    min_gap: Option<f64>,
+    touching: u64,
 }
 
 fn realtime_now() -> Timestamp {
@@ -238,6 +256,9 @@ impl<T: Tracker> Service<T> {
             clock_fallbacks: 0,
             preset: p.preset,
             loop_mode: p.loop_mode,
+            obstacles: Vec::with_capacity(racecars_avoid::MAX_OBSTACLES),
+            min_gap: None,
+            touching: 0,
         }
     }
 
@@ -363,14 +384,18 @@ impl<T: Tracker> Service<T> {
         let m = predict::predict(&self.model, &measured, lat);
         let t2 = Instant::now();
         self.phases.predict.record(secs(t1, t2));
-        let out = self.ctl.step(now, &m, &self.track);
+        racecars_control::obstacles_into(&e.obstacles, &mut self.obstacles);
+        let out = self.ctl.step(now, &m, &self.track, &self.obstacles);
         let t3 = Instant::now();
         let a = out.answer;
         self.phases.prepare.record(a.prepare_s);
         self.phases.feedback.record(a.feedback_s);
-        self.phases
-            .reference
-            .record((secs(t2, t3) - a.prepare_s - a.feedback_s).max(0.0));
+        self.phases.avoid.record(out.avoid.avoid_s);
+        self.phases.plan.record(out.avoid.plan_s);
+        self.phases.reference.record(
+            (secs(t2, t3) - a.prepare_s - a.feedback_s - out.avoid.avoid_s - out.avoid.plan_s)
+                .max(0.0),
+        );
         let work = secs(t0, t3);
         if work > self.ts {
             self.overruns += 1;
@@ -389,6 +414,7 @@ impl<T: Tracker> Service<T> {
         }
         // The run is judged from the state the controller was given (the VCU sees no truth).
         let off = self.body_off_track(&m, out.s);
+        let contacts = self.contacts(&m);
         let max_laps = self.laps.map_or(64, |l| l as usize + 1);
         let stats = self
             .stats
@@ -399,7 +425,7 @@ impl<T: Tracker> Service<T> {
             out.offset,
             out.e_rr,
             off,
-            0,
+            contacts,
             a.prepare_s + a.feedback_s,
         ) {
             tracing::info!(
@@ -419,6 +445,35 @@ impl<T: Tracker> Service<T> {
             }
         }
         Ok(StepEnd::Continue)
+    }
+
+    /// Gaps between the car's body and the obstacles' (as estimated): keeps the smallest,
+    /// returns the contacts that began this step.
+    fn contacts(&mut self, m: &CarMeasurement) -> u64 {
+        let car = OrientedBox {
+            x: m.x,
+            y: m.y,
+            yaw: m.yaw,
+            length: self.car.body.length_m,
+            width: self.car.body.width_m,
+        };
+        let mut touching = 0u64;
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let gap = car.distance(&OrientedBox {
+                x: o.x,
+                y: o.y,
+                yaw: o.yaw,
+                length: o.length,
+                width: o.width,
+            });
+            self.min_gap = Some(self.min_gap.map_or(gap, |g| g.min(gap)));
+            if gap <= 0.0 {
+                touching |= 1 << i;
+            }
+        }
+        let new = u64::from((touching & !self.touching).count_ones());
+        self.touching = touching;
+        new
     }
 
     fn body_off_track(&self, m: &CarMeasurement, s_hint: f64) -> bool {
@@ -456,6 +511,8 @@ impl<T: Tracker> Service<T> {
             phases_ms: self.phases.report(),
             commands: self.seq,
             link_stats: self.link.stats(),
+            min_gap_m: self.min_gap,
+            avoidance: self.ctl.avoidance().map(|a| *a.stats()),
             wall_time_s: self.start.elapsed().as_secs_f64(),
         }
     }

@@ -1,0 +1,214 @@
+//! Obstacle avoidance end to end in `vcu simulate` (lock-step, noise-free plant): the thesis's
+//! scenes under configs/obstacles/ pass without contact and without a plant step off the track,
+//! a blocked corridor stops the car before it with D = 0 and the car drives on once it is
+//! cleared, and without avoidance the same scene ends in a collision (so the checks can fail).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn vcu(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_vcu"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .expect("run vcu")
+}
+
+fn simulate(args: &[&str]) -> serde_json::Value {
+    let mut all = vec!["simulate"];
+    all.extend_from_slice(args);
+    all.push("--json");
+    let out = vcu(&all);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON report")
+}
+
+/// Asserts a clean run: the laps, no contact, no plant step off the track, room kept.
+fn assert_clean(v: &serde_json::Value, laps: u64, what: &str) {
+    assert_eq!(v["completed_laps"], laps, "{what}: {v}");
+    assert_eq!(v["collisions"], 0, "{what}: {v}");
+    assert_eq!(v["off_track_steps"], 0, "{what}: {v}");
+    let gap = v["min_gap_m"].as_f64().expect("min_gap_m");
+    assert!(gap > 0.0, "{what}: bodies touched ({gap} m)");
+    assert!(
+        v["avoidance_steps"].as_u64().expect("avoidance_steps") > 0,
+        "{what}: avoidance never acted"
+    );
+    assert_eq!(v["avoidance"]["plan_failures"], 0, "{what}: {v}");
+}
+
+#[test]
+fn figure_5_2_both_obstacles_passed() {
+    for preset in ["constant_low", "constant_mid"] {
+        let v = simulate(&[
+            "--preset",
+            preset,
+            "--laps",
+            "1",
+            "--obstacles",
+            "configs/obstacles/figure_5_2.toml",
+        ]);
+        assert_clean(&v, 1, preset);
+    }
+}
+
+#[test]
+fn without_avoidance_the_same_scene_collides() {
+    let v = simulate(&[
+        "--preset",
+        "constant_mid",
+        "--laps",
+        "1",
+        "--obstacles",
+        "configs/obstacles/race.toml",
+        "--no-avoid",
+        "--max-time",
+        "12",
+    ]);
+    assert!(v["collisions"].as_u64().expect("collisions") > 0, "{v}");
+    assert_eq!(v["min_gap_m"], 0.0);
+    assert!(v["avoidance"].is_null());
+}
+
+#[test]
+fn moving_obstacles_with_and_against_the_car() {
+    for scene in ["moving_with", "moving_against"] {
+        let v = simulate(&[
+            "--preset",
+            "constant_mid",
+            "--laps",
+            "2",
+            "--obstacles",
+            &format!("configs/obstacles/{scene}.toml"),
+        ]);
+        assert_clean(&v, 2, scene);
+    }
+}
+
+#[test]
+fn the_racing_line_car_is_overtaken_at_race_pace() {
+    let v = simulate(&[
+        "--preset",
+        "race",
+        "--laps",
+        "2",
+        "--obstacles",
+        "configs/obstacles/race.toml",
+    ]);
+    assert_clean(&v, 2, "race scene");
+}
+
+#[test]
+fn a_blocked_corridor_stops_the_car_until_it_clears() {
+    let dir = std::env::temp_dir().join(format!("racecars-blocked-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let trace = dir.join("trace.csv");
+    let v = simulate(&[
+        "--preset",
+        "constant_mid",
+        "--laps",
+        "1",
+        "--obstacles",
+        "configs/obstacles/blocked.toml",
+        "--trace",
+        trace.to_str().expect("utf-8"),
+    ]);
+    let text = std::fs::read_to_string(&trace).expect("trace");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(v["collisions"], 0, "{v}");
+    assert_eq!(v["off_track_steps"], 0, "{v}");
+    // The lap completes: the car drove on after the cars were taken away at 8 s.
+    assert_eq!(v["completed_laps"], 1, "{v}");
+    assert!(
+        v["avoidance"]["stop_steps"].as_u64().expect("stop_steps") > 100,
+        "{v}"
+    );
+    // The trace: columns t_s, x_m, ..., duty_cycle (12th), ..., avoid_stop (last).
+    let header: Vec<&str> = text.lines().next().expect("header").split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).expect(n);
+    let (ct, cx, cv, cd, cs) = (
+        col("t_s"),
+        col("x_m"),
+        col("vx_mps"),
+        col("duty_cycle"),
+        col("avoid_stop"),
+    );
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|f| f.parse().expect("number")).collect())
+        .collect();
+    // The boxes' rear is at 2.0 - 0.05 = 1.95 m on the straight (x = s); the ORCA car is
+    // 0.06 m long: before 8 s its nose stays at least 1 cm short of them (its centre below
+    // 1.91 m), and it comes to rest (below 2 cm/s) with D = 0.
+    let mut rested = false;
+    for r in rows.iter().filter(|r| r[ct] < 8.0) {
+        assert!(r[cx] < 1.91, "t = {}: x = {}", r[ct], r[cx]);
+        if r[cs] == 1.0 {
+            assert_eq!(r[cd], 0.0, "t = {}: stopping with D = {}", r[ct], r[cd]);
+        }
+        rested |= r[cv].abs() < 0.02 && r[ct] > 3.0;
+    }
+    assert!(rested, "the car never came to rest before the blockage");
+    // After 8 s it drives past where the cars stood.
+    assert!(
+        rows.iter().any(|r| r[ct] > 8.0 && r[cx] > 2.2),
+        "the car did not drive on"
+    );
+}
+
+#[test]
+fn bad_scene_files_name_the_file_and_key() {
+    let dir = std::env::temp_dir().join(format!("racecars-scene-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let bad = dir.join("bad_scene.toml");
+    std::fs::write(&bad, "[[obstacles]]\ns_m = 1.0\nwidth_m = -0.05\n").expect("write");
+    let out = vcu(&[
+        "simulate",
+        "--laps",
+        "1",
+        "--obstacles",
+        bad.to_str().expect("utf-8"),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!out.status.success());
+    assert!(
+        err.contains("bad_scene.toml") && err.contains("obstacles[0].width_m"),
+        "{err}"
+    );
+    std::fs::write(&bad, "[[obstacles]]\ns_m = 1.0\nspeed = 1\n").expect("write");
+    let out = vcu(&[
+        "simulate",
+        "--laps",
+        "1",
+        "--obstacles",
+        bad.to_str().expect("utf-8"),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("bad_scene.toml") && err.contains("speed"),
+        "unknown key named: {err}"
+    );
+    let out = vcu(&[
+        "simulate",
+        "--avoid-config",
+        "configs/nope.toml",
+        "--obstacles",
+        "configs/obstacles/race.toml",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(
+        !out.status.success() && err.contains("configs/nope.toml"),
+        "{err}"
+    );
+}
