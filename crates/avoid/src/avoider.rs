@@ -154,6 +154,11 @@ struct Threat {
     half_length: f64,
     half_width: f64,
     side: i8,
+    /// The box when it does not move (computed once a step).
+    fixed: Option<Rect>,
+    /// First and last grid line it crosses (lines are 0-based; none: `first > last`).
+    first_line: usize,
+    last_line: usize,
 }
 
 /// The avoidance block and its buffers.
@@ -168,6 +173,8 @@ pub struct Avoider {
     hints: Vec<(u32, f64)>,
     lines: Vec<GridLine>,
     samples: Vec<TrackSample>,
+    /// Where threat `i` crosses line `k`: `crossings[k * MAX_OBSTACLES + i]` (NaN: it does not).
+    crossings: Vec<(f64, f64)>,
     positions: Vec<Vec2>,
     node_cost: Vec<f64>,
     free: Vec<u32>,
@@ -217,6 +224,7 @@ impl Avoider {
             hints: Vec::with_capacity(MAX_OBSTACLES),
             lines: Vec::with_capacity(nl),
             samples: Vec::with_capacity(nl),
+            crossings: vec![(f64::NAN, f64::NAN); nl * MAX_OBSTACLES],
             positions: Vec::with_capacity(nl * nn),
             node_cost: Vec::with_capacity(nl * nn),
             free: Vec::with_capacity(nl),
@@ -260,6 +268,9 @@ impl Avoider {
 
     /// The obstacle's grown box at the predicted arc length `s` (time `t` from now).
     fn grown_box(&self, track: &Track, th: &Threat, t: f64) -> Rect {
+        if let Some(r) = th.fixed {
+            return r;
+        }
         let sp = th.s + th.v_along * t;
         let smp = track.sample(sp);
         let stretch = th.v_along.abs() * (self.cfg.time_margin_s + self.cfg.time_growth * t);
@@ -388,7 +399,15 @@ impl Avoider {
                 half_length,
                 half_width: 0.5 * o.width + self.car_half_across + self.cfg.margin_m,
                 side: 0,
+                fixed: None,
+                first_line: usize::MAX,
+                last_line: 0,
             });
+            let last = self.threats.len() - 1;
+            let th = self.threats[last];
+            if th.v_along.abs() < 1e-6 && th.v_side.abs() < 1e-6 {
+                self.threats[last].fixed = Some(self.grown_box(track, &th, 0.0));
+            }
         }
         self.out.threats = self.threats.len();
 
@@ -400,9 +419,15 @@ impl Avoider {
             let a = smp.point_at(0.0);
             let d = smp.point_at(1.0) - a;
             let mut free = line.free;
-            for th in &self.threats {
-                let rect = self.grown_box(track, th, line.t);
-                if let Some((c_lo, c_hi)) = rect.clip(a, d) {
+            for ti in 0..self.threats.len() {
+                let th = self.threats[ti];
+                let rect = self.grown_box(track, &th, line.t);
+                let cross = rect.clip(a, d);
+                self.crossings[k * MAX_OBSTACLES + ti] = cross.unwrap_or((f64::NAN, f64::NAN));
+                if let Some((c_lo, c_hi)) = cross {
+                    let t = &mut self.threats[ti];
+                    t.first_line = t.first_line.min(k);
+                    t.last_line = t.last_line.max(k);
                     for j in 0..n {
                         let al = node_alpha(&line, j, n);
                         if al >= c_lo && al <= c_hi {
@@ -529,20 +554,19 @@ impl Avoider {
         for ti in 0..self.threats.len() {
             let th = self.threats[ti];
             let mut side = 0i8;
-            for k in 0..reached {
-                let smp = self.samples[k];
-                let a = smp.point_at(0.0);
-                let d = smp.point_at(1.0) - a;
-                if let Some((c_lo, c_hi)) = self.grown_box(track, &th, self.lines[k].t).clip(a, d) {
-                    let al = node_alpha(&self.lines[k], self.path[k], n);
-                    if al > c_hi {
-                        side = 1;
-                    } else if al < c_lo {
-                        side = -1;
-                    }
-                    if side != 0 {
-                        break;
-                    }
+            for k in th.first_line..=th.last_line.min(reached.saturating_sub(1)) {
+                let (c_lo, c_hi) = self.crossings[k * MAX_OBSTACLES + ti];
+                if c_lo.is_nan() {
+                    continue;
+                }
+                let al = node_alpha(&self.lines[k], self.path[k], n);
+                if al > c_hi {
+                    side = 1;
+                } else if al < c_lo {
+                    side = -1;
+                }
+                if side != 0 {
+                    break;
                 }
             }
             if side == 0 {
@@ -561,10 +585,29 @@ impl Avoider {
             self.lines[reached - 1].s
         };
         let margin = self.corridor_margin;
+        // Only where an obstacle may cross: from a line before the first it crosses to one
+        // after the last (an obstacle on no line: from the car to line 1, it is alongside).
+        let (mut s_from, mut s_to) = (f64::INFINITY, f64::NEG_INFINITY);
+        for th in &self.threats {
+            if th.side == 0 {
+                continue;
+            }
+            let (a, b) = if th.first_line <= th.last_line {
+                (th.first_line, th.last_line + 1)
+            } else {
+                (0, 0)
+            };
+            let s_line = |k: usize| car.s + k as f64 * h_line;
+            s_from = s_from.min(s_line(a));
+            s_to = s_to.max(s_line(b + 1));
+        }
         for i in 1..horizon.samples {
             let s = car.s + i as f64 * horizon.spacing_m;
             if s > reach_s + 1e-9 {
                 break;
+            }
+            if s < s_from || s > s_to {
+                continue;
             }
             let t = self.time_at(car.s, s);
             let smp = track.sample(s);

@@ -9,7 +9,8 @@
 //!
 //! where dpsi is the heading change of eq 5.8, `arccos r` with r the cosine of the angle
 //! between the two segments (eq 5.9 as corrected in docs/ERRATA.md: the denominator is the
-//! product of the two segment lengths), |.| the segment length of eq 5.14, and c(k, j) the
+//! product of the two segment lengths), computed as the difference of the two segments'
+//! headings ([`heading_change`], the same angle), |.| the segment length of eq 5.14, and c(k, j) the
 //! node's own cost: gamma times the deviation from the old path in nodes (eq 5.15, as an
 //! absolute value) plus whatever the caller adds (the hysteresis term). Occupied nodes are out.
 //! Between lines the path moves at most `window` nodes (the car's turning limit; from the car
@@ -65,41 +66,56 @@ pub enum DpOutcome {
     },
 }
 
-/// arccos with an absolute error below 7e-5 rad (Abramowitz and Stegun 4.4.45), for the
-/// heading change of eq 5.8: about ten times cheaper than `f64::acos`, and the heading change
-/// is a cost, not a measurement. The same function scores the exhaustive search in the tests.
+/// atan2 with an absolute error below 2e-5 rad (a minimax polynomial for atan on [-1, 1] and
+/// the octant fix-ups), several times cheaper than `f64::atan2`.
 #[inline]
-pub fn acos_fast(x: f64) -> f64 {
-    let x = x.clamp(-1.0, 1.0);
-    let a = x.abs();
-    let r =
-        (1.0 - a).sqrt() * (1.570_728_8 + a * (-0.212_114_4 + a * (0.074_261_0 - a * 0.018_729_3)));
-    if x >= 0.0 {
-        r
-    } else {
-        std::f64::consts::PI - r
+pub fn atan2_fast(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    if ax == 0.0 && ay == 0.0 {
+        return 0.0;
     }
+    let swap = ay > ax;
+    let z = if swap { ax / ay } else { ay / ax };
+    let z2 = z * z;
+    let mut r = z
+        * (0.999_977_26
+            + z2 * (-0.332_623_47
+                + z2 * (0.193_543_46 + z2 * (-0.116_432_87 + z2 * (0.052_653_32 - z2 * 0.011_721_20)))));
+    if swap {
+        r = FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = PI - r;
+    }
+    if y < 0.0 { -r } else { r }
 }
 
-/// One segment: unit direction and length.
+/// The heading change dpsi of eq 5.8 between two headings (rad), as an angle in [0, pi]: the
+/// same number as `arccos r` of eq 5.9 (corrected), computed from the segments' headings so
+/// that each segment's heading is found once, not once per pair.
+#[inline]
+pub fn heading_change(from: f64, to: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let mut d = (to - from).abs();
+    if d > PI {
+        d = TAU - d;
+    }
+    d
+}
+
+/// One segment: heading and length.
 #[derive(Debug, Clone, Copy, Default)]
 struct Segment {
-    ux: f64,
-    uy: f64,
+    heading: f64,
     len: f64,
 }
 
 fn segment(a: Vec2, b: Vec2) -> Segment {
     let d = b - a;
-    let len = d.norm();
-    if len > 1e-12 {
-        Segment {
-            ux: d.x / len,
-            uy: d.y / len,
-            len,
-        }
-    } else {
-        Segment::default()
+    Segment {
+        heading: atan2_fast(d.y, d.x),
+        len: d.norm(),
     }
 }
 
@@ -153,13 +169,13 @@ impl Dp {
         let free = |k: usize, j: usize| p.free[k] & (1u32 << j) != 0;
         // Line 1 (index 0), from the car.
         let mut any = false;
+        let car_heading = atan2_fast(p.heading.y, p.heading.x);
         for j in 0..n {
             let sg = segment(p.start, p.positions[j]);
             self.first_seg[j] = sg;
             self.first[j] = if free(0, j) {
                 any = true;
-                let r = p.heading.x * sg.ux + p.heading.y * sg.uy;
-                aw * acos_fast(r) + bw * sg.len + p.node_cost[j]
+                aw * heading_change(car_heading, sg.heading) + bw * sg.len + p.node_cost[j]
             } else {
                 f64::INFINITY
             };
@@ -199,8 +215,7 @@ impl Dp {
                     let stage = bw * sg.len + p.node_cost[k * n + j];
                     let (best, arg) = if k == 1 {
                         let prev = self.first_seg[i];
-                        let r = prev.ux * sg.ux + prev.uy * sg.uy;
-                        (self.first[i] + aw * acos_fast(r), i)
+                        (self.first[i] + aw * heading_change(prev.heading, sg.heading), i)
                     } else {
                         let mut best = f64::INFINITY;
                         let mut arg = 0;
@@ -214,8 +229,7 @@ impl Dp {
                                 continue;
                             }
                             let prev = self.seg[pid];
-                            let r = prev.ux * sg.ux + prev.uy * sg.uy;
-                            let v = c + aw * acos_fast(r);
+                            let v = c + aw * heading_change(prev.heading, sg.heading);
                             if v < best {
                                 best = v;
                                 arg = h;

@@ -155,7 +155,9 @@ fn figure_5_2_sides(weights: (f64, f64, f64)) -> (i32, i32) {
     };
     let mut a = avoider(&cfg);
     let car = ego(&t, 0.1, 0.0, 1.0);
-    let (o1, o2) = ((0.7, 0.05), (1.45, -0.035));
+    // The first obstacle leaves no room on its right (0.09 + 0.077 > 0.155, the corridor's
+    // edge for this car): both weight sets pass it on the left; the second is the choice.
+    let (o1, o2) = ((0.7, 0.09), (1.45, -0.035));
     let obs = [
         obstacle(&t, 1, o1.0, o1.1, 0.0),
         obstacle(&t, 2, o2.0, o2.1, 0.0),

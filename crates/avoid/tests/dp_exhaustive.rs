@@ -1,7 +1,7 @@
 //! The dynamic programme against exhaustive search (eq 5.17's count) on small grids: the same
 //! optimum cost, and the same verdict when no path exists.
 
-use racecars_avoid::dp::acos_fast;
+use racecars_avoid::dp::{atan2_fast, heading_change};
 use racecars_avoid::{Dp, DpOutcome, DpProblem};
 use racecars_track::Vec2;
 
@@ -26,10 +26,9 @@ fn path_cost(p: &DpProblem, q: &[usize]) -> f64 {
         let pt = p.positions[k * n + j];
         let d = pt - prev_pt;
         let len = d.norm();
-        let u = d / len;
-        let r = prev_dir.dot(&u) / prev_dir.norm();
-        total += p.angle_weight * acos_fast(r) + p.distance_weight * len + p.node_cost[k * n + j];
-        prev_dir = u;
+        let dpsi = heading_change(atan2_fast(prev_dir.y, prev_dir.x), atan2_fast(d.y, d.x));
+        total += p.angle_weight * dpsi + p.distance_weight * len + p.node_cost[k * n + j];
+        prev_dir = d;
         prev_pt = pt;
     }
     total
@@ -130,14 +129,26 @@ fn dp_finds_the_exhaustive_optimum() {
 }
 
 #[test]
-fn acos_fast_is_within_its_stated_error() {
+fn the_heading_change_is_the_angle_between_the_segments() {
+    // atan2_fast against f64::atan2 all round the circle, and dpsi against arccos of eq 5.9
+    // (the cosine of the angle between the segments) for random pairs.
     let mut worst = 0.0_f64;
-    for i in 0..=20_000 {
-        let x = -1.0 + 2.0 * i as f64 / 20_000.0;
-        worst = worst.max((acos_fast(x) - x.acos()).abs());
+    for i in 0..36_000 {
+        let a = -std::f64::consts::PI + std::f64::consts::TAU * i as f64 / 36_000.0;
+        let (y, x) = (0.3 * a.sin(), 0.3 * a.cos());
+        // The wrapped difference: at a = pi the two may land on either branch of +-pi.
+        worst = worst.max(heading_change(atan2_fast(y, x), y.atan2(x)));
     }
-    assert!(worst < 7e-5, "{worst}");
-    // Out-of-range cosines (rounding) are clamped, never NaN.
-    assert_eq!(acos_fast(1.0 + 1e-12), 0.0);
-    assert!((acos_fast(-1.0 - 1e-12) - std::f64::consts::PI).abs() < 1e-4);
+    assert!(worst < 2e-5, "atan2: {worst}");
+    let mut rng = Rng(7);
+    let mut worst = 0.0_f64;
+    for _ in 0..10_000 {
+        let u = Vec2::new(rng.uniform() - 0.5, rng.uniform() - 0.5);
+        let v = Vec2::new(rng.uniform() - 0.5, rng.uniform() - 0.5);
+        let r = (u.dot(&v) / (u.norm() * v.norm())).clamp(-1.0, 1.0);
+        let dpsi = heading_change(atan2_fast(u.y, u.x), atan2_fast(v.y, v.x));
+        worst = worst.max((dpsi - r.acos()).abs());
+    }
+    assert!(worst < 4e-5, "dpsi vs arccos r: {worst}");
+    assert_eq!(atan2_fast(0.0, 0.0), 0.0);
 }
