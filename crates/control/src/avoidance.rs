@@ -176,7 +176,11 @@ impl Avoidance {
                         p.vx = p.vx.min(cap);
                     }
                 }
-                self.reference.update(&self.plan, self.v_min).is_ok()
+                // Timed with the capped speeds down to 1 cm/s (not the plan's v_min): a reference
+                // that creeps on at v_min past the stop point would lead the car into the
+                // blockage it is stopping for.
+                let v_min = if blocked.is_some() { 0.01 } else { self.v_min };
+                self.reference.update(&self.plan, v_min).is_ok()
             }
             Err(_) => false,
         };

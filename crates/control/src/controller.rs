@@ -227,10 +227,13 @@ impl<T: Tracker> Controller<T> {
         let n = self.tracker.horizon() + 1;
         let ts = self.tracker.ts();
         let mut reference = &self.reference;
+        // The path starts in the direction the car moves (its course: the heading plus the
+        // sideslip angle), which at the limit differs from where its nose points.
+        let slip = if m.vx > 0.3 { m.vy.atan2(m.vx) } else { 0.0 };
         let car = CarState {
             x: m.x,
             y: m.y,
-            phi: m.yaw,
+            phi: m.yaw + slip,
             vx: m.vx,
         };
         let mut avoid = AvoidStep::default();
