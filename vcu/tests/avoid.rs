@@ -93,17 +93,31 @@ fn moving_obstacles_with_and_against_the_car() {
     }
 }
 
+/// The car on the racing line at 60 % pace is overtaken, not followed: stuck behind it, a lap
+/// would take 1 / 0.6 of the plan's (28 s at 0.5 m/s); overtaking, about the plan's.
 #[test]
-fn the_racing_line_car_is_overtaken_at_race_pace() {
+fn the_racing_line_car_is_overtaken() {
     let v = simulate(&[
         "--preset",
-        "race",
+        "constant_mid",
+        "--speed",
+        "0.5",
+        "--planner",
+        "configs/planner/race.toml",
         "--laps",
         "2",
         "--obstacles",
-        "configs/obstacles/race.toml",
+        "configs/obstacles/overtake.toml",
     ]);
-    assert_clean(&v, 2, "race scene");
+    assert_clean(&v, 2, "overtake");
+    let plan = v["plan_lap_s"].as_f64().expect("plan lap");
+    for lap in v["laps"].as_array().expect("laps") {
+        let t = lap["time_s"].as_f64().expect("time");
+        assert!(
+            t < 1.15 * plan,
+            "lap {t} s against the plan's {plan} s: followed, not overtaken"
+        );
+    }
 }
 
 #[test]

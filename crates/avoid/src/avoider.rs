@@ -99,8 +99,8 @@ pub struct Blockage {
     pub stop_s: f64,
     /// Distance from the car to there along the centre line, m.
     pub distance_m: f64,
-    /// Speed along the track of the slowest obstacle in the blockage (0 when any is parked or
-    /// coming towards the car), m/s: a car may follow a blockage that moves away at this speed.
+    /// Speed along the track of the fastest obstacle in the blockage moving away from the car
+    /// (0 when all are parked or coming towards it), m/s: the car may follow at this speed.
     pub speed_mps: f64,
 }
 
@@ -178,6 +178,8 @@ pub struct Avoider {
     positions: Vec<Vec2>,
     node_cost: Vec<f64>,
     free: Vec<u32>,
+    max_turn: Vec<f64>,
+    lateral_accel: f64,
     path: Vec<usize>,
     prev: Vec<(f64, f64)>,
     prev_active: bool,
@@ -192,13 +194,15 @@ fn heading(t: &TrackSample) -> f64 {
 
 impl Avoider {
     /// An avoider for a car of `car_length` x `car_width` whose planner keeps
-    /// `corridor_margin` (half the car's width plus its safety margin) from each border, for
-    /// horizons of up to `max_samples` samples.
+    /// `corridor_margin` (half the car's width plus its safety margin) from each border and
+    /// plans with the lateral acceleration limit `lateral_accel` (m/s^2; the planner's
+    /// a_y,max), for horizons of up to `max_samples` samples.
     pub fn new(
         cfg: &AvoidConfig,
         car_length: f64,
         car_width: f64,
         corridor_margin: f64,
+        lateral_accel: f64,
         max_samples: usize,
     ) -> Self {
         let (nl, nn) = (cfg.lines, cfg.nodes.clamp(2, 32));
@@ -228,6 +232,8 @@ impl Avoider {
             positions: Vec::with_capacity(nl * nn),
             node_cost: Vec::with_capacity(nl * nn),
             free: Vec::with_capacity(nl),
+            max_turn: Vec::with_capacity(nl),
+            lateral_accel: lateral_accel.max(0.0),
             path: vec![0; nl],
             prev: Vec::with_capacity(nl),
             prev_active: false,
@@ -322,6 +328,7 @@ impl Avoider {
         self.positions.clear();
         self.node_cost.clear();
         self.free.clear();
+        self.max_turn.clear();
 
         // Arrival times at the lines: the plan's speed, reached from the car's speed with
         // at most accel_mps2, never below 0.2 m/s (a stopped car still looks ahead).
@@ -341,6 +348,18 @@ impl Avoider {
                 .min((v_prev * v_prev + 2.0 * self.cfg.accel_mps2 * h_line).sqrt())
                 .max(v_floor);
             let t = t_prev + 2.0 * h_line / (v_prev + v);
+            // The turn the car can take here: curvature a_y / v^2 over a line spacing, at the
+            // faster of its speeds there: the plan's, or its own now slowed by at most
+            // accel_mps2 over the distance.
+            let d = k as f64 * h_line;
+            let v_now = car.vx.max(0.0);
+            let v_slowed = (v_now * v_now - 2.0 * self.cfg.accel_mps2 * d)
+                .max(0.0)
+                .sqrt();
+            let v_turn = v.max(v_slowed);
+            let a_y = self.cfg.turn_accel_scale * self.lateral_accel;
+            self.max_turn
+                .push((a_y / (v_turn * v_turn) * h_line).min(std::f64::consts::PI));
             (v_prev, t_prev) = (v, t);
             self.samples.push(smp);
             self.lines.push(GridLine {
@@ -507,6 +526,8 @@ impl Avoider {
             free: &self.free,
             node_cost: &self.node_cost,
             window,
+            max_turn: &self.max_turn,
+            turn_weight: self.cfg.turn_weight,
             angle_weight: self.cfg.angle_weight,
             distance_weight: self.cfg.distance_weight,
         };
@@ -533,20 +554,22 @@ impl Avoider {
                 let smp = self.samples[reached];
                 (smp.point_at(0.0), smp.point_at(1.0) - smp.point_at(0.0))
             };
-            let mut speed = f64::INFINITY;
+            // The blockage moves on with its fastest car: a car that drives away will clear
+            // the line it blocks with a parked one (the stop point is found again each step).
+            let mut speed = 0.0_f64;
             for th in &self.threats {
                 if self
                     .grown_box(track, th, blocked_line.t)
                     .clip(a, d)
                     .is_some()
                 {
-                    speed = speed.min(th.v_along.max(0.0));
+                    speed = speed.max(th.v_along.max(0.0));
                 }
             }
             self.out.blocked = Some(Blockage {
                 stop_s,
                 distance_m: stop_s - car.s,
-                speed_mps: if speed.is_finite() { speed } else { 0.0 },
+                speed_mps: speed,
             });
         }
 

@@ -74,6 +74,12 @@ pub struct AvoidConfig {
     /// Largest heading of a grid segment against the track's direction, deg: bounds how many
     /// nodes the path may move between lines (the car's own turning limit).
     pub max_path_angle_deg: f64,
+    /// Lateral acceleration the path may ask for, as a fraction of the car's limit (the
+    /// planner's a_y,max): a turn between lines sharper than that allows at the car's speed
+    /// costs `turn_weight` times the square of the excess (rad^2).
+    pub turn_accel_scale: f64,
+    /// See `turn_accel_scale`.
+    pub turn_weight: f64,
     /// Heading of the car against an obstacle's that the grown box allows for, deg: a car that
     /// swerves past at an angle reaches further sideways than half its width (its half extent
     /// across is `l/2 sin a + w/2 cos a`).
@@ -103,6 +109,8 @@ impl Default for AvoidConfig {
             margin_m: 0.015,
             max_path_angle_deg: 45.0,
             heading_allowance_deg: 15.0,
+            turn_accel_scale: 0.5,
+            turn_weight: 2000.0,
             prediction: Prediction::AlongTrack,
             time_margin_s: 0.1,
             time_growth: 0.2,

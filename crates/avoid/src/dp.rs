@@ -13,8 +13,10 @@
 //! headings ([`heading_change`], the same angle), |.| the segment length of eq 5.14, and c(k, j) the
 //! node's own cost: gamma times the deviation from the old path in nodes (eq 5.15, as an
 //! absolute value) plus whatever the caller adds (the hysteresis term). Occupied nodes are out.
-//! Between lines the path moves at most `window` nodes (the car's turning limit; from the car
-//! to line 1 any node may be taken).
+//! Between lines the path moves at most `window` nodes; a turn sharper than the line's
+//! `max_turn` (what the car can drive at its speed there) costs `turn_weight` times the square
+//! of the excess on top (beyond the thesis, whose cost does not know the speed: at race pace
+//! its late swerves cannot be driven).
 //!
 //! T(k) depends on three consecutive nodes, so the state of the recursion is a node pair
 //! (q(k-1), q(k)) and eq 5.20 becomes `J_k(i, j) = min_h J_(k-1)(h, i) + T_k(h, i, j)`: exact,
@@ -44,6 +46,12 @@ pub struct DpProblem<'a> {
     pub node_cost: &'a [f64],
     /// Largest node step between consecutive lines.
     pub window: usize,
+    /// The heading change each line can take at the car's speed there, rad (`lines` entries:
+    /// a_y,max / v^2 times the line spacing); a sharper turn costs `turn_weight` times the
+    /// square of the excess, so that the path swerves early enough to be driven.
+    pub max_turn: &'a [f64],
+    /// Weight of a turn's excess over `max_turn`, per rad^2.
+    pub turn_weight: f64,
     /// alpha of eq 5.16 (heading change, rad).
     pub angle_weight: f64,
     /// beta of eq 5.16 (segment length, m).
@@ -81,7 +89,8 @@ pub fn atan2_fast(y: f64, x: f64) -> f64 {
     let mut r = z
         * (0.999_977_26
             + z2 * (-0.332_623_47
-                + z2 * (0.193_543_46 + z2 * (-0.116_432_87 + z2 * (0.052_653_32 - z2 * 0.011_721_20)))));
+                + z2 * (0.193_543_46
+                    + z2 * (-0.116_432_87 + z2 * (0.052_653_32 - z2 * 0.011_721_20)))));
     if swap {
         r = FRAC_PI_2 - r;
     }
@@ -159,13 +168,19 @@ impl Dp {
             "grid too large"
         );
         assert!(p.positions.len() >= kk * n && p.free.len() >= kk && p.node_cost.len() >= kk * n);
-        assert!(path.len() >= kk);
+        assert!(path.len() >= kk && p.max_turn.len() >= kk);
         if kk == 0 {
             return DpOutcome::Solved { cost: 0.0 };
         }
         let w = p.window.min(n - 1);
         let ww = 2 * w + 1;
         let (aw, bw) = (p.angle_weight, p.distance_weight);
+        let tw = p.turn_weight;
+        let turn_cost = |turn: f64, limit: f64| {
+            let x = (turn - limit).max(0.0);
+            aw * turn + tw * x * x
+        };
+
         let free = |k: usize, j: usize| p.free[k] & (1u32 << j) != 0;
         // Line 1 (index 0), from the car.
         let mut any = false;
@@ -175,7 +190,9 @@ impl Dp {
             self.first_seg[j] = sg;
             self.first[j] = if free(0, j) {
                 any = true;
-                aw * heading_change(car_heading, sg.heading) + bw * sg.len + p.node_cost[j]
+                turn_cost(heading_change(car_heading, sg.heading), p.max_turn[0])
+                    + bw * sg.len
+                    + p.node_cost[j]
             } else {
                 f64::INFINITY
             };
@@ -213,9 +230,11 @@ impl Dp {
                     }
                     let sg = self.seg[id];
                     let stage = bw * sg.len + p.node_cost[k * n + j];
+                    let limit = p.max_turn[k];
                     let (best, arg) = if k == 1 {
                         let prev = self.first_seg[i];
-                        (self.first[i] + aw * heading_change(prev.heading, sg.heading), i)
+                        let turn = heading_change(prev.heading, sg.heading);
+                        (self.first[i] + turn_cost(turn, limit), i)
                     } else {
                         let mut best = f64::INFINITY;
                         let mut arg = 0;
@@ -229,7 +248,7 @@ impl Dp {
                                 continue;
                             }
                             let prev = self.seg[pid];
-                            let v = c + aw * heading_change(prev.heading, sg.heading);
+                            let v = c + turn_cost(heading_change(prev.heading, sg.heading), limit);
                             if v < best {
                                 best = v;
                                 arg = h;

@@ -15,13 +15,15 @@ static GLOBAL: racecars_testkit::CountingAllocator = racecars_testkit::CountingA
 /// 1 cm from each border.
 const CAR: (f64, f64) = (0.1, 0.05);
 const CORRIDOR_MARGIN: f64 = 0.025 + 0.01;
+/// About the ORCA car's lateral acceleration limit, m/s^2.
+const A_Y_MAX: f64 = 8.0;
 const HORIZON: HorizonSpec = HorizonSpec {
     samples: 100,
     spacing_m: 0.02,
 };
 
 fn avoider(cfg: &AvoidConfig) -> Avoider {
-    Avoider::new(cfg, CAR.0, CAR.1, CORRIDOR_MARGIN, HORIZON.samples)
+    Avoider::new(cfg, CAR.0, CAR.1, CORRIDOR_MARGIN, A_Y_MAX, HORIZON.samples)
 }
 
 /// The defaults without the heading allowance: the grown box is then half the sum of the two

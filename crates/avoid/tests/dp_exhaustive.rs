@@ -27,7 +27,11 @@ fn path_cost(p: &DpProblem, q: &[usize]) -> f64 {
         let d = pt - prev_pt;
         let len = d.norm();
         let dpsi = heading_change(atan2_fast(prev_dir.y, prev_dir.x), atan2_fast(d.y, d.x));
-        total += p.angle_weight * dpsi + p.distance_weight * len + p.node_cost[k * n + j];
+        let excess = (dpsi - p.max_turn[k]).max(0.0);
+        total += p.angle_weight * dpsi
+            + p.turn_weight * excess * excess
+            + p.distance_weight * len
+            + p.node_cost[k * n + j];
         prev_dir = d;
         prev_pt = pt;
     }
@@ -86,7 +90,13 @@ fn dp_finds_the_exhaustive_optimum() {
             }
             free.push(mask);
         }
+        // Turn limits from none to ones that most paths exceed.
+        let max_turn: Vec<f64> = (0..kk)
+            .map(|_| [10.0, 0.4, 0.1][case % 3] * (0.5 + rng.uniform()))
+            .collect();
         let p = DpProblem {
+            max_turn: &max_turn,
+            turn_weight: [0.0, 50.0, 500.0][(case / 3) % 3],
             start: Vec2::new(0.0, 0.03 * rng.uniform() * n as f64),
             heading: Vec2::new(1.0, 0.0),
             lines: kk,

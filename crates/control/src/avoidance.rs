@@ -54,8 +54,14 @@ pub struct Avoidance {
     horizon: HorizonSpec,
     v_min: f64,
     coast_decel: f64,
+    held: Option<(f64, racecars_avoid::Blockage)>,
     stats: AvoidStats,
 }
+
+/// How long a blockage is still obeyed after the avoider last saw it, s: a blockage that
+/// flickers (a moving car and a parked one that only just leave room) must not let the car
+/// accelerate between two sightings into a place where it can no longer stop.
+pub const BLOCKAGE_HOLD_S: f64 = 0.5;
 
 impl Avoidance {
     /// Avoidance with `avoider` and `planner` (the horizon planner, made for the same track)
@@ -86,6 +92,7 @@ impl Avoidance {
             horizon,
             v_min,
             coast_decel: coast,
+            held: None,
             stats: AvoidStats::default(),
         }
     }
@@ -114,11 +121,13 @@ impl Avoidance {
     pub fn reset(&mut self) {
         self.avoider.reset();
         self.planner.reset();
+        self.held = None;
     }
 
     /// One step: `Some(reference)` to follow instead of the global plan, and what happened.
     pub(crate) fn step(
         &mut self,
+        t: f64,
         track: &Track,
         car: &CarState,
         s: f64,
@@ -140,13 +149,35 @@ impl Avoidance {
             avoid_s: out.seconds,
             ..AvoidStep::default()
         };
-        let blocked = out.blocked;
+        // A blockage seen now, or one seen within BLOCKAGE_HOLD_S, its stop point moved on at
+        // its own speed (and kept where it is seen again nearer).
+        let blocked = match (out.blocked, self.held) {
+            (Some(b), _) => {
+                self.held = Some((t, b));
+                Some(b)
+            }
+            (None, Some((t0, b))) if t - t0 <= BLOCKAGE_HOLD_S && t >= t0 => {
+                let stop_s = b.stop_s + b.speed_mps * (t - t0);
+                Some(racecars_avoid::Blockage {
+                    stop_s,
+                    distance_m: stop_s - s,
+                    ..b
+                })
+            }
+            _ => {
+                self.held = None;
+                None
+            }
+        };
+        step.blocked = blocked.is_some();
         if step.blocked {
             self.stats.blocked_steps += 1;
         }
         if let Some(b) = blocked {
+            // Coasting from v to the blockage's own speed takes (v^2 - v_b^2) / (2 a).
             let v = car.vx.max(0.0);
-            if b.distance_m <= v * v / (2.0 * self.coast_decel) + 0.03 {
+            let need = (v * v - b.speed_mps * b.speed_mps).max(0.0) / (2.0 * self.coast_decel);
+            if b.distance_m <= need + 0.03 {
                 step.stop = true;
             }
         }

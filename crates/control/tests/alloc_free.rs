@@ -74,6 +74,7 @@ fn control_steps_allocate_nothing() {
                 car.body.length_m,
                 car.body.width_m,
                 margin,
+                limits.a_y_max,
                 spec.samples,
             );
             ctl = ctl.with_avoidance(Avoidance::new(

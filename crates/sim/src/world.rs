@@ -274,11 +274,31 @@ impl World {
         let dt = self.plant.dt();
         let len = self.track.length();
         let now = self.plant.time();
+        let car = self.car_box();
         for o in &mut self.obstacles {
             if let (Some(pace), Some(line)) = (o.racing_pace, &self.racing_line) {
-                let (offset, v) = line.at(o.s);
-                o.offset = offset;
-                o.speed = pace * v;
+                // A car on the racing line drives it at its pace, but like a driver, not a
+                // train: it does not move into the controlled car. Where its body, a little
+                // further along its line, would touch the car's (2 cm to spare), it holds its
+                // place and lets the car go by.
+                let ahead = o.s + 0.5 * o.length + 0.02;
+                let (off_ahead, _) = line.at(ahead);
+                let t = self.track.tangent(ahead);
+                let p = self.track.position(ahead) + self.track.normal(ahead) * off_ahead;
+                let probe = OrientedBox {
+                    x: p.x,
+                    y: p.y,
+                    yaw: t.y.atan2(t.x),
+                    length: o.length,
+                    width: o.width + 0.04,
+                };
+                if probe.overlaps(&car) {
+                    o.speed = 0.0;
+                } else {
+                    let (offset, v) = line.at(o.s);
+                    o.offset = offset;
+                    o.speed = pace * v;
+                }
             }
             o.s = (o.s + o.speed * dt).rem_euclid(len);
             if now >= o.remove_at {

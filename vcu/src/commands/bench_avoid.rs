@@ -150,6 +150,7 @@ pub fn bench_avoid(args: &AvoidArgs, out: &mut dyn Write) -> Result<()> {
             setup.car.body.length_m,
             setup.car.body.width_m,
             margin,
+            setup.limits.a_y_max,
             horizon.samples,
         );
         let (mut wall, mut cpu) = (

@@ -216,6 +216,7 @@ impl Setup {
             self.car.body.length_m,
             self.car.body.width_m,
             margin,
+            self.limits.a_y_max,
             horizon.samples,
         );
         Ok(Some(racecars_control::Avoidance::new(
