@@ -88,6 +88,59 @@ fn vcu_and_sim_complete_two_laps_over_loopback() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Obstacle avoidance in the service: the simulator's fake VPU sends the Figure 5.2 scene's
+/// two parked cars with every estimate, `vcu run` avoids them (its `avoid` phase is timed), and
+/// the simulator sees no contact and no step off the track in a lap.
+#[test]
+fn vcu_run_avoids_the_obstacles_the_estimates_carry() {
+    let dir = temp_dir("avoid");
+    let cfg = vcu_config(&dir, "laps = 1", "reply_to_sender = true");
+    let vcu = Service::start("vcu", &["run", "--config", &cfg, "--json"]);
+    let vcu_addr = vcu.listening_addr().to_string();
+    let scene = repo_file("configs/obstacles/figure_5_2.toml");
+    let sim = Service::start(
+        "racecars-sim",
+        &[
+            "--clock",
+            "realtime",
+            "--mode",
+            "fake-vpu",
+            "--listen",
+            "127.0.0.1:0",
+            "--send-to",
+            &vcu_addr,
+            "--duration",
+            "60",
+            "--obstacles",
+            scene.to_str().expect("utf-8"),
+            "--json",
+        ],
+    );
+    let _ = sim.listening_addr();
+    let report = json(&vcu.finish(Duration::from_secs(60)));
+    terminate(&sim);
+    let s = json(&sim.finish(Duration::from_secs(10)));
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(report["completed_laps"], 1, "{report}");
+    assert!(
+        report["avoidance"]["avoidance_steps"]
+            .as_u64()
+            .expect("avoidance_steps")
+            > 50,
+        "{report}"
+    );
+    assert!(
+        report["phases_ms"]["avoid"]["p99"]
+            .as_f64()
+            .expect("avoid phase")
+            > 0.0
+    );
+    assert_eq!(s["collisions"], 0, "{s}");
+    assert_eq!(s["off_track_steps"], 0, "{s}");
+    let gap = s["min_gap_m"].as_f64().expect("min_gap_m");
+    assert!(gap > 0.01, "closest {gap} m: {s}");
+}
+
 /// The test sits between the simulator and the VCU: estimates sim -> `vpu` -> VCU, commands
 /// VCU -> `car` -> sim. It can withhold estimates and inject datagrams.
 struct Proxy {

@@ -226,3 +226,63 @@ fn bad_scene_files_name_the_file_and_key() {
         "{err}"
     );
 }
+
+/// `vcu simulate --grid-out` writes the grid of the first step with an obstacle on it, and
+/// `vcu plot --grid` draws it (Figures 5.3-5.6) with the obstacles along the driven path.
+#[test]
+fn the_grid_of_a_step_is_written_and_drawn() {
+    let dir = std::env::temp_dir().join(format!("racecars-grid-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let (trace, grid, png) = (dir.join("t.csv"), dir.join("g.json"), dir.join("g.png"));
+    let v = simulate(&[
+        "--preset",
+        "constant_mid",
+        "--laps",
+        "1",
+        "--obstacles",
+        "configs/obstacles/figure_5_2.toml",
+        "--trace",
+        trace.to_str().expect("utf-8"),
+        "--grid-out",
+        grid.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(v["collisions"], 0);
+    let g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&grid).expect("grid file")).expect("JSON");
+    // The default grid: 40 lines of 14 nodes, some occupied, a path through all 40 lines.
+    let nodes = g["nodes"].as_array().expect("nodes");
+    assert_eq!(nodes.len(), 40 * 14);
+    assert!(nodes.iter().any(|n| n[2] == false), "no occupied node");
+    assert_eq!(g["path"].as_array().expect("path").len(), 40);
+    assert_eq!(g["obstacles"].as_array().expect("obstacles").len(), 2);
+    assert!(!g["obstacle_track"].as_array().expect("track").is_empty());
+    let out = vcu(&[
+        "plot",
+        "--trace",
+        trace.to_str().expect("utf-8"),
+        "--grid",
+        grid.to_str().expect("utf-8"),
+        "--out",
+        png.to_str().expect("utf-8"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&png).expect("png");
+    assert_eq!(&bytes[1..4], b"PNG");
+    // Not a grid file: an error that names it.
+    let out = vcu(&[
+        "plot",
+        "--trace",
+        trace.to_str().expect("utf-8"),
+        "--grid",
+        trace.to_str().expect("utf-8"),
+        "--out",
+        png.to_str().expect("utf-8"),
+    ]);
+    let _ = std::fs::remove_dir_all(&dir);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!out.status.success() && err.contains("t.csv"), "{err}");
+}

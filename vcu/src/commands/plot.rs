@@ -28,6 +28,11 @@ pub struct Args {
     /// The PNG to write.
     #[arg(long, default_value = "out/run.png")]
     pub out: PathBuf,
+    /// The avoidance grid of one step (`vcu simulate --grid-out`): a third panel with the grid,
+    /// the occupied nodes, the new path and the narrowed borders (thesis Figures 5.3-5.6), and
+    /// the obstacles' boxes along the driven path.
+    #[arg(long)]
+    pub grid: Option<PathBuf>,
     /// A TrueType font for the labels.
     #[arg(
         long,
@@ -164,8 +169,48 @@ fn register_font(path: &Path) -> Result<()> {
         .map_err(|_| anyhow::anyhow!("{}: not a usable TrueType font", path.display()))
 }
 
+/// The four corners of a box (x, y, yaw, length, width), closed.
+fn box_outline(b: &[f64]) -> Vec<(f64, f64)> {
+    let (x, y, yaw, l, w) = (b[0], b[1], b[2], 0.5 * b[3], 0.5 * b[4]);
+    let (s, c) = yaw.sin_cos();
+    let p = |a: f64, d: f64| (x + a * c - d * s, y + a * s + d * c);
+    vec![p(l, w), p(l, -w), p(-l, -w), p(-l, w), p(l, w)]
+}
+
+/// Points `[[x, y], ...]` of a JSON array.
+fn points(v: &serde_json::Value, key: &str) -> Result<Vec<(f64, f64)>> {
+    let a = v[key]
+        .as_array()
+        .with_context(|| format!("grid file: no `{key}` list"))?;
+    a.iter()
+        .map(|p| match (p[0].as_f64(), p[1].as_f64()) {
+            (Some(x), Some(y)) => Ok((x, y)),
+            _ => bail!("grid file: `{key}`: not a list of [x, y]"),
+        })
+        .collect()
+}
+
+/// Boxes `[[x, y, yaw, length, width], ...]` (from index `from` of each row) of a JSON array.
+fn boxes(v: &serde_json::Value, key: &str, from: usize) -> Result<Vec<Vec<f64>>> {
+    let a = v[key]
+        .as_array()
+        .with_context(|| format!("grid file: no `{key}` list"))?;
+    a.iter()
+        .map(|b| {
+            let r: Option<Vec<f64>> = (from..from + 5).map(|i| b[i].as_f64()).collect();
+            r.with_context(|| format!("grid file: `{key}`: not a list of boxes"))
+        })
+        .collect()
+}
+
 /// Draw the run `rows` on `track` into `out`.
-fn plot(rows: &[Row], track: &Path, out: &Path, font: &Path) -> Result<()> {
+fn plot(
+    rows: &[Row],
+    track: &Path,
+    out: &Path,
+    font: &Path,
+    grid: Option<&serde_json::Value>,
+) -> Result<()> {
     let track = racecars_track::from_file(track)?.track;
     register_font(font)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -199,9 +244,11 @@ fn plot(rows: &[Row], track: &Path, out: &Path, font: &Path) -> Result<()> {
         hx = hy * aspect;
     }
     let (x0, x1, y0, y1) = (cx - hx, cx + hx, cy - hy, cy + hy);
-    let root = BitMapBackend::new(out, (w, h_path + 450)).into_drawing_area();
+    let h_grid = if grid.is_some() { 900 } else { 0 };
+    let root = BitMapBackend::new(out, (w, h_path + 450 + h_grid)).into_drawing_area();
     root.fill(&WHITE)?;
-    let (top, bottom) = root.split_vertically(h_path);
+    let (top, rest) = root.split_vertically(h_path);
+    let (bottom, grid_area) = rest.split_vertically(450);
     let mut path = ChartBuilder::on(&top)
         .caption("driven (red) vs planned (blue) path", ("sans-serif", 26))
         .margin(15)
@@ -212,13 +259,22 @@ fn plot(rows: &[Row], track: &Path, out: &Path, font: &Path) -> Result<()> {
         .x_desc("X [m]")
         .y_desc("Y [m]")
         .draw()?;
-    path.draw_series(LineSeries::new(right, BLACK.stroke_width(2)))?;
-    path.draw_series(LineSeries::new(left, BLACK.stroke_width(2)))?;
+    path.draw_series(LineSeries::new(right.clone(), BLACK.stroke_width(2)))?;
+    path.draw_series(LineSeries::new(left.clone(), BLACK.stroke_width(2)))?;
     path.draw_series(LineSeries::new(
         rows.iter().map(|r| (r.x_ref, r.y_ref)),
         BLUE,
     ))?;
     path.draw_series(LineSeries::new(rows.iter().map(|r| (r.x, r.y)), RED))?;
+    if let Some(g) = grid {
+        // The obstacles' boxes along the run (every 0.5 s).
+        for b in boxes(g, "obstacle_track", 1)? {
+            path.draw_series(std::iter::once(PathElement::new(
+                box_outline(&b),
+                RGBColor(120, 120, 120).stroke_width(1),
+            )))?;
+        }
+    }
     let t_end = rows.last().map_or(1.0, |r| r.t);
     let v_top = rows.iter().fold(0.1_f64, |a, r| a.max(r.vx).max(r.v_ref)) * 1.1;
     let mut speed = ChartBuilder::on(&bottom)
@@ -234,8 +290,115 @@ fn plot(rows: &[Row], track: &Path, out: &Path, font: &Path) -> Result<()> {
         .draw()?;
     speed.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.v_ref)), BLUE))?;
     speed.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.vx)), RED))?;
+    if let Some(g) = grid {
+        draw_grid(&grid_area, &right, &left, g)?;
+    }
     root.present()
         .with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
+/// The avoidance grid of one step (Figures 5.3-5.6), zoomed on the grid.
+fn draw_grid<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    right: &[(f64, f64)],
+    left: &[(f64, f64)],
+    g: &serde_json::Value,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let nodes = g["nodes"]
+        .as_array()
+        .context("grid file: no `nodes` list")?;
+    let node_pts: Vec<(f64, f64, bool)> = nodes
+        .iter()
+        .filter_map(|n| Some((n[0].as_f64()?, n[1].as_f64()?, n[2].as_bool()?)))
+        .collect();
+    if node_pts.is_empty() {
+        bail!("grid file: the step has no grid nodes");
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y, _) in &node_pts {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    let (w, h) = area.dim_in_pixel();
+    let aspect = f64::from(w.saturating_sub(80).max(1)) / f64::from(h.saturating_sub(95).max(1));
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    let (mut hx, mut hy) = (0.5 * (x1 - x0) + 0.15, 0.5 * (y1 - y0) + 0.15);
+    if hx / hy > aspect {
+        hy = hx / aspect;
+    } else {
+        hx = hy * aspect;
+    }
+    let step = g["step"].as_u64().unwrap_or(0);
+    let t = g["t"].as_f64().unwrap_or(0.0);
+    let mut c = ChartBuilder::on(area)
+        .caption(
+            format!(
+                "avoidance at step {step} (t = {t:.2} s): grid nodes free (grey) / occupied (red), \
+                 new path (green), narrowed borders (orange), horizon plan (blue)"
+            ),
+            ("sans-serif", 20),
+        )
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d((cx - hx)..(cx + hx), (cy - hy)..(cy + hy))?;
+    c.configure_mesh().x_desc("X [m]").y_desc("Y [m]").draw()?;
+    let inside = |p: &(f64, f64)| (p.0 - cx).abs() <= hx && (p.1 - cy).abs() <= hy;
+    c.draw_series(LineSeries::new(
+        right.iter().copied().filter(inside),
+        BLACK.stroke_width(2),
+    ))?;
+    c.draw_series(LineSeries::new(
+        left.iter().copied().filter(inside),
+        BLACK.stroke_width(2),
+    ))?;
+    let orange = RGBColor(240, 140, 0);
+    c.draw_series(LineSeries::new(
+        points(g, "border_left")?,
+        orange.stroke_width(2),
+    ))?;
+    c.draw_series(LineSeries::new(
+        points(g, "border_right")?,
+        orange.stroke_width(2),
+    ))?;
+    c.draw_series(LineSeries::new(points(g, "plan")?, BLUE.stroke_width(2)))?;
+    c.draw_series(
+        node_pts
+            .iter()
+            .filter(|n| n.2)
+            .map(|n| Circle::new((n.0, n.1), 2, RGBColor(150, 150, 150).filled())),
+    )?;
+    c.draw_series(
+        node_pts
+            .iter()
+            .filter(|n| !n.2)
+            .map(|n| Cross::new((n.0, n.1), 4, RED.stroke_width(2))),
+    )?;
+    c.draw_series(LineSeries::new(
+        points(g, "path")?,
+        RGBColor(0, 160, 0).stroke_width(3),
+    ))?;
+    for b in boxes(g, "obstacles", 0)? {
+        c.draw_series(std::iter::once(PathElement::new(
+            box_outline(&b),
+            BLACK.stroke_width(2),
+        )))?;
+    }
+    let car = g["car"]
+        .as_array()
+        .context("grid file: no `car`")?
+        .iter()
+        .map(|v| v.as_f64().unwrap_or(0.0))
+        .collect::<Vec<f64>>();
+    if car.len() == 5 {
+        c.draw_series(std::iter::once(PathElement::new(
+            box_outline(&car),
+            RED.stroke_width(2),
+        )))?;
+    }
     Ok(())
 }
 
@@ -246,7 +409,18 @@ pub fn run(args: &Args) -> Result<()> {
         (None, Some(l), Some(r)) => read_log(l, r)?,
         _ => bail!("give --trace FILE, or --log FILE with --raceline FILE"),
     };
-    plot(&rows, &args.track, &args.out, &args.font)?;
+    let grid = match &args.grid {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Some(
+                serde_json::from_str::<serde_json::Value>(&text)
+                    .with_context(|| format!("{}: not JSON", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    plot(&rows, &args.track, &args.out, &args.font, grid.as_ref())?;
     eprintln!("wrote {}", args.out.display());
     Ok(())
 }

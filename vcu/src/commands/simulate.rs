@@ -99,6 +99,14 @@ pub struct Args {
     /// Drive as if the track were empty even with obstacles (to see what avoidance prevents).
     #[arg(long)]
     pub no_avoid: bool,
+    /// Write the avoidance's grid of one step (lines, nodes, occupied nodes, the new path, the
+    /// narrowed borders, the horizon plan, the obstacles) and the obstacles' boxes along the
+    /// run to this JSON file, for `vcu plot --grid` (Figures 5.3-5.6).
+    #[arg(long)]
+    pub grid_out: Option<PathBuf>,
+    /// The step `--grid-out` shows (default: the first with an obstacle on the grid).
+    #[arg(long)]
+    pub grid_step: Option<u64>,
     /// Drive the preset's weights and horizon at this constant speed, m/s, capped where the
     /// car's tyres cannot hold it (the planner's `constant_capped`; the thesis's constant
     /// presets hold their target everywhere). The planner's settings are the preset's.
@@ -388,6 +396,79 @@ pub struct AvoidReport {
     pub plan_ms: racecars_control::Percentiles,
 }
 
+/// Which step's avoidance grid to write, and where.
+pub struct GridRequest {
+    /// The step (none: the first with an obstacle on the grid).
+    pub step: Option<u64>,
+    /// The JSON file.
+    pub path: PathBuf,
+}
+
+/// The avoidance's state after one step, as JSON for `vcu plot --grid`: the grid (lines,
+/// nodes, free or occupied, the new path's node), the narrowed borders of the planner's
+/// samples, the horizon plan, the car and the obstacles.
+fn grid_snapshot<T: Tracker>(
+    setup: &Setup,
+    ctl: &Controller<T>,
+    step: u64,
+    t: f64,
+    m: &CarMeasurement,
+    s: f64,
+    obstacles: &[racecars_avoid::ObstacleState],
+) -> serde_json::Value {
+    let Some(a) = ctl.avoidance() else {
+        return serde_json::json!({ "step": step, "t": t });
+    };
+    let av = a.avoider();
+    let n = av.config().nodes;
+    let track = &setup.track;
+    let mut nodes = Vec::new();
+    let mut path = Vec::new();
+    for (k, line) in av.lines().iter().enumerate() {
+        for j in 0..n {
+            let p = av.node_positions()[k * n + j];
+            nodes.push(serde_json::json!([p.x, p.y, line.free & (1 << j) != 0]));
+        }
+        if k < av.outcome().path_lines {
+            let p = av.node_positions()[k * n + line.path_node];
+            path.push([p.x, p.y]);
+        }
+    }
+    let pc = &setup.planner_config;
+    let margin = 0.5 * setup.limits.car_width + pc.geometry.safety_margin_m;
+    let (mut left, mut right) = (Vec::new(), Vec::new());
+    for i in 0..pc.horizon.samples {
+        let si = s + i as f64 * pc.horizon.spacing_m;
+        let smp = track.sample(si);
+        let w = smp.width_left + smp.width_right;
+        let (mut lo, mut hi) = (margin / w, 1.0 - margin / w);
+        if let Some(nw) = av.outcome().narrowings.iter().find(|nw| nw.index == i) {
+            (lo, hi) = (nw.lo, nw.hi);
+        }
+        let (r, l) = (smp.point_at(lo), smp.point_at(hi));
+        right.push([r.x, r.y]);
+        left.push([l.x, l.y]);
+    }
+    let plan: Vec<[f64; 2]> = a.last_plan().points.iter().map(|p| [p.x, p.y]).collect();
+    let boxes: Vec<[f64; 5]> = obstacles
+        .iter()
+        .map(|o| [o.x, o.y, o.yaw, o.length, o.width])
+        .collect();
+    serde_json::json!({
+        "step": step,
+        "t": t,
+        "car": [m.x, m.y, m.yaw, setup.car.body.length_m, setup.car.body.width_m],
+        "nodes": nodes,
+        "nodes_per_line": n,
+        "path": path,
+        "border_left": left,
+        "border_right": right,
+        "plan": plan,
+        "obstacles": boxes,
+        "blocked": av.outcome().blocked.map(|b| b.stop_s),
+    })
+}
+
 /// What [`run_loop`] measured.
 pub struct LoopResult {
     /// Laps, errors, step times.
@@ -413,6 +494,7 @@ pub fn run_loop<T: Tracker>(
     estimates: bool,
     replan: bool,
     mut trace: Option<&mut dyn Write>,
+    grid: Option<&GridRequest>,
 ) -> Result<LoopResult> {
     let ts = tracker.ts();
     let mut world = setup.world()?;
@@ -429,6 +511,8 @@ pub fn run_loop<T: Tracker>(
         ctl = ctl.with_avoidance(a);
     }
     let mut obstacles = Vec::with_capacity(racecars_avoid::MAX_OBSTACLES);
+    let mut snapshot: Option<serde_json::Value> = None;
+    let mut obstacle_track: Vec<[f64; 6]> = Vec::new();
     let mut fallbacks = 0u64;
     let mut seq = 0u64;
     let mut last_estimate: Option<(CarMeasurement, racecars_protocol::ObstacleList)> = None;
@@ -471,6 +555,17 @@ pub fn run_loop<T: Tracker>(
             truth
         };
         let out = ctl.step(t, &m, &setup.track, &obstacles);
+        if let Some(g) = grid {
+            if seq % 50 == 0 {
+                for o in world.obstacle_list().iter() {
+                    obstacle_track.push([t, o.pose.x, o.pose.y, o.pose.yaw, o.length, o.width]);
+                }
+            }
+            let wanted = g.step.map_or(out.avoid.active, |k| k == seq);
+            if snapshot.is_none() && wanted {
+                snapshot = Some(grid_snapshot(setup, &ctl, seq, t, &m, out.s, &obstacles));
+            }
+        }
         fallbacks += u64::from(out.answer.fallback);
         cpu.record(out.answer.cpu_s);
         avoid_h.record(out.avoid.avoid_s);
@@ -530,6 +625,15 @@ pub fn run_loop<T: Tracker>(
             )?;
         }
     }
+    if let Some(g) = grid {
+        let mut v = snapshot.with_context(|| match g.step {
+            Some(k) => format!("--grid-step {k}: the run ended before that step"),
+            None => "--grid-out: no step had an obstacle on the grid".to_string(),
+        })?;
+        v["obstacle_track"] = serde_json::json!(obstacle_track);
+        std::fs::write(&g.path, serde_json::to_string(&v)?)
+            .with_context(|| format!("writing {}", g.path.display()))?;
+    }
     let avoidance = ctl.avoidance().map(|a| AvoidReport {
         stats: *a.stats(),
         avoid_ms: (&avoid_h).into(),
@@ -562,6 +666,13 @@ fn drive<T: Tracker>(
         args.estimates,
         args.replan,
         trace,
+        args.grid_out
+            .as_ref()
+            .map(|p| GridRequest {
+                step: args.grid_step,
+                path: p.clone(),
+            })
+            .as_ref(),
     )?;
     Ok((r, n))
 }
