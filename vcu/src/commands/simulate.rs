@@ -396,6 +396,20 @@ pub struct AvoidReport {
     pub plan_ms: racecars_control::Percentiles,
 }
 
+/// How [`run_loop`] runs.
+pub struct LoopOptions {
+    /// Laps to drive.
+    pub laps: u32,
+    /// Give up after this much simulated time, s.
+    pub max_time: f64,
+    /// Feed the fake VPU's estimates instead of the truth.
+    pub estimates: bool,
+    /// Replan over the horizon every step.
+    pub replan: bool,
+    /// Write one step's avoidance grid.
+    pub grid: Option<GridRequest>,
+}
+
 /// Which step's avoidance grid to write, and where.
 pub struct GridRequest {
     /// The step (none: the first with an obstacle on the grid).
@@ -489,13 +503,17 @@ pub struct LoopResult {
 pub fn run_loop<T: Tracker>(
     setup: &Setup,
     tracker: T,
-    laps: u32,
-    max_time: f64,
-    estimates: bool,
-    replan: bool,
+    opts: &LoopOptions,
     mut trace: Option<&mut dyn Write>,
-    grid: Option<&GridRequest>,
 ) -> Result<LoopResult> {
+    let LoopOptions {
+        laps,
+        max_time,
+        estimates,
+        replan,
+        ref grid,
+    } = *opts;
+    let grid = grid.as_ref();
     let ts = tracker.ts();
     let mut world = setup.world()?;
     let (s0, _) = world.car_on_track();
@@ -556,7 +574,7 @@ pub fn run_loop<T: Tracker>(
         };
         let out = ctl.step(t, &m, &setup.track, &obstacles);
         if let Some(g) = grid {
-            if seq % 50 == 0 {
+            if seq.is_multiple_of(50) {
                 for o in world.obstacle_list().iter() {
                     obstacle_track.push([t, o.pose.x, o.pose.y, o.pose.yaw, o.length, o.width]);
                 }
@@ -658,22 +676,17 @@ fn drive<T: Tracker>(
     trace: Option<&mut dyn Write>,
 ) -> Result<(LoopResult, usize)> {
     let n = tracker.horizon();
-    let r = run_loop(
-        setup,
-        tracker,
-        args.laps,
+    let opts = LoopOptions {
+        laps: args.laps,
         max_time,
-        args.estimates,
-        args.replan,
-        trace,
-        args.grid_out
-            .as_ref()
-            .map(|p| GridRequest {
-                step: args.grid_step,
-                path: p.clone(),
-            })
-            .as_ref(),
-    )?;
+        estimates: args.estimates,
+        replan: args.replan,
+        grid: args.grid_out.as_ref().map(|p| GridRequest {
+            step: args.grid_step,
+            path: p.clone(),
+        }),
+    };
+    let r = run_loop(setup, tracker, &opts, trace)?;
     Ok((r, n))
 }
 
