@@ -29,6 +29,9 @@ pub enum Command {
     Simulate(commands::simulate::Args),
     /// The VCU as a service: estimates in over UDP, NMPC per step, commands out to the car link.
     Run(commands::run::Args),
+    /// The obstacle-avoidance goals: every scene, car and speed for N laps, a table of
+    /// collisions, steps off the track and lap times (run in release).
+    Scenes(commands::scenes::Args),
     /// Benchmarks (`bench nmpc`: NMPC step time in closed loop; `bench loop`: the service over
     /// loopback, latency and overruns); run in release.
     Bench(commands::bench::Args),

@@ -6,6 +6,7 @@ pub mod bench_loop;
 pub mod plan;
 pub mod plot;
 pub mod run;
+pub mod scenes;
 pub mod simulate;
 pub mod track_info;
 
@@ -19,6 +20,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Plot(args) => plot::run(&args),
         Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),
         Command::Run(args) => run::run(&args, &mut std::io::stdout().lock()),
+        Command::Scenes(args) => scenes::run(&args, &mut std::io::stdout().lock()),
         Command::Bench(args) => bench::run(&args, &mut std::io::stdout().lock()),
     }
 }
