@@ -189,23 +189,34 @@ pub struct SceneConfig {
 impl SceneConfig {
     /// Parse and validate; `file` names the source in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let cfg: SceneConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.to_string(),
-            message: e.to_string(),
-        })?;
+        let cfg: SceneConfig = parse(text, file)?;
         validate_obstacles(&cfg.obstacles, file)?;
         Ok(cfg)
     }
 
     /// Read, parse and validate a file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let (text, file) = read(path)?;
         Self::from_toml_str(&text, &file)
     }
+}
+
+/// TOML into a settings struct; toml's message (with line and column) names `file`.
+fn parse<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| ConfigError::Parse {
+        file: file.to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// A settings file's text and its name for the errors.
+fn read(path: &Path) -> Result<(String, String), ConfigError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    Ok((text, file))
 }
 
 fn range_check(file: &str, key: &str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
@@ -274,21 +285,14 @@ pub struct SimConfig {
 impl SimConfig {
     /// Parse and validate; `file` names the source in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let cfg: SimConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.to_string(),
-            message: e.to_string(),
-        })?;
+        let cfg: SimConfig = parse(text, file)?;
         cfg.validate(file)?;
         Ok(cfg)
     }
 
     /// Read, parse and validate a file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let (text, file) = read(path)?;
         Self::from_toml_str(&text, &file)
     }
 

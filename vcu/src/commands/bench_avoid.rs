@@ -14,7 +14,7 @@
 use super::simulate::{Extras, Setup, StartAt};
 use anyhow::{Context, Result};
 use racecars_avoid::{AvoidConfig, Avoider, EgoState, HorizonSpec, ObstacleState};
-use racecars_control::{CarMeasurement, Controller, NmpcTracker, thread_cpu_seconds};
+use racecars_control::{Controller, NmpcTracker, thread_cpu_seconds};
 use racecars_nmpc::SlipNmpc;
 use racecars_protocol::{Command, Timestamp};
 use serde::Serialize;
@@ -83,18 +83,9 @@ struct AvoidReport {
     rows: Vec<AvoidRow>,
 }
 
-/// Nearest-rank percentile of sorted values.
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    sorted[rank - 1]
-}
-
 fn ms(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
-    1e3 * percentile(v, q)
+    1e3 * super::bench::percentile(v, q)
 }
 
 /// A parked car-sized obstacle at arc length `s`, `off` right of the centre line.
@@ -309,17 +300,7 @@ pub fn bench_step(args: &StepArgs, out: &mut dyn Write) -> Result<()> {
     let mut seq = 0;
     while world.stats().lap_times_s.len() < args.laps as usize && wall.len() < max_steps {
         let t = world.time();
-        let c = world.car();
-        let m = CarMeasurement {
-            x: c.x,
-            y: c.y,
-            yaw: c.yaw,
-            vx: c.vx,
-            vy: c.vy,
-            yaw_rate: c.yaw_rate,
-            steering: c.steering,
-            duty_cycle: c.duty_cycle,
-        };
+        let m = super::simulate::measured(&world.car());
         racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
         let (w0, c0) = (Instant::now(), thread_cpu_seconds());
         let o = ctl.step(t, &m, &setup.track, &obstacles);

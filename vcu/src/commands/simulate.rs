@@ -396,6 +396,20 @@ pub struct AvoidReport {
     pub plan_ms: racecars_control::Percentiles,
 }
 
+/// The simulated car's true state as the controller takes it.
+pub fn measured(c: &racecars_simulator::CarState) -> CarMeasurement {
+    CarMeasurement {
+        x: c.x,
+        y: c.y,
+        yaw: c.yaw,
+        vx: c.vx,
+        vy: c.vy,
+        yaw_rate: c.yaw_rate,
+        steering: c.steering,
+        duty_cycle: c.duty_cycle,
+    }
+}
+
 /// How [`run_loop`] runs.
 pub struct LoopOptions {
     /// Laps to drive.
@@ -543,16 +557,7 @@ pub fn run_loop<T: Tracker>(
     while stats.completed_laps() < laps as usize && world.time() < max_time {
         let t = world.time();
         let car = world.car();
-        let truth = CarMeasurement {
-            x: car.x,
-            y: car.y,
-            yaw: car.yaw,
-            vx: car.vx,
-            vy: car.vy,
-            yaw_rate: car.yaw_rate,
-            steering: car.steering,
-            duty_cycle: car.duty_cycle,
-        };
+        let truth = measured(&car);
         let m = if estimates {
             while let Some(e) = world.pop_estimate() {
                 let m = CarMeasurement::from_estimate(&e, truth.steering, truth.duty_cycle);
