@@ -286,3 +286,22 @@ fn the_grid_of_a_step_is_written_and_drawn() {
     let err = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(!out.status.success() && err.contains("t.csv"), "{err}");
 }
+
+/// The other direction: the default track driven clockwise (tests/data/tracks), which nothing
+/// was tuned on; the scenes' cars keep their arc lengths and offsets, so they stand elsewhere.
+#[test]
+fn scenes_on_the_clockwise_track() {
+    for scene in ["figure_5_2", "moving_against"] {
+        let v = simulate(&[
+            "--track",
+            "tests/data/tracks/default_clockwise.csv",
+            "--preset",
+            "constant_mid",
+            "--laps",
+            "1",
+            "--obstacles",
+            &format!("configs/obstacles/{scene}.toml"),
+        ]);
+        assert_clean(&v, 1, scene);
+    }
+}
