@@ -27,22 +27,26 @@ fn vcu_config(dir: &std::path::Path, extra: &str, link: &str) -> String {
 }
 
 fn sim(send_to: &str) -> Service {
-    Service::start(
-        "racecars-sim",
-        &[
-            "--clock",
-            "realtime",
-            "--mode",
-            "fake-vpu",
-            "--listen",
-            "127.0.0.1:0",
-            "--send-to",
-            send_to,
-            "--duration",
-            "120",
-            "--json",
-        ],
-    )
+    sim_with(send_to, &[])
+}
+
+/// The simulator in real time as a fake VPU sending to `send_to`, with `extra` arguments.
+fn sim_with(send_to: &str, extra: &[&str]) -> Service {
+    let mut args = vec![
+        "--clock",
+        "realtime",
+        "--mode",
+        "fake-vpu",
+        "--listen",
+        "127.0.0.1:0",
+        "--send-to",
+        send_to,
+        "--duration",
+        "120",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    Service::start("racecars-sim", &args)
 }
 
 fn terminate(s: &Service) {
@@ -98,24 +102,7 @@ fn vcu_run_avoids_the_obstacles_the_estimates_carry() {
     let vcu = Service::start("vcu", &["run", "--config", &cfg, "--json"]);
     let vcu_addr = vcu.listening_addr().to_string();
     let scene = repo_file("configs/obstacles/figure_5_2.toml");
-    let sim = Service::start(
-        "racecars-sim",
-        &[
-            "--clock",
-            "realtime",
-            "--mode",
-            "fake-vpu",
-            "--listen",
-            "127.0.0.1:0",
-            "--send-to",
-            &vcu_addr,
-            "--duration",
-            "60",
-            "--obstacles",
-            scene.to_str().expect("utf-8"),
-            "--json",
-        ],
-    );
+    let sim = sim_with(&vcu_addr, &["--obstacles", scene.to_str().expect("utf-8")]);
     let _ = sim.listening_addr();
     let report = json(&vcu.finish(Duration::from_secs(60)));
     terminate(&sim);
