@@ -10,6 +10,13 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// A fresh temporary folder for one test.
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("racecars-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
 fn vcu(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_vcu"))
         .args(args)
@@ -122,8 +129,7 @@ fn the_racing_line_car_is_overtaken() {
 
 #[test]
 fn a_blocked_corridor_stops_the_car_until_it_clears() {
-    let dir = std::env::temp_dir().join(format!("racecars-blocked-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = temp_dir("blocked");
     let trace = dir.join("trace.csv");
     let v = simulate(&[
         "--preset",
@@ -181,8 +187,7 @@ fn a_blocked_corridor_stops_the_car_until_it_clears() {
 
 #[test]
 fn bad_scene_files_name_the_file_and_key() {
-    let dir = std::env::temp_dir().join(format!("racecars-scene-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = temp_dir("scene");
     let bad = dir.join("bad_scene.toml");
     std::fs::write(&bad, "[[obstacles]]\ns_m = 1.0\nwidth_m = -0.05\n").expect("write");
     let out = vcu(&[
@@ -231,8 +236,7 @@ fn bad_scene_files_name_the_file_and_key() {
 /// `vcu plot --grid` draws it (Figures 5.3-5.6) with the obstacles along the driven path.
 #[test]
 fn the_grid_of_a_step_is_written_and_drawn() {
-    let dir = std::env::temp_dir().join(format!("racecars-grid-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = temp_dir("grid");
     let (trace, grid, png) = (dir.join("t.csv"), dir.join("g.json"), dir.join("g.png"));
     let v = simulate(&[
         "--preset",

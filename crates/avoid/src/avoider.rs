@@ -81,6 +81,8 @@ pub struct EgoState {
     pub vx: f64,
     /// Arc length of its projection on the centre line, m (the planner's sample 0).
     pub s: f64,
+    /// Its offset to the right of the centre line at `s`, m (the same projection).
+    pub offset: f64,
 }
 
 /// The receding-horizon planner's samples: `s + i spacing_m`, i in 0..samples.
@@ -315,6 +317,8 @@ impl Avoider {
         horizon: &HorizonSpec,
     ) -> &AvoidOutcome {
         let t0 = Instant::now();
+        // The car's lateral position, from the projection the caller made.
+        let car_alpha = track.alpha_of_offset(car.s, car.offset);
         let n = self.cfg.nodes;
         let nl = self.cfg.lines;
         let h_line = self.cfg.line_spacing_m;
@@ -329,6 +333,13 @@ impl Avoider {
         self.node_cost.clear();
         self.free.clear();
         self.max_turn.clear();
+        if obstacles.is_empty() {
+            // Nothing about: no grid to build (the empty-track step stays as cheap as before).
+            self.prev_active = false;
+            self.out.threats = 0;
+            self.out.seconds = t0.elapsed().as_secs_f64();
+            return &self.out;
+        }
 
         // Arrival times at the lines: the plan's speed, reached from the car's speed with
         // at most accel_mps2, never below 0.2 m/s (a stopped car still looks ahead).
@@ -505,10 +516,7 @@ impl Avoider {
             let line = self.lines[0];
             let smp = self.samples[0];
             let w = smp.width_left + smp.width_right;
-            let pr_car = track.project(p_car, Some(car.s));
-            let a_car = track
-                .alpha_of_offset(pr_car.s, pr_car.offset)
-                .clamp(line.lo, line.hi);
+            let a_car = car_alpha.clamp(line.lo, line.hi);
             let reach = h_line * self.cfg.max_path_angle_deg.to_radians().tan()
                 + 0.5 * (line.hi - line.lo) * w / (n - 1) as f64;
             for j in 0..n {
@@ -594,9 +602,7 @@ impl Avoider {
             }
             if side == 0 {
                 // On no line (alongside the car, or behind it): the side the car is on now.
-                let pr_car = track.project(p_car, Some(car.s));
-                let a_car = track.alpha_of_offset(pr_car.s, pr_car.offset);
-                side = if a_car >= th.alpha { 1 } else { -1 };
+                side = if car_alpha >= th.alpha { 1 } else { -1 };
             }
             self.threats[ti].side = side;
         }

@@ -131,6 +131,7 @@ impl Avoidance {
         track: &Track,
         car: &CarState,
         s: f64,
+        offset: f64,
         obstacles: &[ObstacleState],
     ) -> (Option<&Reference>, AvoidStep) {
         let ego = EgoState {
@@ -139,6 +140,7 @@ impl Avoidance {
             yaw: car.phi,
             vx: car.vx,
             s,
+            offset,
         };
         let out: &AvoidOutcome =
             self.avoider

@@ -239,7 +239,7 @@ impl<T: Tracker> Controller<T> {
         let mut avoid = AvoidStep::default();
         let mut avoided = false;
         if let Some(a) = &mut self.avoidance {
-            let (r, step) = a.step(t, track, &car, pr.s, obstacles);
+            let (r, step) = a.step(t, track, &car, pr.s, pr.offset, obstacles);
             avoid = step;
             if let Some(r) = r {
                 reference = r;

@@ -161,6 +161,7 @@ pub fn bench_avoid(args: &AvoidArgs, out: &mut dyn Write) -> Result<()> {
                 yaw: t.y.atan2(t.x),
                 vx: setup.plan.speed_at(s),
                 s,
+                offset: track.offset_of_alpha(s, alpha),
             };
             obstacles.clear();
             for (k, (ahead, off)) in [(0.6, 0.06), (1.1, -0.06), (1.6, 0.05)]

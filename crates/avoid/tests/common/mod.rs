@@ -58,6 +58,7 @@ pub fn ego(track: &Track, s: f64, off: f64, v: f64) -> EgoState {
         yaw: t.y.atan2(t.x),
         vx: v,
         s,
+        offset: off,
     }
 }
 
