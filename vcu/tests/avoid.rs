@@ -117,14 +117,36 @@ fn the_racing_line_car_is_overtaken() {
         "configs/obstacles/overtake.toml",
     ]);
     assert_clean(&v, 2, "overtake");
+    assert_laps_below(&v, 0, 1.15);
+}
+
+/// Laps from `first` on take less than `factor` times the plan's lap (following the car at
+/// 60 % pace would take 1 / 0.6 = 1.67 times).
+fn assert_laps_below(v: &serde_json::Value, first: usize, factor: f64) {
     let plan = v["plan_lap_s"].as_f64().expect("plan lap");
-    for lap in v["laps"].as_array().expect("laps") {
+    for lap in &v["laps"].as_array().expect("laps")[first..] {
         let t = lap["time_s"].as_f64().expect("time");
         assert!(
-            t < 1.15 * plan,
+            t < factor * plan,
             "lap {t} s against the plan's {plan} s: followed, not overtaken"
         );
     }
+}
+
+/// At `race` too (ORCA car): passed within the track, and the flying laps far below the 1 / 0.6
+/// of the plan's lap that following it would take (the car ahead laps at 60 % pace).
+#[test]
+fn the_racing_line_car_is_overtaken_at_race() {
+    let v = simulate(&[
+        "--preset",
+        "race",
+        "--laps",
+        "3",
+        "--obstacles",
+        "configs/obstacles/overtake.toml",
+    ]);
+    assert_clean(&v, 3, "overtake at race");
+    assert_laps_below(&v, 1, 1.2);
 }
 
 #[test]

@@ -170,6 +170,9 @@ pub struct Avoider {
     /// The car's half extents along and across an obstacle, heading allowance included.
     car_half_along: f64,
     car_half_across: f64,
+    /// Half the car's length and width (no allowance).
+    car_half_length_min: f64,
+    car_half_width_min: f64,
     corridor_margin: f64,
     threats: Vec<Threat>,
     hints: Vec<(u32, f64)>,
@@ -225,6 +228,8 @@ impl Avoider {
             cfg: cfg.clone(),
             car_half_along: extent(l, w),
             car_half_across: extent(w, l),
+            car_half_length_min: l,
+            car_half_width_min: w,
             corridor_margin,
             threats: Vec::with_capacity(MAX_OBSTACLES),
             hints: Vec::with_capacity(MAX_OBSTACLES),
@@ -412,10 +417,18 @@ impl Avoider {
             let half_length = 0.5 * o.length + self.car_half_along + self.cfg.margin_m;
             // Ahead of the car now or at some time over the horizon (behind it: the other
             // car's business). Beyond the grid's reach it is a threat that occupies nothing.
+            // Relative to the car moving on at its speed now: an obstacle behind the car that
+            // is slower than it stays behind (its box, stretched for the timing's
+            // uncertainty, would otherwise reach the first lines and stop the car for a car
+            // it is leaving behind).
             let ds = track.delta_s(car.s, pr.s);
-            let ahead = ds.max(ds + v_along * t_horizon);
-            let stretch =
-                v_along.abs() * (self.cfg.time_margin_s + self.cfg.time_growth * t_horizon);
+            let closing = v_along - car.vx.max(0.0);
+            let ahead = ds.max(ds + closing * t_horizon);
+            let stretch = if ds < 0.0 && closing <= 0.0 {
+                0.0
+            } else {
+                v_along.abs() * (self.cfg.time_margin_s + self.cfg.time_growth * t_horizon)
+            };
             if ahead + half_length + stretch < 0.0 {
                 continue;
             }
@@ -434,7 +447,17 @@ impl Avoider {
                 last_line: 0,
             });
             let last = self.threats.len() - 1;
-            let th = self.threats[last];
+            let mut th = self.threats[last];
+            // The car already inside the grown box (alongside the obstacle, closer than the
+            // heading allowance and the margin ask): the box shrinks to the two bodies
+            // touching, parallel, so that the car may drive on beside it and out, rather than
+            // find its own place occupied and stop there (with a car that waits for it to go,
+            // for ever).
+            if self.grown_box(track, &th, 0.0).contains(p_car) {
+                th.half_length = 0.5 * o.length + self.car_half_length_min;
+                th.half_width = 0.5 * o.width + self.car_half_width_min;
+                self.threats[last] = th;
+            }
             if th.v_along.abs() < 1e-6 && th.v_side.abs() < 1e-6 {
                 self.threats[last].fixed = Some(self.grown_box(track, &th, 0.0));
             }

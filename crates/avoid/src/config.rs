@@ -93,6 +93,10 @@ pub struct AvoidConfig {
     pub time_growth: f64,
     /// Acceleration assumed when timing the car's arrival at the lines, m/s^2.
     pub accel_mps2: f64,
+    /// Lateral acceleration of the horizon plans made while a threat is about, as a fraction
+    /// of the planner's a_y,max: a swerve planned at the tyres' limit leaves the tracker no
+    /// room for its error beside an obstacle (1: as the global plan).
+    pub plan_a_y_scale: f64,
 }
 
 impl Default for AvoidConfig {
@@ -112,9 +116,10 @@ impl Default for AvoidConfig {
             turn_accel_scale: 0.5,
             turn_weight: 2000.0,
             prediction: Prediction::AlongTrack,
-            time_margin_s: 0.1,
-            time_growth: 0.2,
+            time_margin_s: 0.05,
+            time_growth: 0.05,
             accel_mps2: 4.0,
+            plan_a_y_scale: 1.0,
         }
     }
 }
@@ -183,6 +188,9 @@ impl AvoidConfig {
         check("time_margin_s", self.time_margin_s, 0.0, 10.0)?;
         check("time_growth", self.time_growth, 0.0, 10.0)?;
         check("accel_mps2", self.accel_mps2, 0.01, 100.0)?;
+        check("turn_accel_scale", self.turn_accel_scale, 0.01, 10.0)?;
+        check("turn_weight", self.turn_weight, 0.0, 1e9)?;
+        check("plan_a_y_scale", self.plan_a_y_scale, 0.1, 1.0)?;
         Ok(())
     }
 }

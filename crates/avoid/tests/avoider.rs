@@ -313,3 +313,42 @@ fn the_shipped_settings_file_is_the_defaults() {
     let cfg = AvoidConfig::from_file(&path).expect("configs/avoid/default.toml");
     assert_eq!(cfg, AvoidConfig::default());
 }
+
+#[test]
+fn a_slower_car_behind_is_no_threat_a_faster_one_is() {
+    let t = track("default.csv");
+    let g = plan(&t, |_| 0.5, 1.0);
+    let mut a = avoider(&AvoidConfig::default());
+    let car = ego(&t, 1.0, 0.0, 1.0);
+    // 12 cm behind on the car's line at 0.6 m/s: its box stretched for the timing would reach
+    // the first lines, but it falls back; the car must not stop for it.
+    let slower = [obstacle(&t, 1, 0.88, 0.0, 0.6)];
+    let out = a.step(&t, &car, &g, &slower, &HORIZON);
+    assert_eq!(out.threats, 0, "{out:?}");
+    assert!(out.blocked.is_none());
+    // The same car at 1.5 m/s catches the car up: a threat.
+    let faster = [obstacle(&t, 2, 0.88, 0.0, 1.5)];
+    assert_eq!(a.step(&t, &car, &g, &faster, &HORIZON).threats, 1);
+}
+
+#[test]
+fn a_car_already_alongside_does_not_block_the_way_on() {
+    let t = track("default.csv");
+    let g = plan(&t, |_| 0.5, 1.0);
+    let mut a = avoider(&AvoidConfig::default());
+    // Stopped beside a stopped car near the right border, 2 cm between the bodies (centres
+    // 7 cm apart across): closer than the grown box allows, so the car's own place is inside
+    // it, and there is no room further right. It may drive on straight past (the other car,
+    // a driver, waits for it), and nothing is narrowed through the other car's body.
+    let car = ego(&t, 1.0, 0.15, 0.0);
+    let beside = [obstacle(&t, 1, 0.98, 0.08, 0.0)];
+    let out = a.step(&t, &car, &g, &beside, &HORIZON).clone();
+    assert!(out.active && out.blocked.is_none(), "{out:?}");
+    let body = alpha(0.08 + 0.05);
+    for nw in &out.narrowings {
+        assert!(
+            nw.hi <= body + 1e-9 || nw.lo >= alpha(0.08 - 0.05) - 1e-9,
+            "{nw:?}"
+        );
+    }
+}

@@ -55,6 +55,7 @@ pub struct Avoidance {
     v_min: f64,
     coast_decel: f64,
     held: Option<(f64, racecars_avoid::Blockage)>,
+    last_active: Option<f64>,
     stats: AvoidStats,
 }
 
@@ -62,6 +63,10 @@ pub struct Avoidance {
 /// flickers (a moving car and a parked one that only just leave room) must not let the car
 /// accelerate between two sightings into a place where it can no longer stop.
 pub const BLOCKAGE_HOLD_S: f64 = 0.5;
+
+/// How long after the last step with a threat on the grid the car still replans from its own
+/// state (towards the global line) before it follows the global plan again, s.
+pub const RECOVERY_S: f64 = 1.0;
 
 impl Avoidance {
     /// Avoidance with `avoider` and `planner` (the horizon planner, made for the same track)
@@ -93,6 +98,7 @@ impl Avoidance {
             v_min,
             coast_decel: coast,
             held: None,
+            last_active: None,
             stats: AvoidStats::default(),
         }
     }
@@ -122,6 +128,7 @@ impl Avoidance {
         self.avoider.reset();
         self.planner.reset();
         self.held = None;
+        self.last_active = None;
     }
 
     /// One step: `Some(reference)` to follow instead of the global plan, and what happened.
@@ -183,14 +190,27 @@ impl Avoidance {
                 step.stop = true;
             }
         }
-        if !out.active {
+        // Replan from the car's state while a threat is about or the car is still finding
+        // its way back after a pass: the global line may be far to the side of the car then,
+        // and jumping onto it would swerve the car towards it at speed.
+        if out.active {
+            self.last_active = Some(t);
+        }
+        let recovering = self
+            .last_active
+            .is_some_and(|t0| t >= t0 && t - t0 <= RECOVERY_S);
+        if !(out.active || out.threats > 0 || recovering) {
             if step.stop {
                 self.stats.stop_steps += 1;
             }
             return (None, step);
         }
-        self.stats.avoidance_steps += 1;
-        let planned = match self.planner.plan(track, &self.global, car, &out.narrowings) {
+        if out.active {
+            self.stats.avoidance_steps += 1;
+        }
+        let narrowings: &[racecars_planner::Narrowing] =
+            if out.active { &out.narrowings } else { &[] };
+        let planned = match self.planner.plan(track, &self.global, car, narrowings) {
             Ok(plan) => {
                 step.plan_s = plan.report.total_seconds;
                 self.plan.points.clear();
@@ -201,12 +221,18 @@ impl Avoidance {
                 self.plan.lambda = plan.lambda;
                 if let Some(b) = blocked {
                     // Coast to the stop point (80 % of the coasting deceleration, which the
-                    // tracker can follow), or follow the blockage at its speed.
+                    // tracker can follow), or follow the blockage at its speed. Never slower
+                    // than the car itself coasts from its speed now: with no brakes it cannot
+                    // be, and a reference that stops short of the car pulls its steering
+                    // towards a point it passes.
                     let a = 0.8 * self.coast_decel;
+                    let v0 = car.vx.max(0.0);
                     for p in &mut self.plan.points {
                         let d = (b.stop_s - p.s).max(0.0);
                         let cap = (b.speed_mps * b.speed_mps + 2.0 * a * d).sqrt();
-                        p.vx = p.vx.min(cap);
+                        let coast =
+                            (v0 * v0 - 2.0 * self.coast_decel * (p.s - s).max(0.0)).max(0.0);
+                        p.vx = p.vx.min(cap.max(coast.sqrt()));
                     }
                 }
                 // Timed with the capped speeds down to 1 cm/s (not the plan's v_min): a reference

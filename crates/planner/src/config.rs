@@ -84,6 +84,10 @@ pub struct HorizonConfig {
     pub heading_weight: f64,
     /// A car outside the shrunk corridor is led back within this distance, metres.
     pub reentry_m: f64,
+    /// The speed profile starts at the global plan's speed where the car lags it by at most
+    /// this much, and at the car's speed plus this much where it lags more (after a stop or
+    /// a pass), m/s.
+    pub catch_up_mps: f64,
     /// QPs per plan (1 = one real-time Gauss-Newton step from the global line).
     pub max_qps: u32,
     /// Solver of the horizon QPs.
@@ -174,6 +178,7 @@ impl Default for PlannerConfig {
                 spacing_m: 0.02,
                 heading_weight: 1.0,
                 reentry_m: 0.3,
+                catch_up_mps: 0.1,
                 max_qps: 2,
                 solver: SolverKind::Banded,
             },
@@ -230,6 +235,7 @@ struct RawHorizon {
     spacing_m: Option<Num>,
     heading_weight: Option<Num>,
     reentry_m: Option<Num>,
+    catch_up_mps: Option<Num>,
     max_qps: Option<Spanned<i64>>,
     solver: Option<Spanned<SolverKind>>,
 }
@@ -437,6 +443,14 @@ impl PlannerConfig {
                     d.horizon.reentry_m,
                     0.0,
                     true,
+                    inf,
+                )?,
+                catch_up_mps: c.num(
+                    "horizon.catch_up_mps",
+                    &h.catch_up_mps,
+                    d.horizon.catch_up_mps,
+                    0.0,
+                    false,
                     inf,
                 )?,
                 max_qps: c.count(

@@ -221,11 +221,19 @@ impl HorizonPlanner {
         self.kappa.clear();
         self.kappa.extend(self.plan.points.iter().map(|p| p.kappa));
         let s_end = self.corridor.arc_lengths()[m - 1];
-        // The profile starts at the global plan's speed where the car lags it: started at the
-        // car's own speed, a profile that accelerates at the car's limit is one the car can
-        // never catch up with, and it falls further behind every step (the global plan pulls
-        // a lagging car forward; so does this). A car faster than the plan starts at its speed.
-        let v0 = car.vx.max(global.speed_at(s0)).max(0.0);
+        // The profile starts at the global plan's speed where the car lags it a little:
+        // started at the car's own speed, a profile that accelerates at the car's limit is
+        // one the car can never catch up with, and it falls further behind every step (the
+        // global plan pulls a lagging car forward; so does this). Where the car lags more
+        // than `catch_up_mps` (after a stop, or a pass behind a slower car) the profile starts
+        // that much above the car's speed: a reference far ahead of what the motor can reach
+        // makes the tracker cut across the track towards it. A car faster than the plan
+        // starts at its speed.
+        let catch_up = self.config.horizon.catch_up_mps;
+        let v0 = car
+            .vx
+            .max(global.speed_at(s0).min(car.vx + catch_up))
+            .max(0.0);
         limit_profile(
             &self.limits,
             &self.kappa,

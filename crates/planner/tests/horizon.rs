@@ -188,3 +188,34 @@ fn banded_and_clarabel_horizons_agree() {
         }
     }
 }
+
+#[test]
+fn a_car_far_slower_than_the_plan_gets_a_profile_it_can_catch() {
+    let (track, config, global, weights) = setup();
+    let limits = orca_limits(&config);
+    let mut hp = HorizonPlanner::new(&track, &config, &limits, weights).expect("horizon");
+    let catch_up = config.horizon.catch_up_mps;
+    assert_eq!(catch_up, 0.1);
+    let on_line = car_on_line(&track, &global, 0.5);
+    // A few cm/s behind the plan: the profile starts at the plan's speed, and pulls it on.
+    let lagging = CarState {
+        vx: on_line.vx - 0.5 * catch_up,
+        ..on_line
+    };
+    let v0 = hp
+        .plan(&track, &global, &lagging, &[])
+        .expect("plan")
+        .points[0]
+        .vx;
+    // (The plan's speed where the car projects, against its nearest vertex's: 1 mm/s.)
+    assert!(
+        (v0 - on_line.vx).abs() < 1e-3,
+        "{v0} against {}",
+        on_line.vx
+    );
+    // After a stop behind a blockage (0.3 m/s against the plan's): catch_up above the car.
+    let slow = CarState { vx: 0.3, ..on_line };
+    assert!(on_line.vx > 1.0, "the plan's speed there: {}", on_line.vx);
+    let v0 = hp.plan(&track, &global, &slow, &[]).expect("plan").points[0].vx;
+    assert!((v0 - (0.3 + catch_up)).abs() < 1e-9, "{v0}");
+}

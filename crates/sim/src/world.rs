@@ -280,19 +280,28 @@ impl World {
                 // A car on the racing line drives it at its pace, but like a driver, not a
                 // train: it does not move into the controlled car. Where its body, a little
                 // further along its line, would touch the car's (2 cm to spare), it holds its
-                // place and lets the car go by.
-                let ahead = o.s + 0.5 * o.length + 0.02;
-                let (off_ahead, _) = line.at(ahead);
-                let t = self.track.tangent(ahead);
-                let p = self.track.position(ahead) + self.track.normal(ahead) * off_ahead;
-                let probe = OrientedBox {
-                    x: p.x,
-                    y: p.y,
-                    yaw: t.y.atan2(t.x),
-                    length: o.length,
-                    width: o.width + 0.04,
+                // place and lets the car go by. Two probes: the body's length ahead of it (a
+                // car in front), and the body where its line takes it over the next 0.1 s
+                // (a car alongside that the line would swerve it into).
+                let (_, v_line) = line.at(o.s);
+                let probe_at = |ahead: f64, length: f64| {
+                    let (off_ahead, _) = line.at(ahead);
+                    let t = self.track.tangent(ahead);
+                    let p = self.track.position(ahead) + self.track.normal(ahead) * off_ahead;
+                    OrientedBox {
+                        x: p.x,
+                        y: p.y,
+                        yaw: t.y.atan2(t.x),
+                        length,
+                        width: o.width + 0.04,
+                    }
                 };
-                if probe.overlaps(&car) {
+                let front = probe_at(o.s + 0.5 * o.length + 0.02, o.length);
+                let reach = (0.1 * pace * v_line).max(0.01);
+                let soon = (1..=4).any(|i| {
+                    probe_at(o.s + 0.25 * f64::from(i) * reach, o.length + 0.02).overlaps(&car)
+                });
+                if front.overlaps(&car) || soon {
                     o.speed = 0.0;
                 } else {
                     let (offset, v) = line.at(o.s);

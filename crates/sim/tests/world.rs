@@ -229,3 +229,51 @@ fn laps_are_counted_once_per_circle() {
     }
     assert!(!w.is_off_track());
 }
+
+/// A racing line on the start straight (s in [0, 2.4] m) that swerves right at 17 degrees
+/// (0.3 m across a metre) from the centre at s = 1 m, at 1 m/s.
+fn swerving_line(track: &racecars_track::Track) -> racecars_simulator::RacingLine {
+    let points: Vec<(f64, f64, f64)> = (0..(track.length() / 0.02) as usize)
+        .map(|i| {
+            let s = i as f64 * 0.02;
+            let off = if s < 2.4 {
+                (0.3 * (s - 1.0)).clamp(0.0, 0.12)
+            } else {
+                0.0
+            };
+            let p = track.position(s) + track.normal(s) * off;
+            (p.x, p.y, 1.0)
+        })
+        .collect();
+    racecars_simulator::RacingLine::from_points(track, &points).unwrap()
+}
+
+#[test]
+fn a_racing_line_car_does_not_swerve_into_a_car_alongside() {
+    // The controlled car (0.06 x 0.03 m) parked at s = 1 m, 4.5 cm right of the centre; the
+    // racing-line car (0.1 x 0.05 m) beside it, 6 cm ahead (the car alongside its rear half,
+    // not in front of it), 1.2 cm between the bodies. Its line would take it into the car's
+    // side; it waits instead.
+    let t = track();
+    let mut cfg = SimConfig::default();
+    cfg.start.s_m = 1.0;
+    cfg.start.offset_m = 0.045;
+    cfg.obstacles.push(ObstacleConfig {
+        s_m: 1.06,
+        line: racecars_simulator::config::ObstacleLine::Racing,
+        pace: 1.0,
+        ..Default::default()
+    });
+    let line = swerving_line(&t);
+    let mut w = World::with_racing_line(&CarParams::orca(), t.clone(), &cfg, Some(line)).unwrap();
+    assert!(!w.is_colliding());
+    w.advance_to(1.0);
+    assert_eq!(w.stats().collisions, 0, "gap {:?}", w.gap());
+    assert!(w.gap().unwrap() > 0.0);
+    // With the car out of its way (the far side of the track) it drives its line on.
+    cfg.start.offset_m = -0.15;
+    let line = swerving_line(&t);
+    let mut w = World::with_racing_line(&CarParams::orca(), t, &cfg, Some(line)).unwrap();
+    w.advance_to(1.0);
+    assert!(w.obstacles()[0].s > 1.9, "{}", w.obstacles()[0].s);
+}

@@ -227,9 +227,17 @@ impl Setup {
             self.limits.a_y_max,
             horizon.samples,
         );
+        let mut limits = self.limits.clone();
+        limits.a_y_max *= cfg.plan_a_y_scale;
+        let weights = racecars_planner::GeometryWeights::for_track(
+            &self.track,
+            self.plan.lambda,
+            pc.geometry.spacing_m,
+        )?;
+        let planner = racecars_planner::HorizonPlanner::new(&self.track, pc, &limits, weights)?;
         Ok(Some(racecars_control::Avoidance::new(
             avoider,
-            self.horizon_planner()?,
+            planner,
             horizon,
             self.plan.clone(),
             &self.car,
@@ -551,7 +559,7 @@ pub fn run_loop<T: Tracker>(
     if let Some(w) = trace.as_deref_mut() {
         writeln!(
             w,
-            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms,avoid_active,avoid_blocked,avoid_stop,gap_m"
+            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms,avoid_active,avoid_blocked,avoid_stop,gap_m,off_track,obstacle_x_m,obstacle_y_m"
         )?;
     }
     while stats.completed_laps() < laps as usize && world.time() < max_time {
@@ -622,9 +630,15 @@ pub fn run_loop<T: Tracker>(
         );
         if let Some(w) = trace.as_deref_mut() {
             let r = ctl.last_reference().first().copied().unwrap_or_default();
+            // The obstacle nearest the car (its centre), for plots of a pass.
+            let nearest = world.obstacle_list().iter().min_by(|a, b| {
+                let d =
+                    |o: &racecars_protocol::Obstacle| (o.pose.x - car.x).hypot(o.pose.y - car.y);
+                d(a).total_cmp(&d(b))
+            });
             writeln!(
                 w,
-                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{},{},{},{:.4}",
+                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{},{},{},{:.4},{},{:.5},{:.5}",
                 t,
                 car.x,
                 car.y,
@@ -645,6 +659,9 @@ pub fn run_loop<T: Tracker>(
                 u8::from(out.avoid.blocked),
                 u8::from(out.avoid.stop),
                 world.gap().unwrap_or(f64::INFINITY),
+                u8::from(world.is_off_track()),
+                nearest.map_or(f64::NAN, |o| o.pose.x),
+                nearest.map_or(f64::NAN, |o| o.pose.y),
             )?;
         }
     }
