@@ -46,9 +46,11 @@ pub fn crc16_ccitt_false(bytes: &[u8]) -> u16 {
     crc
 }
 
-/// How physical commands map to the counts in a frame.
+/// How physical commands map to the counts in a frame. Every key is optional in a config
+/// (a missing one keeps its [`Default`] value); [`Calibration::validate`] says which values
+/// make sense.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Calibration {
     /// Steering counts at zero steering angle (servo trim).
     pub steering_trim: f64,
@@ -73,6 +75,49 @@ impl Default for Calibration {
 }
 
 impl Calibration {
+    /// The ranges a car can have: `(key, reason)` of the first value outside them.
+    ///
+    /// - `steering_limit` in 1..=32767 counts;
+    /// - `steering_counts_per_rad` finite with 1 <= |value| <= 1e5 (0 would send every
+    ///   steering angle as the trim: the car could not steer);
+    /// - `steering_trim` finite, within ±`steering_limit`;
+    /// - `throttle_counts_per_duty` finite in [1, 32767]: duty 1 must map inside the frame's
+    ///   i16 range, or every duty cycle above a small one would be sent as full throttle.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let c = self;
+        if !(1..=i16::MAX).contains(&c.steering_limit) {
+            return Err((
+                "steering_limit",
+                format!("must be in 1..=32767 counts, got {}", c.steering_limit),
+            ));
+        }
+        let k = c.steering_counts_per_rad;
+        if !(k.is_finite() && (1.0..=1e5).contains(&k.abs())) {
+            return Err((
+                "steering_counts_per_rad",
+                format!("must be finite with 1 <= |value| <= 100000 counts/rad, got {k}"),
+            ));
+        }
+        let lim = f64::from(c.steering_limit);
+        if !(c.steering_trim.is_finite() && c.steering_trim.abs() <= lim) {
+            return Err((
+                "steering_trim",
+                format!(
+                    "must be finite and within +-steering_limit ({lim} counts), got {}",
+                    c.steering_trim
+                ),
+            ));
+        }
+        let t = c.throttle_counts_per_duty;
+        if !(t.is_finite() && (1.0..=32767.0).contains(&t)) {
+            return Err((
+                "throttle_counts_per_duty",
+                format!("must be in [1, 32767] counts per unit duty cycle, got {t}"),
+            ));
+        }
+        Ok(())
+    }
+
     /// Steering and throttle counts of a command; non-finite values give 0 (straight, motor
     /// off), which is the safe reading of a command that means nothing.
     pub fn counts(&self, steering_rad: f64, duty_cycle: f64) -> (i16, i16) {

@@ -139,6 +139,7 @@ mod bounded;
 pub mod carlink;
 mod datagram;
 mod error;
+mod exposure;
 mod key;
 pub mod messages;
 mod receive;
@@ -150,6 +151,7 @@ pub use datagram::{
     MAX_PAYLOAD_LEN, PAYLOAD_CONFIG, PAYLOAD_DECODE_LIMIT, PROTOCOL_VERSION, TagKind, decode,
 };
 pub use error::{DecodeError, EncodeError};
+pub use exposure::{Exposure, ExposureError, check_all_exposures, check_exposure};
 pub use key::{Key, KeyError};
 pub use messages::*;
 pub use receive::{Acceptance, ReceiveCounters, Receiver, Rejection, SequenceFilter};

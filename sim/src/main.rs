@@ -93,6 +93,10 @@ pub struct Args {
     /// Print the summary as JSON on stdout (nothing else goes to stdout).
     #[arg(long)]
     pub json: bool,
+    /// Without a key, listen on and send to addresses other than loopback anyway (anyone who
+    /// can reach them can forge datagrams); warned once.
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 fn main() {
@@ -141,6 +145,28 @@ fn run(args: Args) -> Result<()> {
         }
         None => None,
     };
+    if racecars_protocol::check_all_exposures(
+        &[("--listen", args.listen), ("--send-to", args.send_to)],
+        key.is_some(),
+        args.insecure,
+    )? {
+        tracing::warn!(
+            "--insecure: no key, and --listen {} / --send-to {} not only on loopback: anyone \
+             who can reach them can forge commands and estimates",
+            args.listen,
+            args.send_to
+        );
+    }
+    if let Some(d) = args.duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a positive number of seconds, got {d} (leave it out to run \
+             until stopped)"
+        );
+    }
+    if args.laps == Some(0) {
+        anyhow::bail!("--laps must be at least 1 (leave it out to run until stopped)");
+    }
     if let Some(p) = &args.obstacles {
         cfg.obstacles = racecars_simulator::SceneConfig::from_file(p)?.obstacles;
     }

@@ -131,4 +131,29 @@ impl Service {
             std::thread::sleep(Duration::from_millis(20));
         }
     }
+
+    /// Wait for exit (up to `timeout`): the status, stdout and the stderr lines, whatever the
+    /// status (for tests of refusals).
+    pub fn outcome(mut self, timeout: Duration) -> (std::process::ExitStatus, String, Vec<String>) {
+        let until = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("waiting") {
+                let mut out = String::new();
+                if let Some(mut s) = self.child.stdout.take() {
+                    use std::io::Read;
+                    let _ = s.read_to_string(&mut out);
+                }
+                // The reader thread may still hold the last lines: give it a moment.
+                std::thread::sleep(Duration::from_millis(50));
+                let err = self.stderr.lock().expect("stderr lines").clone();
+                return (status, out, err);
+            }
+            assert!(
+                Instant::now() < until,
+                "process did not finish in {timeout:?}; stderr: {:?}",
+                self.stderr
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
 }

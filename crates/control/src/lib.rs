@@ -15,5 +15,5 @@ pub use avoidance::{AvoidStats, AvoidStep, Avoidance, obstacles_into};
 pub use controller::{CarMeasurement, Controller, Replanner, StepOutcome, Tracker, TrackerAnswer};
 pub use histogram::{Histogram, Percentiles};
 pub use nmpc_tracker::{NmpcTracker, thread_cpu_seconds};
-pub use stats::{LapRecord, RunReport, RunStats};
+pub use stats::{JUMP_GAP_S, JUMP_SPEED_MPS, LapRecord, RunReport, RunStats};
 pub use watchdog::{Health, Watchdog};

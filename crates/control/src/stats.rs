@@ -2,6 +2,12 @@
 //!
 //! E_rr is the thesis's: at each control step, the distance between the position the plan
 //! had for that step and the position the car actually has (Chapter 4; averaged per lap).
+//!
+//! A lap is only a lap if the car drove it: where two recorded steps are more than
+//! [`JUMP_GAP_S`] apart (the estimates stopped: a restarted simulator or VPU, a watchdog stop)
+//! or the car moved further along the track between them than [`JUMP_SPEED_MPS`] allows (a
+//! teleport, a restart at the start line), the lap in progress is void: the next crossing of
+//! the line starts a new lap and is not recorded as one. `voided_laps` and `jumps` say so.
 
 use crate::histogram::{Histogram, Percentiles};
 use racecars_track::LapCounter;
@@ -36,12 +42,28 @@ pub struct RunReport {
     pub step_ms: Percentiles,
     /// Control steps taken.
     pub steps: u64,
+    /// Laps not recorded because the car jumped or the estimates stopped during them.
+    pub voided_laps: u64,
+    /// Jumps of the car (or gaps of the estimates) seen.
+    pub jumps: u64,
 }
+
+/// Steps further apart than this void the lap in progress, s.
+pub const JUMP_GAP_S: f64 = 0.5;
+
+/// Progress along the track faster than this between two steps is a jump, m/s (a 1:43 car
+/// does not reach a third of it), plus 5 cm for the estimate's noise.
+pub const JUMP_SPEED_MPS: f64 = 10.0;
 
 /// Accumulates a run, allocation-free per step (the lap list has room for `max_laps`).
 #[derive(Debug, Clone)]
 pub struct RunStats {
     laps: LapCounter,
+    length: f64,
+    last: Option<(f64, f64)>,
+    lap_void: bool,
+    voided: u64,
+    jumps: u64,
     lap_start: f64,
     lap_err_sum: f64,
     lap_err_max: f64,
@@ -63,6 +85,11 @@ impl RunStats {
         laps.update_timed(s0);
         RunStats {
             laps,
+            length,
+            last: Some((t0, s0)),
+            lap_void: false,
+            voided: 0,
+            jumps: 0,
             lap_start: t0,
             lap_err_sum: 0.0,
             lap_err_max: 0.0,
@@ -103,7 +130,31 @@ impl RunStats {
         self.collisions += new_collisions;
         self.max_lateral = self.max_lateral.max(offset.abs());
         self.step_times.record(step_s);
+        if let Some((t_prev, s_prev)) = self.last {
+            let half = 0.5 * self.length;
+            let ds = (s - s_prev + half).rem_euclid(self.length) - half;
+            let dt = t - t_prev;
+            if dt > JUMP_GAP_S || ds.abs() > JUMP_SPEED_MPS * dt.max(0.0) + 0.05 {
+                // Start counting afresh from here: a crossing the jump made is no crossing.
+                self.jumps += 1;
+                self.lap_void = true;
+                self.laps = LapCounter::new(self.length);
+                self.laps.update_timed(s);
+                self.last = Some((t, s));
+                return None;
+            }
+        }
+        self.last = Some((t, s));
         if !self.laps.update_timed(s) {
+            return None;
+        }
+        if self.lap_void {
+            self.voided += 1;
+            self.lap_void = false;
+            self.lap_start = t;
+            self.lap_err_sum = 0.0;
+            self.lap_err_max = 0.0;
+            self.lap_steps = 0;
             return None;
         }
         let rec = LapRecord {
@@ -119,6 +170,16 @@ impl RunStats {
         self.lap_err_max = 0.0;
         self.lap_steps = 0;
         Some(rec)
+    }
+
+    /// Laps voided so far (see the module docs).
+    pub fn voided_laps(&self) -> u64 {
+        self.voided
+    }
+
+    /// Jumps (or gaps of the estimates) seen so far.
+    pub fn jumps(&self) -> u64 {
+        self.jumps
     }
 
     /// Laps completed so far.
@@ -151,6 +212,8 @@ impl RunStats {
             },
             step_ms: Percentiles::from(&self.step_times),
             steps: self.steps,
+            voided_laps: self.voided,
+            jumps: self.jumps,
         }
     }
 }
@@ -197,5 +260,41 @@ mod tests {
         assert_eq!(rep.off_track_steps, 1);
         assert_eq!(rep.steps, 2500);
         assert!((rep.step_ms.median - 0.1).abs() < 0.001);
+    }
+
+    #[test]
+    fn a_restart_or_a_gap_voids_the_lap_it_falls_in() {
+        // 1 m/s on a 10 m track; at 14.99 s the car is at s = 1 m (a restarted simulator,
+        // after 2 s without estimates): lap 1 (10 s) counts; the lap in progress at the jump
+        // and the part from the jump to the next crossing (23.99 s) are one void lap, not a
+        // 14 s one; the lap after it (23.99 to 33.99 s) counts.
+        let mut st = RunStats::new(10.0, 0.0, 0.0, 8);
+        let mut laps = Vec::new();
+        for k in 1..=1299 {
+            let t = k as f64 * 0.01;
+            if let Some(r) = st.record(t, t % 10.0, 0.0, 0.0, false, 0, 1e-4) {
+                laps.push(r);
+            }
+        }
+        for k in 0..=2100 {
+            let t = 14.99 + k as f64 * 0.01;
+            let s = (1.0 + k as f64 * 0.01) % 10.0;
+            if let Some(r) = st.record(t, s, 0.0, 0.0, false, 0, 1e-4) {
+                laps.push(r);
+            }
+        }
+        assert_eq!(laps.len(), 2, "{laps:?}");
+        assert!((laps[0].time_s - 10.0).abs() < 0.011);
+        assert!((laps[1].time_s - 10.0).abs() < 0.011, "{laps:?}");
+        let rep = st.report();
+        assert_eq!((rep.jumps, rep.voided_laps), (1, 1));
+        // A teleport without a gap: 3 m in one 10 ms step.
+        let mut st = RunStats::new(10.0, 0.0, 0.0, 8);
+        for k in 1..=500 {
+            let t = k as f64 * 0.01;
+            let s = if k < 300 { t } else { t + 3.0 };
+            assert!(st.record(t, s % 10.0, 0.0, 0.0, false, 0, 1e-4).is_none());
+        }
+        assert_eq!(st.report().jumps, 1);
     }
 }

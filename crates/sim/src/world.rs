@@ -117,6 +117,17 @@ impl World {
         }
         let st = &cfg.start;
         let s0 = st.s_m.rem_euclid(track.length());
+        // The car's centre must start on the track (a body corner over the border is allowed:
+        // that is an off-track start the run reports, not a car in the next room).
+        let (right, left) = (track.width_right(s0), track.width_left(s0));
+        if !(-left..=right).contains(&st.offset_m) {
+            return Err(SimError::Setup(format!(
+                "start.offset_m = {} puts the car's centre off the track at start.s_m = {}: \
+                 it must be in [-{left:.3}, {right:.3}] m there (right of the centre line \
+                 positive)",
+                st.offset_m, st.s_m
+            )));
+        }
         let p = track.position(s0) + track.normal(s0) * st.offset_m;
         let t = track.tangent(s0);
         let yaw = t.y.atan2(t.x) + st.heading_rad;

@@ -277,3 +277,22 @@ fn a_racing_line_car_does_not_swerve_into_a_car_alongside() {
     w.advance_to(1.0);
     assert!(w.obstacles()[0].s > 1.9, "{}", w.obstacles()[0].s);
 }
+
+#[test]
+fn a_start_off_the_track_is_refused_naming_the_key() {
+    let mut cfg = SimConfig::default();
+    cfg.start.offset_m = 5.0;
+    let Err(e) = World::new(&CarParams::orca(), track(), &cfg) else {
+        panic!("5 m off the centre line is accepted");
+    };
+    let e = e.to_string();
+    assert!(e.contains("start.offset_m"), "{e}");
+    // The default track is 0.38 m wide: 0.15 m right and left are on it.
+    for off in [0.15, -0.15] {
+        cfg.start.offset_m = off;
+        assert!(
+            World::new(&CarParams::orca(), track(), &cfg).is_ok(),
+            "{off}"
+        );
+    }
+}

@@ -16,6 +16,8 @@
 //! a table, or with `--json` the report (the keys of `vcu simulate`'s report, plus
 //! `overruns`, `stale_stops`, `datagrams` (the receive counters) and `phases_ms`).
 
+#[path = "../run/alarms.rs"]
+pub mod alarms;
 #[path = "../run/config.rs"]
 pub mod config;
 #[path = "../run/link.rs"]
@@ -55,6 +57,10 @@ pub struct Args {
     /// Stop after this much wall time, s (overrides `duration_s`).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Without a key, bind to and send to addresses other than loopback anyway (anyone who
+    /// can reach them can forge estimates and commands); warned once at start.
+    #[arg(long)]
+    pub insecure: bool,
     /// Real-time flags of the control thread.
     #[command(flatten)]
     pub realtime: RealtimeArgs,
@@ -177,6 +183,23 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         },
     )?;
     let key = cfg.key_file.as_deref().map(read_key).transpose()?;
+    let mut exposed = vec![("net.listen", cfg.net.listen)];
+    if cfg.link.kind == LinkKind::Sim {
+        exposed.push(("link.sim.send_to", cfg.link.sim.send_to));
+    }
+    let insecure = racecars_protocol::check_all_exposures(&exposed, key.is_some(), args.insecure)
+        .with_context(|| format!("{}", args.config.display()))?;
+    if insecure {
+        tracing::warn!(
+            "--insecure: no key, and {} not only on loopback: anyone who can reach them can \
+             forge estimates and commands",
+            exposed
+                .iter()
+                .map(|(w, a)| format!("{w} = {a}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -192,11 +215,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         match cfg.model {
             ModelChoice::Slip => {
                 let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
-                serve(&cfg, &setup, key, t).await
+                serve(&args.config, &cfg, &setup, key, t).await
             }
             ModelChoice::Kinematic => {
                 let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
-                serve(&cfg, &setup, key, t).await
+                serve(&args.config, &cfg, &setup, key, t).await
             }
         }
     })?;
@@ -210,6 +233,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
 }
 
 async fn serve<T: Tracker>(
+    cfg_path: &std::path::Path,
     cfg: &RunConfig,
     setup: &super::simulate::Setup,
     key: Option<Key>,
@@ -233,13 +257,28 @@ async fn serve<T: Tracker>(
         }
         LinkKind::Serial => {
             let s = &cfg.link.serial;
-            Box::new(SerialLink::new(
+            let mut link = SerialLink::new(
                 s.path.clone(),
                 s.baud,
                 s.calibration,
                 s.backoff_min_s,
                 s.backoff_max_s,
-            ))
+            );
+            if let Err(e) = link.open_now() {
+                anyhow::ensure!(
+                    s.reconnect,
+                    "{}: link.serial.path = {}: cannot open it: {e} (set \
+                     link.serial.reconnect = true to start anyway and keep trying)",
+                    cfg_path.display(),
+                    s.path.display()
+                );
+                tracing::warn!(
+                    "serial link: {}: {e}; reconnect = true: starting, and trying again with \
+                     backoff (the car gets no command until it opens)",
+                    s.path.display()
+                );
+            }
+            Box::new(link)
         }
         LinkKind::DryRun => Box::new(DryRunLink::default()),
     };
@@ -366,6 +405,15 @@ fn print_table(r: &ServiceReport, out: &mut dyn Write) -> Result<()> {
             out,
             "  {:<34} {g:.3} m, {} contacts",
             "min gap to obstacles (estimate)", r.run.collisions
+        )?;
+    }
+    for a in &r.alarms {
+        writeln!(
+            out,
+            "  {:<34} {} (first at {:.2} s)",
+            format!("ALARM {}", a.cause),
+            a.count,
+            a.first_s
         )?;
     }
     writeln!(out, "  phase [ms]        median      p99      max")?;

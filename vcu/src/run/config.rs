@@ -93,6 +93,9 @@ pub struct SerialLinkConfig {
     pub backoff_max_s: f64,
     /// Counts of the frame (protocol::carlink).
     pub calibration: Calibration,
+    /// Start even when the port cannot be opened, and keep trying with the backoff (false:
+    /// a port that cannot be opened at start is an error).
+    pub reconnect: bool,
 }
 
 impl Default for SerialLinkConfig {
@@ -103,6 +106,7 @@ impl Default for SerialLinkConfig {
             backoff_min_s: 0.05,
             backoff_max_s: 2.0,
             calibration: Calibration::default(),
+            reconnect: false,
         }
     }
 }
@@ -247,16 +251,8 @@ impl RunConfig {
         if !(s.backoff_max_s.is_finite() && s.backoff_max_s >= s.backoff_min_s) {
             return bad("link.serial.backoff_max_s", "must be >= backoff_min_s");
         }
-        let cal = &s.calibration;
-        if !(cal.steering_trim.is_finite()
-            && cal.steering_counts_per_rad.is_finite()
-            && cal.throttle_counts_per_duty.is_finite())
-            || cal.steering_limit < 0
-        {
-            return bad(
-                "link.serial.calibration",
-                "values must be finite, steering_limit >= 0",
-            );
+        if let Err((key, why)) = s.calibration.validate() {
+            return bad(&format!("link.serial.calibration.{key}"), &why);
         }
         Ok(c)
     }
@@ -346,5 +342,41 @@ mod tests {
         let e = RunConfig::from_toml_str(&format!("{MIN}loop = \"often\"\n"), "d.toml")
             .expect_err("loop mode");
         assert!(format!("{e:#}").contains("often"));
+    }
+
+    #[test]
+    fn calibration_keys_are_optional_and_checked() {
+        // One key given: the others keep their defaults (issue 13: this used to fail with
+        // "missing field `steering_trim`").
+        let c = RunConfig::from_toml_str(
+            &format!("{MIN}[link.serial.calibration]\nsteering_counts_per_rad = -2400\n"),
+            "cal.toml",
+        )
+        .expect("one key");
+        let cal = c.link.serial.calibration;
+        assert_eq!(cal.steering_counts_per_rad, -2400.0);
+        assert_eq!(
+            cal.throttle_counts_per_duty,
+            Calibration::default().throttle_counts_per_duty
+        );
+        for (body, key) in [
+            ("steering_counts_per_rad = 0", "steering_counts_per_rad"),
+            ("throttle_counts_per_duty = 1e9", "throttle_counts_per_duty"),
+            ("throttle_counts_per_duty = 0", "throttle_counts_per_duty"),
+            ("steering_limit = 0", "steering_limit"),
+            ("steering_trim = 5000", "steering_trim"),
+            ("steering_trim = nan", "steering_trim"),
+        ] {
+            let e = RunConfig::from_toml_str(
+                &format!("{MIN}[link.serial.calibration]\n{body}\n"),
+                "cal.toml",
+            )
+            .expect_err(body);
+            let msg = format!("{e:#}");
+            assert!(
+                msg.contains("cal.toml") && msg.contains(&format!("link.serial.calibration.{key}")),
+                "{body}: {msg}"
+            );
+        }
     }
 }

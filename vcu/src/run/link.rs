@@ -245,12 +245,26 @@ impl SerialLink {
         }
     }
 
+    /// Open the port now (at start, inside a tokio runtime): the OS's reason when it cannot
+    /// be opened. Later failures back off as the module docs say.
+    pub fn open_now(&mut self) -> Result<(), String> {
+        self.next_try = Instant::now();
+        match self.try_open() {
+            Ok(()) => Ok(()),
+            Err(e) => Err(e.to_string()),
+        }
+    }
+
     fn open(&mut self) -> bool {
-        use tokio_serial::{SerialPort, SerialPortBuilderExt};
-        let now = Instant::now();
-        if now < self.next_try {
+        if Instant::now() < self.next_try {
             return false;
         }
+        self.try_open().is_ok()
+    }
+
+    fn try_open(&mut self) -> Result<(), tokio_serial::Error> {
+        use tokio_serial::{SerialPort, SerialPortBuilderExt};
+        let now = Instant::now();
         let path = self.path.to_string_lossy();
         match tokio_serial::new(path.as_ref(), self.baud).open_native_async() {
             Ok(p) => {
@@ -265,13 +279,14 @@ impl SerialLink {
                 self.ever_open = true;
                 self.backoff = self.backoff_min;
                 self.port = Some(p);
-                true
+                Ok(())
             }
             Err(e) => {
+                // Warned about once a second by the service (the commands it drops).
                 tracing::debug!("serial link: opening {}: {e}", self.path.display());
                 self.next_try = now + self.backoff;
                 self.backoff = (self.backoff * 2).min(self.backoff_max);
-                false
+                Err(e)
             }
         }
     }

@@ -140,6 +140,8 @@ pub struct ServiceReport {
     pub min_gap_m: Option<f64>,
     /// Obstacle avoidance's counters (none when it is off).
     pub avoidance: Option<racecars_control::AvoidStats>,
+    /// What went wrong while it ran, each cause with its count (see [`super::alarms`]).
+    pub alarms: Vec<super::alarms::AlarmReport>,
     /// Wall time, s.
     pub wall_time_s: f64,
 }
@@ -177,6 +179,7 @@ pub struct Service<T: Tracker> {
     obstacles: Vec<racecars_avoid::ObstacleState>,
     min_gap: Option<f64>,
     touching: u64,
+    alarms: super::alarms::Alarms,
 }
 
 fn realtime_now() -> Timestamp {
@@ -259,6 +262,7 @@ impl<T: Tracker> Service<T> {
             obstacles: Vec::with_capacity(racecars_avoid::MAX_OBSTACLES),
             min_gap: None,
             touching: 0,
+            alarms: super::alarms::Alarms::default(),
         }
     }
 
@@ -342,6 +346,9 @@ impl<T: Tracker> Service<T> {
     pub fn stop(&mut self) {
         let d0 = self.car.limits.duty_cycle.clamp(0.0);
         self.issue(self.last.steering, d0, 0);
+        // Counted now: the stop at exit comes after the last step.
+        let at = Instant::now();
+        self.check_alarms(at, secs(self.start, at));
     }
 
     /// One control step.
@@ -355,7 +362,7 @@ impl<T: Tracker> Service<T> {
         self.phases.receive.record(secs(t0, t1));
         let (Some(e), true) = (self.latest.as_ref(), health.may_drive()) else {
             if self.driving {
-                tracing::warn!(health = health.name(), "watchdog: stopping the car");
+                self.alarms.watchdog_stop(t1, now, health.name());
             }
             self.driving = false;
             self.stopped_steps += 1;
@@ -363,6 +370,7 @@ impl<T: Tracker> Service<T> {
             let t2 = Instant::now();
             self.phases.send.record(secs(t1, t2));
             self.phases.step.record(secs(t0, t2));
+            self.check_alarms(t2, now);
             return Ok(StepEnd::Continue);
         };
         if !self.driving {
@@ -407,6 +415,7 @@ impl<T: Tracker> Service<T> {
         let t4 = Instant::now();
         self.phases.send.record(secs(t3, t4));
         self.phases.step.record(secs(t0, t4));
+        self.check_alarms(t4, now);
         if self.fresh {
             self.phases
                 .in_to_out
@@ -419,7 +428,8 @@ impl<T: Tracker> Service<T> {
         let stats = self
             .stats
             .get_or_insert_with(|| RunStats::new(self.track.length(), now, out.s, max_laps));
-        if let Some(lap) = stats.record(
+        let jumps = stats.jumps();
+        let lap = stats.record(
             now,
             out.s,
             out.offset,
@@ -427,7 +437,16 @@ impl<T: Tracker> Service<T> {
             off,
             contacts,
             a.prepare_s + a.feedback_s,
-        ) {
+        );
+        if stats.jumps() > jumps {
+            tracing::warn!(
+                s_m = format!("{:.2}", out.s),
+                "the car jumped along the track (or its estimates stopped for over {} s): \
+                 the lap in progress is void",
+                racecars_control::JUMP_GAP_S
+            );
+        }
+        if let Some(lap) = lap {
             tracing::info!(
                 lap = stats.completed_laps(),
                 time_s = format!("{:.3}", lap.time_s),
@@ -445,6 +464,13 @@ impl<T: Tracker> Service<T> {
             }
         }
         Ok(StepEnd::Continue)
+    }
+
+    /// Warn (at most once a second per cause) about what went wrong since the last step.
+    fn check_alarms(&mut self, at: Instant, now: f64) {
+        let dropped = self.link.stats().dropped;
+        let any = self.latest.is_some();
+        self.alarms.check(at, now, dropped, self.rx.counters(), any);
     }
 
     /// Gaps between the car's body and the obstacles' (as estimated): keeps the smallest,
@@ -513,6 +539,7 @@ impl<T: Tracker> Service<T> {
             link_stats: self.link.stats(),
             min_gap_m: self.min_gap,
             avoidance: self.ctl.avoidance().map(|a| *a.stats()),
+            alarms: self.alarms.report(),
             wall_time_s: self.start.elapsed().as_secs_f64(),
         }
     }

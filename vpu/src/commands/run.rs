@@ -55,6 +55,10 @@ pub struct Args {
     /// Stop after this many seconds of wall time.
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Without a key, send to (and, synthetic source, listen on) addresses other than
+    /// loopback anyway (anyone who can reach them can forge datagrams); warned once.
+    #[arg(long)]
+    pub insecure: bool,
     /// Per-frame CSV: estimate, search mode and phase times.
     #[arg(long)]
     pub log: Option<PathBuf>,
@@ -133,6 +137,34 @@ pub fn run(args: &Args) -> Result<()> {
         }
         None => None,
     };
+    anyhow::ensure!(
+        args.frames != Some(0),
+        "--frames must be at least 1 (leave it out to run until stopped)"
+    );
+    if let Some(d) = args.duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a positive number of seconds, got {d} (leave it out to run \
+             until stopped)"
+        );
+    }
+    let mut exposed = vec![("net.send_to", cfg.net.send_to)];
+    if let SourceConfig::Synthetic { listen, .. } = &cfg.source {
+        exposed.push(("source.listen", args.listen.unwrap_or(*listen)));
+    }
+    if racecars_protocol::check_all_exposures(&exposed, key.is_some(), args.insecure)
+        .with_context(|| format!("{}", args.config.display()))?
+    {
+        tracing::warn!(
+            "--insecure: no key, and estimates leave loopback ({}): anyone who can reach \
+             the VCU can forge them",
+            exposed
+                .iter()
+                .map(|(w, a)| format!("{w} = {a}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     let (mut src, calibration): (Box<dyn FrameSource>, _) = match &cfg.source {
         SourceConfig::Synthetic { scene, listen } => {
             let scene_cfg = match scene {
