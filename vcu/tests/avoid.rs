@@ -137,16 +137,29 @@ fn assert_laps_below(v: &serde_json::Value, first: usize, factor: f64) {
 /// of the plan's lap that following it would take (the car ahead laps at 60 % pace).
 #[test]
 fn the_racing_line_car_is_overtaken_at_race() {
-    let v = simulate(&[
+    let v = race_scene("overtake", 3);
+    assert_clean(&v, 3, "overtake at race");
+    assert_laps_below(&v, 1, 1.2);
+}
+
+/// Parked cars 5 cm beside the centre line (one in the chicane, where the racing line runs
+/// between it and the inner border) at `race`: passed every lap without contact.
+#[test]
+fn parked_cars_near_the_centre_line_at_race() {
+    let v = race_scene("parked_near_centre", 3);
+    assert_clean(&v, 3, "parked_near_centre at race");
+}
+
+/// `laps` laps at `race` (ORCA car) in `configs/obstacles/<scene>.toml`.
+fn race_scene(scene: &str, laps: u32) -> serde_json::Value {
+    simulate(&[
         "--preset",
         "race",
         "--laps",
-        "3",
+        &laps.to_string(),
         "--obstacles",
-        "configs/obstacles/overtake.toml",
-    ]);
-    assert_clean(&v, 3, "overtake at race");
-    assert_laps_below(&v, 1, 1.2);
+        &format!("configs/obstacles/{scene}.toml"),
+    ])
 }
 
 #[test]

@@ -512,11 +512,18 @@ impl Avoider {
             } else {
                 None
             };
+            let free = self.free[k];
+            let occupied = |j: usize| free & (1u32 << j) == 0;
             for j in 0..n {
                 let jf = j as f64;
                 let mut c = self.cfg.deviation_weight * (jf - q_old).abs();
                 if let Some(q) = q_prev {
                     c += self.cfg.hysteresis_weight * (jf - q).abs();
+                }
+                // Beside an occupied node: a gap one or two nodes wide is a squeeze the car
+                // may not make at speed; the wide side is preferred where there is one.
+                if (j > 0 && occupied(j - 1)) || (j + 1 < n && occupied(j + 1)) {
+                    c += self.cfg.clearance_weight;
                 }
                 self.node_cost.push(c);
             }

@@ -68,6 +68,10 @@ pub struct AvoidConfig {
     /// Beyond the thesis: weight of the deviation from the previous step's new path (nodes),
     /// so that a near-tie does not flip the side from one step to the next.
     pub hysteresis_weight: f64,
+    /// Beyond the thesis: cost of a node next to an occupied one on its line (in the units of
+    /// `deviation_weight` x nodes), so that the path keeps clear of obstacles' edges and takes
+    /// the wide side rather than squeeze through a gap one node wide.
+    pub clearance_weight: f64,
     /// Clearance kept between the car's body and an obstacle's, beyond the half lengths and
     /// half widths, m.
     pub margin_m: f64,
@@ -110,11 +114,12 @@ impl Default for AvoidConfig {
             distance_weight: 0.5,
             deviation_weight: 20.0,
             hysteresis_weight: 2.0,
+            clearance_weight: 40.0,
             margin_m: 0.015,
             max_path_angle_deg: 45.0,
             heading_allowance_deg: 15.0,
-            turn_accel_scale: 0.5,
-            turn_weight: 2000.0,
+            turn_accel_scale: 0.8,
+            turn_weight: 8000.0,
             prediction: Prediction::AlongTrack,
             time_margin_s: 0.05,
             time_growth: 0.05,
@@ -177,6 +182,7 @@ impl AvoidConfig {
         check("distance_weight", self.distance_weight, 0.0, 1e6)?;
         check("deviation_weight", self.deviation_weight, 0.0, 1e6)?;
         check("hysteresis_weight", self.hysteresis_weight, 0.0, 1e6)?;
+        check("clearance_weight", self.clearance_weight, 0.0, 1e6)?;
         check("margin_m", self.margin_m, 0.0, 1.0)?;
         check("max_path_angle_deg", self.max_path_angle_deg, 1.0, 89.0)?;
         check(

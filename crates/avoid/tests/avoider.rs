@@ -352,3 +352,35 @@ fn a_car_already_alongside_does_not_block_the_way_on() {
         );
     }
 }
+
+#[test]
+fn the_clearance_weight_prefers_the_wide_side_to_a_one_node_gap() {
+    // The old path 9 cm right of the centre, through a car parked 7 cm right of it: the grown
+    // box (0.065 m across) leaves one node free between it and the corridor's right edge
+    // (0.155 m), 2.7 nodes from the old path, and the whole left side from 4.3 nodes away.
+    let t = track("default.csv");
+    let g = plan(&t, |_| alpha(0.09), 1.0);
+    let car = ego(&t, 0.2, 0.09, 1.0);
+    let obs = [obstacle(&t, 1, 1.2, 0.07, 0.0)];
+    let side = |w: f64| {
+        let mut a = avoider(&AvoidConfig {
+            clearance_weight: w,
+            ..parallel()
+        });
+        let out = a.step(&t, &car, &g, &obs, &HORIZON).clone();
+        assert!(out.blocked.is_none(), "{out:?}");
+        side_of(
+            &out.narrowings,
+            car.s,
+            (1.2 - 0.115, 1.2 + 0.115),
+            alpha(0.07),
+        )
+    };
+    // alpha grows to the left: +1 is the left side.
+    assert_eq!(
+        side(0.0),
+        -1,
+        "without it: the squeeze nearest the old path"
+    );
+    assert_eq!(side(100.0), 1, "with it: the wide side");
+}

@@ -37,6 +37,9 @@ pub struct Args {
     /// Laps per run.
     #[arg(long, default_value_t = 10)]
     pub laps: u32,
+    /// Avoidance settings (default: configs/avoid/default.toml).
+    #[arg(long)]
+    pub avoid_config: Option<PathBuf>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -109,6 +112,7 @@ fn run_one(
         StartAt::Line,
         &Extras {
             scene: scene.map(Path::to_path_buf),
+            avoid_config: args.avoid_config.clone(),
             constant_speed: constant,
             ..Extras::default()
         },
