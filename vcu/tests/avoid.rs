@@ -326,21 +326,24 @@ fn the_grid_of_a_step_is_written_and_drawn() {
     assert!(!out.status.success() && err.contains("t.csv"), "{err}");
 }
 
-/// The other direction: the default track driven clockwise (tests/data/tracks), which nothing
-/// was tuned on; the scenes' cars keep their arc lengths and offsets, so they stand elsewhere.
+/// Tracks nothing was tuned on (`tests/data/tracks/`: the default track driven clockwise,
+/// hairpins both ways, sweepers both ways) at constant_mid (1.0 m/s); the scenes' cars keep
+/// their arc lengths and offsets, so they stand elsewhere on each.
 #[test]
-fn scenes_on_the_clockwise_track() {
-    for scene in ["figure_5_2", "moving_against"] {
-        let v = simulate(&[
-            "--track",
-            "tests/data/tracks/default_clockwise.csv",
-            "--preset",
-            "constant_mid",
-            "--laps",
-            "1",
-            "--obstacles",
-            &format!("configs/obstacles/{scene}.toml"),
-        ]);
-        assert_clean(&v, 1, scene);
+fn scenes_on_tracks_never_tuned_on() {
+    for track in ["default_clockwise", "hairpins", "sweepers_cw"] {
+        for scene in ["figure_5_2", "moving_against"] {
+            let v = simulate(&[
+                "--track",
+                &format!("tests/data/tracks/{track}.csv"),
+                "--preset",
+                "constant_mid",
+                "--laps",
+                "1",
+                "--obstacles",
+                &format!("configs/obstacles/{scene}.toml"),
+            ]);
+            assert_clean(&v, 1, &format!("{scene} on {track}"));
+        }
     }
 }
