@@ -1,8 +1,9 @@
 //! Obstacle avoidance in the control step (thesis Chapter 5): every step the avoider
 //! ([`racecars_avoid::Avoider`]) looks for threats; where one occupies the grid, the
 //! receding-horizon planner replans from the car's state inside the narrowed borders and the
-//! tracker follows that plan instead of the global one. Where none does, nothing changes: the
-//! global plan is followed as without obstacles, at no cost in lap time.
+//! tracker follows that plan instead of the global one. With no obstacle within the threat
+//! radius (and none on the grid in the last [`RECOVERY_S`]), nothing changes: the global plan
+//! is followed as without obstacles, at no cost in lap time.
 //!
 //! No way through: the horizon plan's speeds are capped so that the car, coasting (it has no
 //! brakes: D >= 0), stops at the avoider's stop point, or follows a blockage that moves away at
@@ -10,6 +11,12 @@
 //! duty cycle is held at 0. When the blockage clears, the cap goes and the car drives on.
 //! A horizon plan that fails while a threat is on the grid also holds D = 0 (following the
 //! global line through an obstacle is never the fallback).
+//!
+//! While a threat is within the threat radius but off the grid, and for [`RECOVERY_S`] after
+//! the last step with one on the grid, the car also follows a horizon plan from its own state
+//! (without narrowings) towards the global line: after a pass it may be far beside that line,
+//! and following the global plan from there would swerve it across the track at speed. If
+//! such a plan fails, the global plan is followed.
 
 use racecars_avoid::{AvoidOutcome, Avoider, EgoState, HorizonSpec, ObstacleState};
 use racecars_model::CarParams;
@@ -243,10 +250,13 @@ impl Avoidance {
             }
             Err(_) => false,
         };
-        if !planned {
+        if !planned && step.active {
+            // No plan around the obstacles: D = 0 rather than the global line through them.
             self.stats.plan_failures += 1;
             step.stop = true;
         }
+        // A failed plan with no threat on the grid (recovering after a pass) falls back to
+        // the global plan, as without obstacles.
         if step.stop {
             self.stats.stop_steps += 1;
         }
