@@ -77,7 +77,7 @@ fn without_a_key_nothing_binds_or_sends_beyond_loopback() {
         &["run", "--send-to", "192.0.2.1:7702", "--frames", "1"],
     );
     assert!(
-        err.contains("net.send_to") && err.contains("--insecure"),
+        err.contains("--send-to = 192.0.2.1:7702") && err.contains("--insecure"),
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);

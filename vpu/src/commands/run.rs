@@ -148,9 +148,19 @@ pub fn run(args: &Args) -> Result<()> {
              until stopped)"
         );
     }
-    let mut exposed = vec![("net.send_to", cfg.net.send_to)];
+    let send_key = if args.send_to.is_some() {
+        "--send-to"
+    } else {
+        "net.send_to"
+    };
+    let mut exposed = vec![(send_key, cfg.net.send_to)];
     if let SourceConfig::Synthetic { listen, .. } = &cfg.source {
-        exposed.push(("source.listen", args.listen.unwrap_or(*listen)));
+        let key = if args.listen.is_some() {
+            "--listen"
+        } else {
+            "source.listen"
+        };
+        exposed.push((key, args.listen.unwrap_or(*listen)));
     }
     if racecars_protocol::check_all_exposures(&exposed, key.is_some(), args.insecure)
         .with_context(|| format!("{}", args.config.display()))?
