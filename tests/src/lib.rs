@@ -17,6 +17,22 @@ pub fn repo_file(rel: &str) -> PathBuf {
     repo_root().join(rel)
 }
 
+/// Writes `dir/vcu.toml`, a `vcu run` config on the default track with the ORCA car and
+/// `constant_mid`: `extra` at the top level, `[net] listen = listen`, then `tail` (more
+/// sections); returns its path.
+pub fn write_vcu_config(dir: &std::path::Path, extra: &str, listen: &str, tail: &str) -> String {
+    let p = dir.join("vcu.toml");
+    let text = format!(
+        "track = {:?}\ncar = {:?}\npreset = \"constant_mid\"\n{extra}\n[net]\nlisten = \"{listen}\"\n{tail}\n",
+        repo_file("configs/tracks/default.csv")
+            .display()
+            .to_string(),
+        repo_file("configs/cars/orca.toml").display().to_string(),
+    );
+    std::fs::write(&p, text).expect("write config");
+    p.display().to_string()
+}
+
 /// Path of a workspace binary in the target directory the tests were built into. Cargo does
 /// not build other packages' binaries for a test, so `scripts/test` runs
 /// `cargo build --workspace --bins --tests` first; do the same when running these tests by hand.

@@ -3,7 +3,7 @@
 //! mismatch, and settings that used to get through (zero counts, negative durations, zero
 //! frames, a start off the track).
 
-use racecars_integration::{Service, repo_file};
+use racecars_integration::{Service, write_vcu_config};
 use racecars_protocol::{
     Encoder, Key, MAX_DATAGRAM_LEN, Message, ObstacleList, Pose, StateEstimate, Timestamp,
     TrackingStatus,
@@ -18,20 +18,6 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
-/// A `vcu run` config; `extra` goes at the top level, `tail` after the sections.
-fn vcu_config(dir: &std::path::Path, extra: &str, listen: &str, tail: &str) -> String {
-    let p = dir.join("vcu.toml");
-    let text = format!(
-        "track = {:?}\ncar = {:?}\npreset = \"constant_mid\"\n{extra}\n[net]\nlisten = \"{listen}\"\n{tail}\n",
-        repo_file("configs/tracks/default.csv")
-            .display()
-            .to_string(),
-        repo_file("configs/cars/orca.toml").display().to_string(),
-    );
-    std::fs::write(&p, text).expect("write config");
-    p.display().to_string()
-}
-
 fn refused(name: &str, args: &[&str]) -> String {
     let (status, out, err) = Service::start(name, args).outcome(Duration::from_secs(60));
     assert!(!status.success(), "{name} {args:?} ran: {out}");
@@ -42,7 +28,7 @@ fn refused(name: &str, args: &[&str]) -> String {
 #[test]
 fn without_a_key_nothing_binds_or_sends_beyond_loopback() {
     let dir = temp_dir("exposure");
-    let cfg = vcu_config(&dir, "duration_s = 0.3", "0.0.0.0:0", "");
+    let cfg = write_vcu_config(&dir, "duration_s = 0.3", "0.0.0.0:0", "");
     let err = refused("vcu", &["run", "--config", &cfg, "--json"]);
     assert!(
         err.contains("net.listen") && err.contains("--insecure") && err.contains("vcu.toml"),
@@ -91,14 +77,14 @@ fn a_serial_port_that_cannot_be_opened_is_an_error_unless_reconnect() {
         "[link]\nkind = \"serial\"\n[link.serial]\npath = {:?}\n",
         missing.display().to_string()
     );
-    let cfg = vcu_config(&dir, "duration_s = 1.5", "127.0.0.1:0", &link);
+    let cfg = write_vcu_config(&dir, "duration_s = 1.5", "127.0.0.1:0", &link);
     let err = refused("vcu", &["run", "--config", &cfg, "--json"]);
     assert!(
         err.contains("link.serial.path") && err.contains("no-such-tty"),
         "{err}"
     );
     // reconnect = true: it runs, warns while it runs, and the report names the drops.
-    let cfg = vcu_config(
+    let cfg = write_vcu_config(
         &dir,
         "duration_s = 1.5",
         "127.0.0.1:0",
@@ -130,7 +116,7 @@ fn a_serial_port_that_cannot_be_opened_is_an_error_unless_reconnect() {
 #[test]
 fn keyed_estimates_at_a_vcu_without_the_key_are_warned_about_while_it_runs() {
     let dir = temp_dir("key");
-    let cfg = vcu_config(
+    let cfg = write_vcu_config(
         &dir,
         "duration_s = 2.0",
         "127.0.0.1:0",
@@ -196,7 +182,7 @@ fn settings_that_used_to_get_through_are_refused() {
     assert!(err.contains("start.offset_m"), "{err}");
     let cal =
         "[link]\nkind = \"dry-run\"\n[link.serial.calibration]\nsteering_counts_per_rad = 0\n";
-    let cfg = vcu_config(&dir, "duration_s = 0.2", "127.0.0.1:0", cal);
+    let cfg = write_vcu_config(&dir, "duration_s = 0.2", "127.0.0.1:0", cal);
     let err = refused("vcu", &["run", "--config", &cfg]);
     assert!(
         err.contains("link.serial.calibration.steering_counts_per_rad"),

@@ -1,6 +1,6 @@
 //! `vcu run` and `racecars-sim` as separate processes over loopback sockets (ephemeral ports).
 
-use racecars_integration::{Service, repo_file};
+use racecars_integration::{Service, repo_file, write_vcu_config};
 use racecars_protocol::{Command, Message, Receiver};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
@@ -14,16 +14,7 @@ fn temp_dir(name: &str) -> PathBuf {
 
 /// A `vcu run` config on ephemeral ports; `link` is the `[link.sim]` body.
 fn vcu_config(dir: &std::path::Path, extra: &str, link: &str) -> String {
-    let p = dir.join("vcu.toml");
-    let text = format!(
-        "track = {:?}\ncar = {:?}\npreset = \"constant_mid\"\n{extra}\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\n{link}\n",
-        repo_file("configs/tracks/default.csv")
-            .display()
-            .to_string(),
-        repo_file("configs/cars/orca.toml").display().to_string(),
-    );
-    std::fs::write(&p, text).expect("write config");
-    p.display().to_string()
+    write_vcu_config(dir, extra, "127.0.0.1:0", &format!("\n[link.sim]\n{link}"))
 }
 
 fn sim(send_to: &str) -> Service {
