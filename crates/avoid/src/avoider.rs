@@ -33,7 +33,12 @@
 //!   lines: a side the car can no longer get to is not chosen (the corridor is blocked
 //!   instead, and the car stops).
 //! - **Old path** (eq 5.15): the global plan's line. A near-tie between two sides is broken by
-//!   `hysteresis_weight` towards the previous step's new path.
+//!   `hysteresis_weight` towards the previous step's new path, and a node beside an occupied
+//!   one costs `clearance_weight` (a one-node gap is a squeeze the car may not make at speed).
+//! - **Behind and alongside**: an obstacle behind the car that is slower than it is no threat;
+//!   one so close alongside that the car's own position lies in its grown box is grown by the
+//!   bare half extents only (the bodies touching, parallel), so that the car may drive on past
+//!   it instead of finding its own place occupied.
 //!
 //! After [`Avoider::new`] a step allocates nothing.
 
