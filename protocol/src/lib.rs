@@ -82,6 +82,17 @@
 //! that sender, and drops the others as duplicates (equal) or stale (older); a sender id it
 //! does not know starts afresh ([`SequenceFilter`]).
 //!
+//! **Threat model, as it stands.** With a key, a datagram cannot be forged or altered by
+//! anyone without the key (HMAC-SHA256 over header and payload, the tag kind included), and a
+//! datagram replayed within a session is dropped (its sender's sequence number is not new).
+//! Not covered yet: a recording of an *earlier* session replayed into a new one is accepted,
+//! because its sender id is unknown to the new receiver and starts afresh (issue 13; a
+//! per-session challenge is the planned fix). A key does not hide what the datagrams say
+//! (no encryption), and nothing stops a flood from using the receiver's time (every
+//! rejected datagram is counted by its fault). Without a key, CRC-32 only detects damage:
+//! the services refuse to bind or send beyond loopback then, unless `--insecure`
+//! ([`check_exposure`]).
+//!
 //! ## Payload
 //!
 //! The payload is the message struct alone (the kind byte says which), encoded by bincode
