@@ -128,24 +128,10 @@ impl Service {
     }
 
     /// Wait for exit (up to `timeout`) and return stdout; panics on a non-zero exit.
-    pub fn finish(mut self, timeout: Duration) -> String {
-        let until = Instant::now() + timeout;
-        loop {
-            if let Some(status) = self.child.try_wait().expect("waiting") {
-                let mut out = String::new();
-                if let Some(mut s) = self.child.stdout.take() {
-                    use std::io::Read;
-                    let _ = s.read_to_string(&mut out);
-                }
-                assert!(status.success(), "exit {status}; stderr: {:?}", self.stderr);
-                return out;
-            }
-            assert!(
-                Instant::now() < until,
-                "process did not finish in {timeout:?}"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
+    pub fn finish(self, timeout: Duration) -> String {
+        let (status, out, err) = self.outcome(timeout);
+        assert!(status.success(), "exit {status}; stderr: {err:?}");
+        out
     }
 
     /// Wait for exit (up to `timeout`): the status, stdout and the stderr lines, whatever the

@@ -458,14 +458,16 @@ impl Avoider {
             // touching, parallel, so that the car may drive on beside it and out, rather than
             // find its own place occupied and stop there (with a car that waits for it to go,
             // for ever).
-            if self.grown_box(track, &th, 0.0).contains(p_car) {
+            let mut now = self.grown_box(track, &th, 0.0);
+            if now.contains(p_car) {
                 th.half_length = 0.5 * o.length + self.car_half_length_min;
                 th.half_width = 0.5 * o.width + self.car_half_width_min;
-                self.threats[last] = th;
+                now = self.grown_box(track, &th, 0.0);
             }
             if th.v_along.abs() < 1e-6 && th.v_side.abs() < 1e-6 {
-                self.threats[last].fixed = Some(self.grown_box(track, &th, 0.0));
+                th.fixed = Some(now);
             }
+            self.threats[last] = th;
         }
         self.out.threats = self.threats.len();
 

@@ -294,7 +294,7 @@ impl World {
                 // place and lets the car go by. Two probes: the body's length ahead of it (a
                 // car in front), and the body where its line takes it over the next 0.1 s
                 // (a car alongside that the line would swerve it into).
-                let (_, v_line) = line.at(o.s);
+                let (offset_line, v_line) = line.at(o.s);
                 let probe_at = |ahead: f64, length: f64| {
                     let (off_ahead, _) = line.at(ahead);
                     let t = self.track.tangent(ahead);
@@ -315,9 +315,8 @@ impl World {
                 if front.overlaps(&car) || soon {
                     o.speed = 0.0;
                 } else {
-                    let (offset, v) = line.at(o.s);
-                    o.offset = offset;
-                    o.speed = pace * v;
+                    o.offset = offset_line;
+                    o.speed = pace * v_line;
                 }
             }
             o.s = (o.s + o.speed * dt).rem_euclid(len);
