@@ -6,14 +6,16 @@ use bincode::enc::write::SizeWriter;
 use bincode::{Decode, Encode};
 use hmac::Mac;
 
-use crate::{Command, DecodeError, EncodeError, Key, Message, MessageKind, StateEstimate, Truth};
+use crate::{
+    Challenge, Command, DecodeError, EncodeError, Key, Message, MessageKind, StateEstimate, Truth,
+};
 
 /// First four bytes of every datagram: ASCII `RCAR`.
 pub const MAGIC: [u8; 4] = *b"RCAR";
 /// The protocol version this build writes and the only one it reads.
-pub const PROTOCOL_VERSION: u8 = 1;
+pub const PROTOCOL_VERSION: u8 = 2;
 /// Header length in bytes.
-pub const HEADER_LEN: usize = 28;
+pub const HEADER_LEN: usize = 36;
 /// Length of the CRC-32 tag.
 pub const CRC_TAG_LEN: usize = 4;
 /// Length of the HMAC-SHA256 tag.
@@ -79,6 +81,9 @@ pub struct Header {
     pub seq: u64,
     /// Payload length in bytes.
     pub payload_len: u32,
+    /// The receiving session this datagram is for (see [`Challenge`]): 0 for none (no key,
+    /// a challenge, or a keyed sender not challenged yet).
+    pub session: u64,
 }
 
 impl Header {
@@ -93,6 +98,7 @@ impl Header {
         b[8..16].copy_from_slice(&self.sender_id.to_le_bytes());
         b[16..24].copy_from_slice(&self.seq.to_le_bytes());
         b[24..28].copy_from_slice(&self.payload_len.to_le_bytes());
+        b[28..36].copy_from_slice(&self.session.to_le_bytes());
         b
     }
 
@@ -117,7 +123,8 @@ impl Header {
             return Err(DecodeError::ReservedNotZero(reserved));
         }
         let (sender, rest) = rest.split_at(8);
-        let (seq, len) = rest.split_at(8);
+        let (seq, rest) = rest.split_at(8);
+        let (len, session) = rest.split_at(4);
         let le8 = |s: &[u8]| {
             let mut a = [0u8; 8];
             a.copy_from_slice(s);
@@ -134,6 +141,7 @@ impl Header {
             sender_id: le8(sender),
             seq: le8(seq),
             payload_len,
+            session: le8(session),
         })
     }
 
@@ -152,6 +160,12 @@ pub struct Encoder {
     sender_id: u64,
     seq: u64,
     key: Option<Key>,
+    /// The session written in every header: the last challenge taken, or 0.
+    session: u64,
+    /// `answers_seq` of the challenge taken last.
+    answered: Option<u64>,
+    /// Challenges taken.
+    challenges_taken: u64,
 }
 
 impl Encoder {
@@ -163,6 +177,9 @@ impl Encoder {
             sender_id,
             seq: 0,
             key,
+            session: 0,
+            answered: None,
+            challenges_taken: 0,
         }
     }
 
@@ -179,6 +196,46 @@ impl Encoder {
     /// The sequence number the next datagram will carry.
     pub fn next_seq(&self) -> u64 {
         self.seq
+    }
+
+    /// The session written in the headers: the one the last challenge taken named, or 0.
+    pub fn session(&self) -> u64 {
+        self.session
+    }
+
+    /// Challenges taken so far (each one a receiver that started, or restarted, a session).
+    pub fn challenges_taken(&self) -> u64 {
+        self.challenges_taken
+    }
+
+    /// Takes a receiver's [`Challenge`]: from now on the headers carry its session. Only a
+    /// keyed encoder takes one, and only when it names this encoder's sender id and answers a
+    /// datagram this encoder sent after the one the previously taken challenge answered
+    /// (so a recorded challenge, or one overtaken by a newer, changes nothing). Returns
+    /// whether it was taken. The challenge must come from a datagram that passed [`decode`]
+    /// with this encoder's key; [`Encoder::take_challenge_datagram`] does both.
+    pub fn take_challenge(&mut self, c: &Challenge) -> bool {
+        let fresh = self.key.is_some()
+            && c.session != 0
+            && c.sender_id == self.sender_id
+            && c.answers_seq < self.seq
+            && self.answered.is_none_or(|a| c.answers_seq > a);
+        if fresh {
+            self.session = c.session;
+            self.answered = Some(c.answers_seq);
+            self.challenges_taken += 1;
+        }
+        fresh
+    }
+
+    /// Decodes `datagram` with this encoder's key and takes it if it is a [`Challenge`]
+    /// ([`Encoder::take_challenge`]). For the socket a sender sends from: whatever else
+    /// arrives there is an error or `Ok(false)`.
+    pub fn take_challenge_datagram(&mut self, datagram: &[u8]) -> Result<bool, DecodeError> {
+        match decode(datagram, self.key.as_ref())? {
+            (_, Message::Challenge(c)) => Ok(self.take_challenge(&c)),
+            _ => Ok(false),
+        }
     }
 
     /// Which tag this encoder writes.
@@ -199,6 +256,7 @@ impl Encoder {
             Message::StateEstimate(m) => payload_size(m),
             Message::Command(m) => payload_size(m),
             Message::Truth(m) => payload_size(m),
+            Message::Challenge(m) => payload_size(m),
         }?;
         if payload_len > MAX_PAYLOAD_LEN {
             return Err(EncodeError::PayloadTooLarge { len: payload_len });
@@ -211,6 +269,11 @@ impl Encoder {
             seq: self.seq,
             // At most MAX_PAYLOAD_LEN, so it fits.
             payload_len: payload_len as u32,
+            // A challenge answers whoever asked; it is for no session of its own.
+            session: match msg {
+                Message::Challenge(_) => 0,
+                _ => self.session,
+            },
         };
         let total = header.datagram_len();
         let got = out.len();
@@ -224,6 +287,7 @@ impl Encoder {
             Message::StateEstimate(m) => bincode::encode_into_slice(m, payload, PAYLOAD_CONFIG),
             Message::Command(m) => bincode::encode_into_slice(m, payload, PAYLOAD_CONFIG),
             Message::Truth(m) => bincode::encode_into_slice(m, payload, PAYLOAD_CONFIG),
+            Message::Challenge(m) => bincode::encode_into_slice(m, payload, PAYLOAD_CONFIG),
         }
         .map_err(|_| EncodeError::Payload)?;
         if written != payload_len {
@@ -302,6 +366,7 @@ pub fn decode(datagram: &[u8], key: Option<&Key>) -> Result<(Header, Message), D
         }
         MessageKind::Command => Message::Command(decode_payload::<Command>(payload)?),
         MessageKind::Truth => Message::Truth(decode_payload::<Truth>(payload)?),
+        MessageKind::Challenge => Message::Challenge(decode_payload::<Challenge>(payload)?),
     };
     msg.validate()?;
     Ok((header, msg))

@@ -174,6 +174,26 @@ pub struct Truth {
     pub cars: CarList,
 }
 
+/// Receiver -> sender, on keyed links only: "put this session in your datagrams to me".
+///
+/// A keyed [`crate::Receiver`] accepts a data datagram only when its header's session is the
+/// receiver's own, a random number drawn when the receiver starts. A datagram with another
+/// session (0 before a sender was ever challenged, or the session of an earlier receiver:
+/// a recording) is rejected, and the receiver answers its source with a `Challenge` naming
+/// the sender and the datagram it answers. The sender's [`crate::Encoder::take_challenge`]
+/// takes it only when it names that encoder and a datagram it sent later than the one the
+/// challenge it took before answered, so a recorded challenge is ignored too. The protocol
+/// documentation has the whole exchange and what it protects against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Encode, Decode, Serialize, Deserialize)]
+pub struct Challenge {
+    /// The sender id of the datagram this answers.
+    pub sender_id: u64,
+    /// The sequence number of the datagram this answers.
+    pub answers_seq: u64,
+    /// The receiver's session: non-zero.
+    pub session: u64,
+}
+
 /// Any message the datagram format carries.
 ///
 /// In a datagram the variant is the header's kind byte and the payload is the inner struct
@@ -186,6 +206,8 @@ pub enum Message {
     Command(Command),
     /// See [`Truth`].
     Truth(Truth),
+    /// See [`Challenge`].
+    Challenge(Challenge),
 }
 
 /// The kind byte of a datagram: which [`Message`] variant the payload holds.
@@ -198,14 +220,17 @@ pub enum MessageKind {
     Command = 2,
     /// [`Message::Truth`], byte 3.
     Truth = 3,
+    /// [`Message::Challenge`], byte 4.
+    Challenge = 4,
 }
 
 impl MessageKind {
     /// Every kind, in byte order.
-    pub const ALL: [MessageKind; 3] = [
+    pub const ALL: [MessageKind; 4] = [
         MessageKind::StateEstimate,
         MessageKind::Command,
         MessageKind::Truth,
+        MessageKind::Challenge,
     ];
 
     /// The kind for a header byte, if there is one.
@@ -214,6 +239,7 @@ impl MessageKind {
             1 => Some(MessageKind::StateEstimate),
             2 => Some(MessageKind::Command),
             3 => Some(MessageKind::Truth),
+            4 => Some(MessageKind::Challenge),
             _ => None,
         }
     }
@@ -231,6 +257,7 @@ impl Message {
             Message::StateEstimate(_) => MessageKind::StateEstimate,
             Message::Command(_) => MessageKind::Command,
             Message::Truth(_) => MessageKind::Truth,
+            Message::Challenge(_) => MessageKind::Challenge,
         }
     }
 }
@@ -250,5 +277,11 @@ impl From<Command> for Message {
 impl From<Truth> for Message {
     fn from(m: Truth) -> Self {
         Message::Truth(m)
+    }
+}
+
+impl From<Challenge> for Message {
+    fn from(m: Challenge) -> Self {
+        Message::Challenge(m)
     }
 }

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{DecodeError, Header, Key, Message, decode};
+use crate::{Challenge, DecodeError, Encoder, Header, Key, Message, MessageKind, decode};
 
 /// What [`SequenceFilter::accept`] decided about a datagram.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -183,6 +183,17 @@ pub struct ReceiveCounters {
     pub no_key: u64,
     /// [`DecodeError::Malformed`].
     pub malformed: u64,
+    /// Keyed and authentic, but with session 0: a sender that was not challenged yet
+    /// ([`Rejection::WrongSession`]).
+    pub unchallenged: u64,
+    /// Keyed and authentic, but for another session than this receiver's: a recording of an
+    /// earlier session, or a sender still on the session of a receiver that restarted
+    /// ([`Rejection::WrongSession`]).
+    pub wrong_session: u64,
+    /// [`Challenge`]s this receiver asked for ([`Receiver::challenge_for`]).
+    pub challenges_sent: u64,
+    /// [`Challenge`] datagrams that arrived (handed on, not counted in `accepted`).
+    pub challenges_received: u64,
 }
 
 impl ReceiveCounters {
@@ -241,9 +252,20 @@ impl ReceiveCounters {
             + self.malformed
     }
 
-    /// Every datagram counted: accepted, dropped by the filter, or rejected by the decoder.
+    /// Datagrams rejected for their session, both causes together.
+    pub fn session_errors(&self) -> u64 {
+        self.unchallenged + self.wrong_session
+    }
+
+    /// Every datagram counted: accepted, a challenge, dropped by the filter, rejected for its
+    /// session, or rejected by the decoder.
     pub fn received(&self) -> u64 {
-        self.accepted + self.duplicates + self.stale + self.decode_errors()
+        self.accepted
+            + self.challenges_received
+            + self.duplicates
+            + self.stale
+            + self.session_errors()
+            + self.decode_errors()
     }
 }
 
@@ -259,27 +281,115 @@ pub enum Rejection {
     /// Older than the newest datagram from its sender.
     #[error("stale datagram (older than the newest from its sender)")]
     Stale,
+    /// Keyed and authentic, but not for this receiver's session: `session` 0 is a sender not
+    /// challenged yet; another value a recording of an earlier session, or a sender that
+    /// has not taken this receiver's challenge yet. Answer it with
+    /// [`Receiver::challenge_for`].
+    #[error(
+        "datagram of sender {sender_id:#018x} (seq {seq}) is for session {session:#018x}, not \
+         this receiver's: a sender not challenged yet, or a recording of another session"
+    )]
+    WrongSession {
+        /// The datagram's sender id.
+        sender_id: u64,
+        /// The datagram's sequence number.
+        seq: u64,
+        /// The session it carried.
+        session: u64,
+    },
 }
 
-/// Decoder, sequence filter and counters together: the usual receiving end of a socket.
+/// Decoder, session check, sequence filter and counters together: the usual receiving end
+/// of a socket.
+///
+/// With a key, the receiver draws a random non-zero session when it is made and accepts a
+/// data datagram (any kind but [`Challenge`]) only when its header carries that session;
+/// others are [`Rejection::WrongSession`], to be answered with
+/// [`Receiver::challenge_for`]. [`Challenge`] datagrams are handed on without the session
+/// check or the sequence filter: the [`crate::Encoder`] that takes them checks that they
+/// are fresh. Without a key, sessions are not checked (a CRC-32 datagram can be forged
+/// anyway).
 #[derive(Debug, Clone)]
 pub struct Receiver {
     key: Option<Key>,
+    session: u64,
     filter: SequenceFilter,
     counters: ReceiveCounters,
     last_rejection: Option<Rejection>,
+    last_challenge_s: Option<f64>,
 }
 
 impl Receiver {
+    /// Shortest time between two challenges, s: at most 50 a second, whatever arrives (a
+    /// flood of recorded datagrams gets no more answers than that).
+    pub const CHALLENGE_INTERVAL_S: f64 = 0.02;
+
     /// A receiver that checks tags with `key` (see [`decode`] for what is accepted with and
-    /// without one) and remembers up to `max_senders` senders.
+    /// without one) and remembers up to `max_senders` senders; with a key, its session is
+    /// drawn from the OS-seeded thread RNG.
     pub fn new(key: Option<Key>, max_senders: usize) -> Self {
+        let session = if key.is_some() {
+            rand::random::<u64>().max(1)
+        } else {
+            0
+        };
+        Self::with_session(key, max_senders, session)
+    }
+
+    /// Like [`Receiver::new`] with a given session (tests and replays; 0 becomes 1 with a
+    /// key, since 0 means none; it is ignored without one).
+    pub fn with_session(key: Option<Key>, max_senders: usize, session: u64) -> Self {
+        let session = if key.is_some() { session.max(1) } else { 0 };
         Self {
             key,
+            session,
             filter: SequenceFilter::new(max_senders),
             counters: ReceiveCounters::default(),
             last_rejection: None,
+            last_challenge_s: None,
         }
+    }
+
+    /// [`Receiver::challenge_for`], encoded by `enc` (this end's keyed encoder) into `out`:
+    /// the length of the datagram to send back to the rejected datagram's source, if one is
+    /// due.
+    pub fn answer(
+        &mut self,
+        rejection: &Rejection,
+        now_s: f64,
+        enc: &mut Encoder,
+        out: &mut [u8],
+    ) -> Option<usize> {
+        let c = self.challenge_for(rejection, now_s)?;
+        enc.encode(&Message::Challenge(c), out).ok()
+    }
+
+    /// This receiver's session (0 without a key).
+    pub fn session(&self) -> u64 {
+        self.session
+    }
+
+    /// The challenge to send back to the source of a datagram rejected as
+    /// [`Rejection::WrongSession`], when one is due: at most one every
+    /// [`Receiver::CHALLENGE_INTERVAL_S`] of `now_s` (any monotonic clock, in seconds).
+    /// Counts it in `challenges_sent`; `None` for any other rejection, or too soon.
+    pub fn challenge_for(&mut self, rejection: &Rejection, now_s: f64) -> Option<Challenge> {
+        let Rejection::WrongSession { sender_id, seq, .. } = *rejection else {
+            return None;
+        };
+        if self
+            .last_challenge_s
+            .is_some_and(|t| (now_s - t) < Self::CHALLENGE_INTERVAL_S && now_s >= t)
+        {
+            return None;
+        }
+        self.last_challenge_s = Some(now_s);
+        self.counters.challenges_sent += 1;
+        Some(Challenge {
+            sender_id,
+            answers_seq: seq,
+            session: self.session,
+        })
     }
 
     /// Decodes and filters one datagram and counts the outcome; says why when it is dropped.
@@ -302,6 +412,23 @@ impl Receiver {
                 return Err(Rejection::Decode(e));
             }
         };
+        if header.kind == MessageKind::Challenge {
+            self.counters.challenges_received += 1;
+            return Ok((header, msg, Acceptance::Accepted));
+        }
+        if self.key.is_some() && header.session != self.session {
+            let c = if header.session == 0 {
+                &mut self.counters.unchallenged
+            } else {
+                &mut self.counters.wrong_session
+            };
+            *c += 1;
+            return Err(Rejection::WrongSession {
+                sender_id: header.sender_id,
+                seq: header.seq,
+                session: header.session,
+            });
+        }
         let a = self.filter.accept(&header);
         self.counters.count_acceptance(a);
         match a {

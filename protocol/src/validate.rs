@@ -2,7 +2,7 @@
 //! sizes positive. The encoder refuses invalid messages and the decoder reports them as
 //! [`crate::DecodeError::Malformed`], so every decoded message passes these checks.
 
-use crate::{CarTruth, Command, Message, Obstacle, Pose, StateEstimate, Truth};
+use crate::{CarTruth, Challenge, Command, Message, Obstacle, Pose, StateEstimate, Truth};
 
 /// Why a message is invalid: the field that is wrong and how.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -93,6 +93,16 @@ impl Truth {
     }
 }
 
+impl Challenge {
+    /// A session of 0 means "none", so a challenge cannot name it.
+    pub fn validate(&self) -> Result<(), ValidationError> {
+        if self.session == 0 {
+            return Err(ValidationError("challenge session is 0"));
+        }
+        Ok(())
+    }
+}
+
 impl Message {
     /// The checks of the inner message.
     pub fn validate(&self) -> Result<(), ValidationError> {
@@ -100,6 +110,7 @@ impl Message {
             Message::StateEstimate(m) => m.validate(),
             Message::Command(m) => m.validate(),
             Message::Truth(m) => m.validate(),
+            Message::Challenge(m) => m.validate(),
         }
     }
 }

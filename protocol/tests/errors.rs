@@ -114,7 +114,7 @@ fn bad_magic() {
 
 #[test]
 fn unsupported_version() {
-    for v in [0u8, 2, 255] {
+    for v in [0u8, 1, 3, 255] {
         let mut h = RawHeader::new(2, 0);
         h.version = v;
         assert_eq!(
@@ -126,7 +126,7 @@ fn unsupported_version() {
 
 #[test]
 fn unknown_kind() {
-    for k in [0u8, 4, 255] {
+    for k in [0u8, 5, 255] {
         assert_eq!(
             decode(&crafted(RawHeader::new(k, 0), &payload(&command(1))), None),
             Err(DecodeError::UnknownKind(k))

@@ -25,10 +25,11 @@ fn doc_command() -> Message {
 fn golden_command_datagram() {
     #[rustfmt::skip]
     let body: Vec<u8> = vec![
-        0x52, 0x43, 0x41, 0x52, 0x01, 0x02, 0x00, 0x00,
+        0x52, 0x43, 0x41, 0x52, 0x02, 0x02, 0x00, 0x00,
         0xef, 0xcd, 0xab, 0x89, 0x67, 0x45, 0x23, 0x01,
         0x05, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
         0x19, 0x00, 0x00, 0x00,
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
         0x07,
         0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xd0, 0x3f,
         0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xe0, 0x3f,
@@ -42,7 +43,7 @@ fn golden_command_datagram() {
         enc.encode(&doc_command(), &mut out).unwrap();
     }
     let n = enc.encode(&doc_command(), &mut out).unwrap();
-    assert_eq!(n, 57);
+    assert_eq!(n, 65);
     assert_eq!(&out[..body.len()], &body[..]);
     let crc = crc32fast::hash(&body).to_le_bytes();
     assert_eq!(&out[body.len()..n], &crc);
@@ -84,6 +85,52 @@ fn hmac_datagram_layout() {
         (0x0123_4567_89ab_cdef, 5, 25)
     );
     assert_eq!(m, doc_command());
+
+    // After a challenge, the header carries its session (bytes 28..36), under the MAC.
+    let c = racecars_protocol::Challenge {
+        sender_id: 0x0123_4567_89ab_cdef,
+        answers_seq: 5,
+        session: 0x1122_3344_5566_7788,
+    };
+    assert!(enc.take_challenge(&c));
+    let n = enc.encode(&doc_command(), &mut out).unwrap();
+    let mut h = RawHeader::new(2, 1);
+    h.seq = 6;
+    h.session = 0x1122_3344_5566_7788;
+    let expected = frame(h, &payload(&doc_command()), Some(&KEY_A));
+    assert_eq!(&out[..n], &expected[..]);
+    assert_eq!(
+        out[28..36],
+        [0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11]
+    );
+}
+
+/// A challenge: kind 4, session 0 in its own header, payload three u64 varints.
+#[test]
+fn challenge_datagram_layout() {
+    let key = Key::from_bytes(&KEY_A).unwrap();
+    let mut enc = Encoder::new(0x42, Some(key.clone()));
+    let c = racecars_protocol::Challenge {
+        sender_id: 300,
+        answers_seq: 7,
+        session: 0xffff_ffff_ffff_ffff,
+    };
+    let mut out = [0u8; MAX_DATAGRAM_LEN];
+    let n = enc.encode(&c.into(), &mut out).unwrap();
+    #[rustfmt::skip]
+    let p = [
+        0xfb, 0x2c, 0x01,
+        0x07,
+        0xfd, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+    ];
+    let mut h = RawHeader::new(4, 1);
+    h.sender_id = 0x42;
+    h.seq = 0;
+    assert_eq!(&out[..n], &frame(h, &p, Some(&KEY_A))[..]);
+    assert_eq!(
+        decode(&out[..n], Some(&key)).unwrap().1,
+        Message::Challenge(c)
+    );
 }
 
 /// Every kind's payload is the bincode standard encoding of the inner struct.

@@ -13,8 +13,7 @@ use std::time::Instant;
 
 use common::{KEY_A, random_message, retag};
 use racecars_protocol::{
-    DecodeError, Encoder, HEADER_LEN, Key, MAGIC, MAX_DATAGRAM_LEN, Message, PROTOCOL_VERSION,
-    decode,
+    DecodeError, Encoder, HEADER_LEN, Key, MAGIC, MAX_DATAGRAM_LEN, PROTOCOL_VERSION, decode,
 };
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -106,17 +105,23 @@ fn mutate_payload(rng: &mut StdRng, buf: &mut Vec<u8>, tag_len: usize) {
 
 fn mutate_header(rng: &mut StdRng, buf: &mut [u8]) {
     match rng.random_range(0..6) {
-        0 => buf[5] = rng.random_range(0..=4), // kind, mostly another valid one
+        0 => buf[5] = rng.random_range(0..=5), // kind, mostly another valid one
         1 => buf[6] = rng.random_range(0..=2), // flags
         2 => buf[7] = rng.random_range(0..=1), // reserved
-        3 => buf[4] = rng.random_range(0..=2), // version
+        3 => buf[4] = rng.random_range(0..=3), // version
         4 => {
             let len = u32::from_le_bytes(buf[24..28].try_into().unwrap());
             let delta: i64 = rng.random_range(-3..=3);
             set_payload_len(buf, (len as i64 + delta).max(0) as usize);
         }
         _ => {
-            let i = rng.random_range(8..24); // sender, sequence: always accepted
+            // Sender, sequence, session: the decoder accepts any value (the session is the
+            // receiver's business).
+            let i = if rng.random() {
+                rng.random_range(8..24)
+            } else {
+                rng.random_range(28..36)
+            };
             buf[i] = rng.random();
         }
     }
@@ -162,7 +167,7 @@ fn a_million_bad_datagrams() {
                 rng.fill(&mut buf[..]);
                 buf[..4].copy_from_slice(&MAGIC);
                 buf[4] = PROTOCOL_VERSION;
-                buf[5] = rng.random_range(1..=3);
+                buf[5] = rng.random_range(1..=4);
                 use_key = rng.random();
             }
             Case::BitFlips => {
@@ -218,10 +223,6 @@ fn a_million_bad_datagrams() {
                 assert_eq!(m.validate(), Ok(()), "accepted an invalid message: {m:?}");
                 assert_eq!(h.datagram_len(), buf.len());
                 assert_eq!(h.kind, m.kind());
-                assert!(matches!(
-                    m,
-                    Message::StateEstimate(_) | Message::Command(_) | Message::Truth(_)
-                ));
             }
             Err(e) => {
                 let name = format!("{e:?}");

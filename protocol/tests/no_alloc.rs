@@ -27,6 +27,13 @@ fn control_path_does_not_allocate() {
     let mut out = [0u8; MAX_DATAGRAM_LEN];
     let mut decoded = 0;
     let n = allocations(|| {
+        // The keyed handshake: refused, challenged, taken.
+        let len = hmac.encode(&common::command(0), &mut out).unwrap();
+        let refused = rx_hmac.try_receive(&out[..len]).unwrap_err();
+        let c = rx_hmac.challenge_for(&refused, 0.0).unwrap();
+        let len = crc.encode(&c.into(), &mut out).unwrap();
+        assert!(hmac.take_challenge_datagram(&out[..len]).is_err()); // CRC: no key
+        assert!(hmac.take_challenge(&c));
         for m in &msgs {
             let len = crc.encode(m, &mut out).unwrap();
             decoded += usize::from(decode(&out[..len], None).is_ok());

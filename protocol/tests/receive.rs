@@ -10,12 +10,13 @@ use racecars_protocol::{
 
 fn header(sender_id: u64, seq: u64) -> Header {
     Header {
-        version: 1,
+        version: 2,
         kind: MessageKind::Command,
         tag: TagKind::Crc32,
         sender_id,
         seq,
         payload_len: 0,
+        session: 0,
     }
 }
 
@@ -156,9 +157,12 @@ fn keyed_receiver_rejects_crc_only_and_wrong_key() {
         rx.try_receive(&out[..n]),
         Err(Rejection::Decode(DecodeError::BadTag))
     );
-    let n = Encoder::new(3, Some(key_a))
-        .encode(&command(1), &mut out)
-        .unwrap();
+    let mut enc = Encoder::new(3, Some(key_a));
+    let n = enc.encode(&command(1), &mut out).unwrap();
+    let rej = rx.try_receive(&out[..n]).unwrap_err();
+    let challenge = rx.challenge_for(&rej, 0.0).unwrap();
+    assert!(enc.take_challenge(&challenge));
+    let n = enc.encode(&command(1), &mut out).unwrap();
     let (h, m) = rx.receive(&out[..n]).unwrap();
     assert_eq!(
         (h.sender_id, h.tag, m),
@@ -203,7 +207,7 @@ fn every_decode_error_has_its_counter() {
     h.magic = *b"XXXX";
     cases.push(frame(h, &p, None));
     let mut h = RawHeader::new(2, 0);
-    h.version = 2;
+    h.version = 1;
     cases.push(frame(h, &p, None));
     cases.push(frame(RawHeader::new(9, 0), &p, None));
     cases.push(frame(RawHeader::new(2, 4), &p, None));
@@ -214,7 +218,7 @@ fn every_decode_error_has_its_counter() {
     h.payload_len = Some(5000);
     cases.push(frame(h, &p, None));
     let mut b = good.clone();
-    b[30] ^= 1;
+    b[40] ^= 1; // in the payload
     cases.push(b); // bad checksum
     cases.push(frame(RawHeader::new(2, 0), &p[..3], None)); // malformed
     let keyed = frame(RawHeader::new(2, 1), &p, Some(&KEY_A));
@@ -250,4 +254,149 @@ fn every_decode_error_has_its_counter() {
     }
     assert_eq!(a.decode_errors() + b.decode_errors(), 14);
     assert_eq!(a.accepted + b.accepted, 0);
+}
+
+/// Sends `n` commands from `enc` into `rx`, answering each session rejection with the
+/// challenge the receiver asks for (as a service does); returns how many were accepted.
+fn exchange(enc: &mut Encoder, rx: &mut Receiver, n: usize, now_s: &mut f64) -> usize {
+    let mut out = [0u8; MAX_DATAGRAM_LEN];
+    let mut reply = [0u8; MAX_DATAGRAM_LEN];
+    let mut challenger = Encoder::new(0xC4A1, Some(Key::from_bytes(&KEY_A).unwrap()));
+    let mut accepted = 0;
+    for i in 0..n {
+        *now_s += 0.01;
+        let len = enc.encode(&command(i as u64), &mut out).unwrap();
+        match rx.try_receive(&out[..len]) {
+            Ok(_) => accepted += 1,
+            Err(rej) => {
+                if let Some(c) = rx.challenge_for(&rej, *now_s) {
+                    let m = challenger.encode(&c.into(), &mut reply).unwrap();
+                    enc.take_challenge_datagram(&reply[..m]).unwrap();
+                }
+            }
+        }
+    }
+    accepted
+}
+
+/// The handshake: a new sender's first datagram is refused and challenged, and from its next
+/// datagram on everything is accepted; a restarted receiver (a new session) challenges again.
+#[test]
+fn a_keyed_sender_is_challenged_once_per_receiver_session() {
+    let key = Key::from_bytes(&KEY_A).unwrap();
+    let mut enc = Encoder::new(7, Some(key.clone()));
+    let mut rx = Receiver::new(Some(key.clone()), 4);
+    let mut t = 0.0;
+    assert_eq!(exchange(&mut enc, &mut rx, 50, &mut t), 49);
+    let c = rx.counters();
+    assert_eq!(
+        (c.unchallenged, c.wrong_session, c.challenges_sent),
+        (1, 0, 1)
+    );
+    assert_eq!(enc.session(), rx.session());
+    assert_eq!(enc.challenges_taken(), 1);
+
+    // The receiver restarts: its new session refuses the old one once, then takes over.
+    let mut rx2 = Receiver::new(Some(key), 4);
+    assert_ne!(rx2.session(), rx.session());
+    assert_eq!(exchange(&mut enc, &mut rx2, 50, &mut t), 49);
+    assert_eq!(
+        (rx2.counters().wrong_session, rx2.counters().challenges_sent),
+        (1, 1)
+    );
+    assert_eq!(enc.challenges_taken(), 2);
+}
+
+/// Issue 13: a recording of a keyed session, replayed into a new receiver session, is refused
+/// to the last datagram and counted, even when the replayer answers every challenge (it
+/// cannot: the MAC covers the session, and it has no key).
+#[test]
+fn a_recorded_session_is_refused_by_a_new_one() {
+    let key = Key::from_bytes(&KEY_A).unwrap();
+    let mut enc = Encoder::new(9, Some(key.clone()));
+    let mut live = Receiver::new(Some(key.clone()), 4);
+    let mut out = [0u8; MAX_DATAGRAM_LEN];
+    let mut t = 0.0;
+    exchange(&mut enc, &mut live, 1, &mut t);
+    let mut recording = Vec::new();
+    for i in 0..1000 {
+        let n = enc.encode(&command(i), &mut out).unwrap();
+        assert!(live.receive(&out[..n]).is_some());
+        recording.push(out[..n].to_vec());
+    }
+    let mut new = Receiver::new(Some(key), 4);
+    for (i, d) in recording.iter().enumerate() {
+        let rej = new.try_receive(d).unwrap_err();
+        assert!(matches!(rej, Rejection::WrongSession { sender_id: 9, .. }));
+        // A challenge per 20 ms at most, at 1 kHz here.
+        new.challenge_for(&rej, i as f64 * 0.001);
+    }
+    let c = new.counters();
+    assert_eq!((c.accepted, c.wrong_session), (0, 1000));
+    assert_eq!(c.challenges_sent, 50);
+    assert_eq!(c.received(), 1000);
+    assert!(new.filter().is_empty());
+}
+
+/// The encoder takes only a challenge meant for it, answering a datagram it sent, newer than
+/// the one it took before; never without a key.
+#[test]
+fn the_encoder_takes_only_fresh_challenges_for_itself() {
+    use racecars_protocol::Challenge;
+    let key = Key::from_bytes(&KEY_A).unwrap();
+    let mut enc = Encoder::new(5, Some(key.clone()));
+    let mut out = [0u8; MAX_DATAGRAM_LEN];
+    for i in 0..10 {
+        enc.encode(&command(i), &mut out).unwrap();
+    }
+    let c = |sender_id, answers_seq, session| Challenge {
+        sender_id,
+        answers_seq,
+        session,
+    };
+    assert!(!enc.take_challenge(&c(6, 3, 77)), "another sender's");
+    assert!(
+        !enc.take_challenge(&c(5, 10, 77)),
+        "answers a datagram not sent yet"
+    );
+    assert!(!enc.take_challenge(&c(5, 3, 0)), "session 0");
+    assert!(enc.take_challenge(&c(5, 3, 77)));
+    assert!(
+        !enc.take_challenge(&c(5, 3, 88)),
+        "the same datagram answered again"
+    );
+    assert!(
+        !enc.take_challenge(&c(5, 2, 88)),
+        "an older challenge (a recording)"
+    );
+    assert_eq!(enc.session(), 77);
+    assert!(enc.take_challenge(&c(5, 9, 88)));
+    assert_eq!(enc.session(), 88);
+
+    let mut plain = Encoder::new(5, None);
+    plain.encode(&command(0), &mut out).unwrap();
+    assert!(!plain.take_challenge(&c(5, 0, 77)));
+    assert_eq!(plain.session(), 0);
+
+    // A challenge datagram made with another key is an error, and is not taken.
+    let other = Key::from_bytes(&KEY_B).unwrap();
+    let n = Encoder::new(1, Some(other))
+        .encode(&c(5, 9, 99).into(), &mut out)
+        .unwrap();
+    assert_eq!(
+        enc.take_challenge_datagram(&out[..n]),
+        Err(DecodeError::BadTag)
+    );
+    assert_eq!(enc.session(), 88);
+}
+
+/// Without a key the session is not checked: an unkeyed sender is accepted at once.
+#[test]
+fn an_unkeyed_receiver_needs_no_challenge() {
+    let mut rx = Receiver::new(None, 4);
+    assert_eq!(rx.session(), 0);
+    let mut enc = Encoder::new(1, None);
+    let mut t = 0.0;
+    assert_eq!(exchange(&mut enc, &mut rx, 10, &mut t), 10);
+    assert_eq!(rx.counters().challenges_sent, 0);
 }

@@ -132,6 +132,10 @@ pub struct Service {
     lockstep_timeout: Duration,
     log: Option<std::io::BufWriter<std::fs::File>>,
     buf: Vec<u8>,
+    /// Challenges to a keyed VCU link are written here.
+    reply: Vec<u8>,
+    /// The challenges' clock.
+    wall: Instant,
     published: u64,
     lockstep_timeouts: u64,
 }
@@ -186,6 +190,8 @@ impl Service {
             lockstep_timeout: Duration::from_millis(args.lockstep_timeout_ms),
             log,
             buf: vec![0; MAX_DATAGRAM_LEN],
+            reply: vec![0; MAX_DATAGRAM_LEN],
+            wall: Instant::now(),
             published: 0,
             lockstep_timeouts: 0,
         })
@@ -276,13 +282,30 @@ impl Service {
             .set_read_timeout(Some(timeout.max(Duration::from_micros(100))))?;
         loop {
             match self.socket.recv_from(&mut rx) {
-                Ok((n, _)) => {
+                Ok((n, from)) => {
                     if let Some(start) = realtime_start {
                         self.world.advance_to(start.elapsed().as_secs_f64());
                     }
-                    if let Some((_, Message::Command(cmd))) = self.receiver.receive(&rx[..n]) {
-                        self.world.command(&cmd);
-                        taken += 1;
+                    match self.receiver.try_receive(&rx[..n]) {
+                        Ok((_, Message::Command(cmd), _)) => {
+                            self.world.command(&cmd);
+                            taken += 1;
+                        }
+                        // The VCU's challenge to the fake VPU's estimates (keyed runs).
+                        Ok((_, Message::Challenge(c), _)) => {
+                            self.encoder.take_challenge(&c);
+                        }
+                        Ok(_) => {}
+                        Err(rej) => {
+                            // A keyed VCU link not on this session yet: challenge it.
+                            let now = self.wall.elapsed().as_secs_f64();
+                            if let Some(len) =
+                                self.receiver
+                                    .answer(&rej, now, &mut self.encoder, &mut self.reply)
+                            {
+                                let _ = self.socket.send_to(&self.reply[..len], from);
+                            }
+                        }
                     }
                     // After the first datagram, take whatever else is queued without waiting.
                     self.socket.set_nonblocking(true)?;

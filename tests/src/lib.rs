@@ -1,6 +1,9 @@
 //! Helpers for the integration tests: the binaries that `cargo test --workspace` built, started
 //! as separate processes on loopback with ephemeral ports.
 
+pub mod faults;
+pub mod proxy;
+
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -38,11 +41,12 @@ pub fn write_vcu_config(dir: &std::path::Path, extra: &str, listen: &str, tail: 
 /// `cargo build --workspace --bins --tests` first; do the same when running these tests by hand.
 pub fn binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("current test executable");
-    // target/<profile>/deps/<test> -> target/<profile>/<name>
-    let dir = exe
-        .parent()
-        .and_then(|d| d.parent())
-        .expect("target directory");
+    // target/<profile>/deps/<test> -> target/<profile>/<name>; a binary such as
+    // racecars-faults is in target/<profile> itself.
+    let mut dir = exe.parent().expect("target directory");
+    if dir.ends_with("deps") {
+        dir = dir.parent().expect("target directory");
+    }
     let path = dir.join(name);
     assert!(
         path.exists(),

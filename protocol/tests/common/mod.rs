@@ -4,8 +4,8 @@
 
 use hmac::{Hmac, Mac};
 use racecars_protocol::{
-    CarList, CarTruth, Command, MAX_CARS, MAX_OBSTACLES, Message, Obstacle, ObstacleList, Pose,
-    StateEstimate, Timestamp, TrackingStatus, Truth,
+    CarList, CarTruth, Challenge, Command, MAX_CARS, MAX_OBSTACLES, Message, Obstacle,
+    ObstacleList, Pose, StateEstimate, Timestamp, TrackingStatus, Truth,
 };
 use rand::Rng;
 use sha2::Sha256;
@@ -27,19 +27,21 @@ pub struct RawHeader {
     pub seq: u64,
     /// `None`: the real payload length.
     pub payload_len: Option<u32>,
+    pub session: u64,
 }
 
 impl RawHeader {
     pub fn new(kind: u8, flags: u8) -> Self {
         Self {
             magic: *b"RCAR",
-            version: 1,
+            version: 2,
             kind,
             flags,
             reserved: 0,
             sender_id: 0x0123_4567_89ab_cdef,
             seq: 5,
             payload_len: None,
+            session: 0,
         }
     }
 }
@@ -57,6 +59,7 @@ pub fn frame(h: RawHeader, payload: &[u8], key: Option<&[u8]>) -> Vec<u8> {
     d.extend_from_slice(&h.seq.to_le_bytes());
     let len = h.payload_len.unwrap_or(payload.len() as u32);
     d.extend_from_slice(&len.to_le_bytes());
+    d.extend_from_slice(&h.session.to_le_bytes());
     d.extend_from_slice(payload);
     let tag = tag(&d, key);
     d.extend_from_slice(&tag);
@@ -93,6 +96,7 @@ pub fn payload(m: &Message) -> Vec<u8> {
         Message::StateEstimate(m) => bincode::encode_to_vec(m, cfg),
         Message::Command(m) => bincode::encode_to_vec(m, cfg),
         Message::Truth(m) => bincode::encode_to_vec(m, cfg),
+        Message::Challenge(m) => bincode::encode_to_vec(m, cfg),
     }
     .unwrap()
 }
@@ -158,7 +162,7 @@ pub fn random_car(rng: &mut impl Rng) -> CarTruth {
 
 /// A random valid message of a random kind, lists of random length up to their capacity.
 pub fn random_message(rng: &mut impl Rng) -> Message {
-    match rng.random_range(0..3) {
+    match rng.random_range(0..4) {
         0 => {
             let mut obstacles = ObstacleList::new();
             for _ in 0..rng.random_range(0..=MAX_OBSTACLES) {
@@ -191,6 +195,11 @@ pub fn random_message(rng: &mut impl Rng) -> Message {
             duty_cycle: float(rng),
             estimate_seq: big_u64(rng),
             issue_time: Timestamp(big_u64(rng)),
+        }),
+        2 => Message::Challenge(Challenge {
+            sender_id: big_u64(rng),
+            answers_seq: big_u64(rng),
+            session: big_u64(rng).max(1),
         }),
         _ => {
             let mut cars = CarList::new();

@@ -34,7 +34,7 @@ use config::{LinkKind, LoopMode, ModelChoice, RunConfig};
 use link::{CarLink, DryRunLink, LinkGuard, SerialLink, SimLink};
 use racecars_control::{Controller, NmpcTracker, Tracker};
 use racecars_nmpc::{KinematicNmpc, SlipNmpc};
-use racecars_protocol::{Key, Receiver};
+use racecars_protocol::{Encoder, Key, Receiver};
 use service::{Service, ServiceParts, ServiceReport, StepEnd};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::io::Write;
@@ -288,6 +288,7 @@ async fn serve<T: Tracker>(
     }
     let mut svc = Service::new(ServiceParts {
         socket,
+        challenger: Encoder::with_random_sender(key.clone()),
         rx: Receiver::new(key, cfg.net.max_senders),
         link: LinkGuard::new(inner, setup.car.limits),
         ctl,

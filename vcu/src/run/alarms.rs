@@ -8,6 +8,10 @@
 //! - `rejected_key`: datagrams refused for their tag (wrong key, no key where one is needed,
 //!   a keyed datagram at a VCU without a key);
 //! - `rejected_version`: datagrams of another protocol version;
+//! - `rejected_session`: keyed datagrams, authentic, for another session than this VCU's: a
+//!   recording of an earlier run replayed at it, or a VPU still on the session of a VCU that
+//!   restarted (a few datagrams, until it takes the new challenge). A sender's first,
+//!   unchallenged datagram is the normal handshake and raises nothing;
 //! - `no_estimate`: no estimate for a second since the start (counted once per second of
 //!   waiting);
 //! - `watchdog_stop`: the car was stopped because its estimates went stale or lost.
@@ -68,11 +72,13 @@ pub struct Alarms {
     link_dropped: Alarm,
     rejected_key: Alarm,
     rejected_version: Alarm,
+    rejected_session: Alarm,
     no_estimate: Alarm,
     watchdog_stop: Alarm,
     seen_dropped: u64,
     seen_key: u64,
     seen_version: u64,
+    seen_session: u64,
     waited_s: u64,
 }
 
@@ -122,6 +128,16 @@ impl Alarms {
                 "datagrams of another protocol version rejected"
             );
         }
+        let n = rx.wrong_session.saturating_sub(self.seen_session);
+        self.seen_session = rx.wrong_session;
+        if let Some(k) = self.rejected_session.raise(now, t, n) {
+            tracing::warn!(
+                rejected = k,
+                total = self.rejected_session.count(),
+                "keyed datagrams of another session rejected: a replayed recording, or a VPU \
+                 still on a restarted VCU's session (then only a few)"
+            );
+        }
         if !any_estimate {
             let waited = t.floor().max(0.0) as u64;
             let n = waited.saturating_sub(self.waited_s);
@@ -154,6 +170,7 @@ impl Alarms {
             ("link_dropped", &self.link_dropped),
             ("rejected_key", &self.rejected_key),
             ("rejected_version", &self.rejected_version),
+            ("rejected_session", &self.rejected_session),
             ("no_estimate", &self.no_estimate),
             ("watchdog_stop", &self.watchdog_stop),
         ]
@@ -202,6 +219,8 @@ mod tests {
             "half a second without estimates is no alarm"
         );
         rx.bad_tag = 3;
+        rx.unchallenged = 1;
+        rx.wrong_session = 40;
         al.check(t0, 1.2, 7, &rx, false);
         al.watchdog_stop(t0, 1.3, "stale");
         let r = al.report();
@@ -211,6 +230,7 @@ mod tests {
             [
                 ("link_dropped", 7),
                 ("rejected_key", 3),
+                ("rejected_session", 40),
                 ("no_estimate", 1),
                 ("watchdog_stop", 1)
             ]

@@ -122,6 +122,8 @@ pub struct SimLink {
     encoder: Encoder,
     buf: Vec<u8>,
     stats: LinkStats,
+    /// Challenges taken from the simulator (a keyed link's session handshake).
+    challenges: u64,
 }
 
 impl SimLink {
@@ -140,12 +142,29 @@ impl SimLink {
             encoder: Encoder::with_random_sender(key),
             buf: vec![0; MAX_DATAGRAM_LEN],
             stats: LinkStats::default(),
+            challenges: 0,
         })
+    }
+
+    /// Takes the simulator's challenges waiting on the socket (keyed links: the simulator
+    /// accepts commands only for its session, see the protocol crate). Anything else that
+    /// arrives here is dropped.
+    fn take_challenges(&mut self) {
+        while let Ok(n) = self.socket.recv(&mut self.buf) {
+            if let Ok(true) = self.encoder.take_challenge_datagram(&self.buf[..n]) {
+                self.challenges += 1;
+                tracing::debug!(
+                    "sim link: challenged, session {:#018x}",
+                    self.encoder.session()
+                );
+            }
+        }
     }
 }
 
 impl CarLink for SimLink {
     fn send(&mut self, cmd: &Command) -> bool {
+        self.take_challenges();
         let n = match self.encoder.encode(&Message::Command(*cmd), &mut self.buf) {
             Ok(n) => n,
             Err(e) => {

@@ -16,7 +16,8 @@ use racecars_control::{
 };
 use racecars_model::{CarParams, DynamicModel};
 use racecars_protocol::{
-    Command, MAX_DATAGRAM_LEN, Message, ReceiveCounters, Receiver, StateEstimate, Timestamp,
+    Command, Encoder, MAX_DATAGRAM_LEN, Message, ReceiveCounters, Receiver, StateEstimate,
+    Timestamp,
 };
 use racecars_simulator::geometry::OrientedBox;
 use racecars_track::{Track, Vec2};
@@ -150,7 +151,9 @@ pub struct ServiceReport {
 pub struct Service<T: Tracker> {
     socket: tokio::net::UdpSocket,
     rx: Receiver,
+    challenger: Encoder,
     buf: Vec<u8>,
+    reply: Vec<u8>,
     link: LinkGuard,
     ctl: Controller<T>,
     track: Track,
@@ -199,6 +202,8 @@ pub struct ServiceParts<T: Tracker> {
     pub socket: tokio::net::UdpSocket,
     /// The receiver (key, senders).
     pub rx: Receiver,
+    /// Writes the challenges to new senders (keyed: same key as `rx`).
+    pub challenger: Encoder,
     /// The guarded link.
     pub link: LinkGuard,
     /// The controller.
@@ -227,7 +232,9 @@ impl<T: Tracker> Service<T> {
         Service {
             socket: p.socket,
             rx: p.rx,
+            challenger: p.challenger,
             buf: vec![0; MAX_DATAGRAM_LEN + 1],
+            reply: vec![0; MAX_DATAGRAM_LEN],
             link: p.link,
             ctl: p.ctl,
             track: p.track,
@@ -294,9 +301,21 @@ impl<T: Tracker> Service<T> {
         loop {
             match self.socket.try_recv_from(&mut self.buf) {
                 Ok((n, from)) => {
-                    let Some((_, Message::StateEstimate(e))) = self.rx.receive(&self.buf[..n])
-                    else {
-                        continue;
+                    let e = match self.rx.try_receive(&self.buf[..n]) {
+                        Ok((_, Message::StateEstimate(e), _)) => e,
+                        Ok(_) => continue,
+                        Err(rej) => {
+                            // A keyed sender not on this session yet: challenge its source.
+                            let now = secs(self.start, Instant::now());
+                            if let Some(len) =
+                                self.rx
+                                    .answer(&rej, now, &mut self.challenger, &mut self.reply)
+                            {
+                                // Lost with the socket full: the sender's next datagram asks again.
+                                let _ = self.socket.try_send_to(&self.reply[..len], from);
+                            }
+                            continue;
+                        }
                     };
                     let at = Instant::now();
                     // Freshest by capture time; a newer datagram with an older frame (a second

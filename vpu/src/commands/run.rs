@@ -110,6 +110,8 @@ pub struct RunSummary {
     pub full_frame: u64,
     /// Synthetic source: Truths overtaken before they were rendered.
     pub truths_skipped: u64,
+    /// Challenges taken from the VCU (keyed runs: one per VCU session, see the protocol).
+    pub challenges_taken: u64,
     /// Wall time, s.
     pub wall_s: f64,
     /// Frames per second of wall time.
@@ -199,6 +201,10 @@ pub fn run(args: &Args) -> Result<()> {
         "[::]:0"
     })
     .context("binding the estimate socket")?;
+    // Non-blocking: the VCU's challenges are read from it between frames.
+    socket
+        .set_nonblocking(true)
+        .context("the estimate socket")?;
     eprintln!("vpu: sending to {}", cfg.net.send_to);
     let mut encoder = Encoder::with_random_sender(key);
     let mut buf = vec![0u8; MAX_DATAGRAM_LEN];
@@ -282,6 +288,12 @@ pub fn run(args: &Args) -> Result<()> {
         let mut est = tr.state_estimate(seq, meta.capture, send_time);
         if !ok {
             est = lost_estimate(est);
+        }
+        // A keyed VCU answers a sender that is not on its session with a challenge.
+        while let Ok(n) = socket.recv(&mut buf) {
+            if let Ok(true) = encoder.take_challenge_datagram(&buf[..n]) {
+                summary.challenges_taken += 1;
+            }
         }
         let encoded = match encoder.encode(&Message::StateEstimate(est.clone()), &mut buf) {
             Ok(n) => Ok(n),
@@ -435,7 +447,7 @@ fn print_summary(s: &RunSummary, json: bool) -> Result<()> {
     )?;
     writeln!(
         out,
-        "  sent {} (errors {}), car found in {} frames, coasting {}, lost {}, full-frame searches {}, bad frames {}, truths skipped {}",
+        "  sent {} (errors {}), car found in {} frames, coasting {}, lost {}, full-frame searches {}, bad frames {}, truths skipped {}, challenges taken {}",
         s.sent,
         s.send_errors,
         s.car_found,
@@ -443,7 +455,8 @@ fn print_summary(s: &RunSummary, json: bool) -> Result<()> {
         s.lost,
         s.full_frame,
         s.bad_frames,
-        s.truths_skipped
+        s.truths_skipped,
+        s.challenges_taken
     )?;
     if let Some(p) = &s.phases {
         write!(out, "{}", p.table())?;
