@@ -176,6 +176,9 @@ fn crosses(p: &Piece, q: &Piece) -> bool {
     o1 * o2 < 0.0 && o3 * o4 < 0.0
 }
 
+/// Largest number of samples per border of [`find_overlap`].
+pub(crate) const MAX_OVERLAP_SAMPLES: usize = 200_000;
+
 /// Looks for two border pieces that cross although they are at least
 /// `window` apart along the centre line: the corridor then overlaps itself
 /// (a figure-eight, or two parts of the track drawn on top of each other).
@@ -183,7 +186,13 @@ fn crosses(p: &Piece, q: &Piece) -> bool {
 /// left to the fold scan.
 pub(crate) fn find_overlap(curve: &Curve, spacing: f64, window: f64) -> Option<OverlapHit> {
     let length = curve.len();
-    let m = ((length / spacing).ceil() as usize).max(8);
+    // At most MAX_OVERLAP_SAMPLES per border: a degenerate file (a width of a micrometre on a
+    // long track; found by fuzzing) asked for billions of samples. Real tracks are far below
+    // the cap (the default track: 640; a 5 km TUM track at 0.5 m: 10 000); where it binds,
+    // the scan is coarser than `spacing`.
+    let m = (length / spacing)
+        .ceil()
+        .clamp(8.0, MAX_OVERLAP_SAMPLES as f64) as usize;
     let mut right = Vec::with_capacity(m);
     let mut left = Vec::with_capacity(m);
     for k in 0..m {

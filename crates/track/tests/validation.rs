@@ -435,3 +435,26 @@ fn files_are_read_by_extension_and_missing_files_are_errors() {
     let err = racecars_track::from_file("track.txt").unwrap_err();
     assert!(matches!(err, TrackError::UnknownFormat { .. }));
 }
+
+/// Found by fuzzing (issue 13): one point of the default track moved 8 000 km away (a digit
+/// too many) made the track 1.6 × 10^10 m long, and the overlap check asked for 10^12 border
+/// samples at its usual spacing: an allocation of terabytes, and an abort. The check now
+/// samples at most 200 000 points a border, so the file is loaded or refused in bounded memory.
+#[test]
+fn a_point_thousands_of_km_away_does_not_exhaust_memory() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/tracks/default.csv"
+    );
+    let text = std::fs::read_to_string(path).expect("default track");
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let row = lines
+        .iter()
+        .position(|l| l.starts_with("2.123970,"))
+        .expect("the row the fuzzer changed");
+    lines[row] = "2.123970,8000000000,0.190000,0.190000".into();
+    match Track::from_tum_csv(&lines.join("\n"), "far.csv") {
+        Ok(t) => assert!(t.track.length() > 1e9),
+        Err(e) => assert!(e.to_string().contains("far.csv"), "{e}"),
+    }
+}
