@@ -100,7 +100,9 @@
 //!    `unchallenged`) and answers the datagram's source address with a [`Challenge`]
 //!    datagram (kind 4, HMAC-tagged with the same key, its own header's session 0) that
 //!    names the sender id, the sequence number it answers, and the receiver's session. The
-//!    receiver sends at most one challenge every 20 ms ([`Receiver::CHALLENGE_INTERVAL_S`]).
+//!    receiver challenges one sender id at most every 20 ms
+//!    ([`Receiver::CHALLENGE_INTERVAL_S`]), and at most 200 times a second in all
+//!    ([`Receiver::MAX_CHALLENGES_PER_S`]).
 //! 2. The sender reads challenges on the socket it sends from. It takes one
 //!    ([`Encoder::take_challenge`]) only when the tag is good, the sender id is its own, and
 //!    the sequence number answered is one it has sent, above the one the previously taken

@@ -316,13 +316,24 @@ pub struct Receiver {
     filter: SequenceFilter,
     counters: ReceiveCounters,
     last_rejection: Option<Rejection>,
-    last_challenge_s: Option<f64>,
+    /// The senders challenged last, and when: at most one challenge per sender every
+    /// [`Receiver::CHALLENGE_INTERVAL_S`].
+    challenged: [Option<(u64, f64)>; CHALLENGE_SLOTS],
+    /// Start of the current one-second window of the overall limit, and its challenges.
+    window: (f64, u32),
 }
 
+/// Senders whose last challenge time a [`Receiver`] keeps.
+const CHALLENGE_SLOTS: usize = 8;
+
 impl Receiver {
-    /// Shortest time between two challenges, s: at most 50 a second, whatever arrives (a
-    /// flood of recorded datagrams gets no more answers than that).
+    /// Shortest time between two challenges to one sender id, s: at most 50 a second for
+    /// each (a flood of one recording gets no more answers than that, and a new sender is
+    /// answered whatever the flood).
     pub const CHALLENGE_INTERVAL_S: f64 = 0.02;
+    /// At most this many challenges a second in all (what a flood of many recordings can make
+    /// this receiver send).
+    pub const MAX_CHALLENGES_PER_S: u32 = 200;
 
     /// A receiver that checks tags with `key` (see [`decode`] for what is accepted with and
     /// without one) and remembers up to `max_senders` senders; with a key, its session is
@@ -346,7 +357,8 @@ impl Receiver {
             filter: SequenceFilter::new(max_senders),
             counters: ReceiveCounters::default(),
             last_rejection: None,
-            last_challenge_s: None,
+            challenged: [None; CHALLENGE_SLOTS],
+            window: (f64::NEG_INFINITY, 0),
         }
     }
 
@@ -370,20 +382,41 @@ impl Receiver {
     }
 
     /// The challenge to send back to the source of a datagram rejected as
-    /// [`Rejection::WrongSession`], when one is due: at most one every
-    /// [`Receiver::CHALLENGE_INTERVAL_S`] of `now_s` (any monotonic clock, in seconds).
-    /// Counts it in `challenges_sent`; `None` for any other rejection, or too soon.
+    /// [`Rejection::WrongSession`], when one is due: at most one per sender id every
+    /// [`Receiver::CHALLENGE_INTERVAL_S`] and [`Receiver::MAX_CHALLENGES_PER_S`] in all, on
+    /// the clock `now_s` (any monotonic clock, in seconds). Counts it in `challenges_sent`;
+    /// `None` for any other rejection, or too soon.
     pub fn challenge_for(&mut self, rejection: &Rejection, now_s: f64) -> Option<Challenge> {
         let Rejection::WrongSession { sender_id, seq, .. } = *rejection else {
             return None;
         };
-        if self
-            .last_challenge_s
-            .is_some_and(|t| (now_s - t) < Self::CHALLENGE_INTERVAL_S && now_s >= t)
-        {
+        let recent = |t: f64| now_s >= t && now_s - t < Self::CHALLENGE_INTERVAL_S;
+        let slot = self
+            .challenged
+            .iter()
+            .position(|c| c.is_some_and(|(id, _)| id == sender_id));
+        if slot.is_some_and(|i| self.challenged[i].is_some_and(|(_, t)| recent(t))) {
             return None;
         }
-        self.last_challenge_s = Some(now_s);
+        if !(now_s >= self.window.0 && now_s - self.window.0 < 1.0) {
+            self.window = (now_s, 0);
+        }
+        if self.window.1 >= Self::MAX_CHALLENGES_PER_S {
+            return None;
+        }
+        self.window.1 += 1;
+        // This sender's slot, else a free one, else the one challenged longest ago.
+        let i = slot
+            .or_else(|| self.challenged.iter().position(Option::is_none))
+            .unwrap_or_else(|| {
+                (0..CHALLENGE_SLOTS)
+                    .min_by(|&a, &b| {
+                        let t = |k: usize| self.challenged[k].map_or(f64::NEG_INFINITY, |c| c.1);
+                        t(a).total_cmp(&t(b))
+                    })
+                    .unwrap_or(0)
+            });
+        self.challenged[i] = Some((sender_id, now_s));
         self.counters.challenges_sent += 1;
         Some(Challenge {
             sender_id,

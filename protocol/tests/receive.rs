@@ -400,3 +400,38 @@ fn an_unkeyed_receiver_needs_no_challenge() {
     assert_eq!(exchange(&mut enc, &mut rx, 10, &mut t), 10);
     assert_eq!(rx.counters().challenges_sent, 0);
 }
+
+/// A flood of one recording does not hold back a new sender's challenge: the limit is per
+/// sender id (and 200 a second in all).
+#[test]
+fn challenges_are_limited_per_sender_and_overall() {
+    let key = Key::from_bytes(&KEY_A).unwrap();
+    let mut rx = Receiver::new(Some(key), 4);
+    let rej = |sender_id, seq| Rejection::WrongSession {
+        sender_id,
+        seq,
+        session: 0,
+    };
+    assert!(rx.challenge_for(&rej(1, 0), 0.0).is_some());
+    assert!(
+        rx.challenge_for(&rej(1, 1), 0.001).is_none(),
+        "same sender, 1 ms later"
+    );
+    assert!(
+        rx.challenge_for(&rej(2, 0), 0.002).is_some(),
+        "another sender is answered"
+    );
+    assert!(rx.challenge_for(&rej(1, 2), 0.021).is_some(), "20 ms later");
+    // 300 distinct senders within a second: 200 answered in all (3 were already).
+    let answered = (0..300u64)
+        .filter(|i| {
+            rx.challenge_for(&rej(100 + i, 0), 0.1 + *i as f64 * 1e-3)
+                .is_some()
+        })
+        .count();
+    assert_eq!(answered, 197);
+    assert!(
+        rx.challenge_for(&rej(9999, 0), 1.05).is_some(),
+        "a new second"
+    );
+}
