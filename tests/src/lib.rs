@@ -2,7 +2,8 @@
 //! as separate processes on loopback with ephemeral ports.
 
 pub mod faults;
-pub mod proxy;
+/// The fault proxy (its own crate, shared with `vcu bench soak`).
+pub use racecars_faultproxy as proxy;
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;

@@ -2,8 +2,8 @@
 //! [`Proxy::addr`] goes on to a destination with loss, duplication, reordering, jitter and
 //! corruption drawn from a seeded generator, and what the destination sends back (a keyed
 //! receiver's challenges) comes back unharmed to the last sender. Every fault is counted, and
-//! every datagram the sender offered is kept (clean, with its arrival time) for replays and
-//! for decoding what went through.
+//! every datagram the sender offered is kept (clean, with its arrival time; unless
+//! [`Proxy::set_recording`] says not to) for replays and for decoding what went through.
 
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
@@ -106,6 +106,7 @@ pub struct ProxyCounts {
 struct Shared {
     to: Mutex<Option<SocketAddr>>,
     pass: AtomicBool,
+    record: AtomicBool,
     stop: AtomicBool,
     counts: Mutex<ProxyCounts>,
     offered: Mutex<Vec<(Instant, Vec<u8>)>>,
@@ -143,6 +144,7 @@ impl Proxy {
         let shared = Arc::new(Shared {
             to: Mutex::new(None),
             pass: AtomicBool::new(true),
+            record: AtomicBool::new(true),
             stop: AtomicBool::new(false),
             counts: Mutex::new(ProxyCounts::default()),
             offered: Mutex::new(Vec::new()),
@@ -169,6 +171,12 @@ impl Proxy {
     /// `false`: drop everything offered (a cut cable) until set back to `true`.
     pub fn set_pass(&self, pass: bool) {
         self.shared.pass.store(pass, Ordering::SeqCst);
+    }
+
+    /// `false`: stop keeping the offered datagrams (a long run, such as the soak, would
+    /// hold every one of them in memory).
+    pub fn set_recording(&self, record: bool) {
+        self.shared.record.store(record, Ordering::SeqCst);
     }
 
     /// The counts so far.
@@ -221,10 +229,12 @@ fn relay(front: UdpSocket, back: UdpSocket, f: Faults, mut rng: Rng, sh: &Shared
             idle = false;
             sender = Some(from);
             let now = Instant::now();
-            sh.offered
-                .lock()
-                .expect("offered")
-                .push((now, buf[..n].to_vec()));
+            if sh.record.load(Ordering::SeqCst) {
+                sh.offered
+                    .lock()
+                    .expect("offered")
+                    .push((now, buf[..n].to_vec()));
+            }
             count(&|c| c.offered += 1);
             if !sh.pass.load(Ordering::SeqCst) {
                 count(&|c| c.cut += 1);
