@@ -380,3 +380,49 @@ fn bench_loop_fails_cleanly_on_a_refused_realtime_flag() {
         "{err}"
     );
 }
+
+/// Issue 13's soak, bounded for CI: `vcu bench soak --minutes 0.5 --sample-s 5` samples the
+/// VCU's memory and its interval step times six times, with faults on both paths; the memory
+/// must not grow by more than 1 MiB and the car must stay on the track. (The p99 drift is
+/// reported, not asserted here: half a minute on a shared machine says little about it; the
+/// 30-minute figure is in the README.)
+#[test]
+fn bench_soak_samples_memory_and_step_times_and_keeps_them_bounded() {
+    let bench = Service::start(
+        "vcu",
+        &[
+            "bench",
+            "soak",
+            "--minutes",
+            "0.5",
+            "--sample-s",
+            "5",
+            "--json",
+        ],
+    );
+    let r = json(&bench.finish(Duration::from_secs(120)));
+    let samples = r["samples"].as_array().expect("samples");
+    assert_eq!(samples.len(), 6, "{r}");
+    for s in samples {
+        assert!(s["rss_kib"].as_u64().expect("rss") > 1000, "{s}");
+        assert!(s["vcu"]["step_p99_ms"].as_f64().expect("p99") > 0.0, "{s}");
+        assert!(s["vcu"]["steps"].as_u64().expect("steps") >= 400, "{s}");
+    }
+    // The faults were on: the proxies dropped and damaged datagrams, the VCU refused some.
+    let last = &samples[5];
+    assert!(
+        last["estimates"]["lost"].as_u64().expect("lost") > 0,
+        "{last}"
+    );
+    assert!(
+        last["vcu"]["rejected"].as_u64().expect("rejected") > 0,
+        "{last}"
+    );
+    let g = &r["goals"];
+    assert_eq!(g["rss_growth_met"], true, "{g}");
+    assert_eq!(g["off_track_steps"], 0, "{g}");
+    assert!(
+        g["p99_drift_ratio"].as_f64().expect("ratio").is_finite(),
+        "{g}"
+    );
+}

@@ -51,6 +51,9 @@ pub enum What {
     /// The whole control step with parked obstacles (avoidance + horizon QPs + NMPC) in
     /// closed loop.
     Step(super::bench_avoid::StepArgs),
+    /// The service left running with faults on loopback: RSS, step p99 and counters sampled
+    /// every minute (issue 13's soak).
+    Soak(super::bench_soak::SoakArgs),
 }
 
 /// Arguments of `vcu bench nmpc`.
@@ -382,5 +385,6 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         What::Loop(a) => super::bench_loop::run(a, out),
         What::Avoid(a) => super::bench_avoid::bench_avoid(a, out),
         What::Step(a) => super::bench_avoid::bench_step(a, out),
+        What::Soak(a) => super::bench_soak::run(a, out),
     }
 }

@@ -54,7 +54,7 @@ pub struct Args {
 }
 
 /// A child killed when dropped, its stderr lines sent to a channel.
-struct Proc {
+pub(crate) struct Proc {
     child: Child,
     lines: mpsc::Receiver<String>,
     name: &'static str,
@@ -70,7 +70,22 @@ impl Drop for Proc {
 }
 
 impl Proc {
-    fn start(name: &'static str, exe: &Path, args: &[String], echo_laps: bool) -> Result<Self> {
+    /// The next stderr line, waiting up to `timeout`.
+    pub(crate) fn next_line(&self, timeout: Duration) -> Option<String> {
+        self.lines.recv_timeout(timeout).ok()
+    }
+
+    /// The child's process id.
+    pub(crate) fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    pub(crate) fn start(
+        name: &'static str,
+        exe: &Path,
+        args: &[String],
+        echo_laps: bool,
+    ) -> Result<Self> {
         let mut child = Command::new(exe)
             .args(args)
             .stdin(Stdio::null())
@@ -93,7 +108,7 @@ impl Proc {
 
     /// The address after `listening on ` in a stderr line; if the child ends first, an error
     /// with what it printed.
-    fn listening_addr(&self, timeout: Duration) -> Result<SocketAddr> {
+    pub(crate) fn listening_addr(&self, timeout: Duration) -> Result<SocketAddr> {
         let until = Instant::now() + timeout;
         let mut seen = Vec::new();
         loop {
@@ -120,7 +135,7 @@ impl Proc {
         }
     }
 
-    fn terminate(&self) {
+    pub(crate) fn terminate(&self) {
         // SAFETY: kill() on our own child's pid with a signal number touches no memory.
         unsafe {
             libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
@@ -128,7 +143,7 @@ impl Proc {
     }
 
     /// Wait for the exit (up to `timeout`, then kill) and parse stdout as JSON.
-    fn json(mut self, timeout: Duration) -> Result<Value> {
+    pub(crate) fn json(mut self, timeout: Duration) -> Result<Value> {
         let until = Instant::now() + timeout;
         let status = loop {
             if let Some(s) = self.child.try_wait()? {

@@ -61,6 +61,11 @@ pub struct Args {
     /// can reach them can forge estimates and commands); warned once at start.
     #[arg(long)]
     pub insecure: bool,
+    /// Every S seconds, one line on stderr: `vcu stats: {JSON}` with the interval's step
+    /// times (p50, p99, max, ms), steps, overruns, watchdog stops and datagram counters so far
+    /// (`vcu bench soak` reads it).
+    #[arg(long, value_name = "S")]
+    pub stats_every: Option<f64>,
     /// Real-time flags of the control thread.
     #[command(flatten)]
     pub realtime: RealtimeArgs,
@@ -156,6 +161,12 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be positive");
         cfg.duration_s = Some(d);
     }
+    if let Some(s) = args.stats_every {
+        anyhow::ensure!(
+            s.is_finite() && s > 0.0,
+            "--stats-every must be a positive number of seconds"
+        );
+    }
     if let Some(p) = args.realtime.sched_fifo {
         anyhow::ensure!(
             p > 0,
@@ -215,11 +226,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         match cfg.model {
             ModelChoice::Slip => {
                 let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
-                serve(&args.config, &cfg, &setup, key, t).await
+                serve(&args.config, &cfg, &setup, key, t, args.stats_every).await
             }
             ModelChoice::Kinematic => {
                 let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
-                serve(&args.config, &cfg, &setup, key, t).await
+                serve(&args.config, &cfg, &setup, key, t, args.stats_every).await
             }
         }
     })?;
@@ -238,6 +249,7 @@ async fn serve<T: Tracker>(
     setup: &super::simulate::Setup,
     key: Option<Key>,
     tracker: T,
+    stats_every: Option<f64>,
 ) -> Result<ServiceReport> {
     use tokio::signal::unix::{SignalKind, signal};
     let sock = udp_socket(cfg.net.listen, &cfg.net, true)?;
@@ -287,6 +299,7 @@ async fn serve<T: Tracker>(
         ctl = ctl.with_avoidance(a);
     }
     let mut svc = Service::new(ServiceParts {
+        stats_every_s: stats_every,
         socket,
         challenger: Encoder::with_random_sender(key.clone()),
         rx: Receiver::new(key, cfg.net.max_senders),

@@ -149,6 +149,7 @@ pub struct ServiceReport {
 
 /// The service's state.
 pub struct Service<T: Tracker> {
+    interval: Option<Interval>,
     socket: tokio::net::UdpSocket,
     rx: Receiver,
     challenger: Encoder,
@@ -196,6 +197,14 @@ fn secs(a: Instant, b: Instant) -> f64 {
     b.saturating_duration_since(a).as_secs_f64()
 }
 
+/// The `--stats-every` interval: its own step-time histogram, cleared at each line.
+struct Interval {
+    every_s: f64,
+    next_s: f64,
+    steps: Histogram,
+    start_steps: u64,
+}
+
 /// What a service needs at start.
 pub struct ServiceParts<T: Tracker> {
     /// The bound estimate socket.
@@ -220,6 +229,8 @@ pub struct ServiceParts<T: Tracker> {
     pub preset: String,
     /// Loop mode name.
     pub loop_mode: &'static str,
+    /// Print a `vcu stats:` line every this many seconds.
+    pub stats_every_s: Option<f64>,
 }
 
 impl<T: Tracker> Service<T> {
@@ -230,6 +241,12 @@ impl<T: Tracker> Service<T> {
         let steer0 = p.car.limits.steering_rad.clamp(0.0);
         let duty0 = p.car.limits.duty_cycle.clamp(0.0);
         Service {
+            interval: p.stats_every_s.map(|every_s| Interval {
+                every_s,
+                next_s: every_s,
+                steps: Histogram::new(),
+                start_steps: 0,
+            }),
             socket: p.socket,
             rx: p.rx,
             challenger: p.challenger,
@@ -270,6 +287,42 @@ impl<T: Tracker> Service<T> {
             min_gap: None,
             touching: 0,
             alarms: super::alarms::Alarms::default(),
+        }
+    }
+
+    /// Records the step's time and, when an interval is over, prints its `vcu stats:` line
+    /// (formatted straight to stderr: no allocation).
+    fn interval_stats(&mut self, now: f64, step_s: f64) {
+        let steps_total = self.phases.step.count();
+        let Some(iv) = self.interval.as_mut() else {
+            return;
+        };
+        iv.steps.record(step_s);
+        if now < iv.next_s {
+            return;
+        }
+        let c = self.rx.counters();
+        let l = self.link.stats();
+        eprintln!(
+            "vcu stats: {{\"t_s\":{:.3},\"steps\":{},\"step_p50_ms\":{:.4},\"step_p99_ms\":{:.4},\
+             \"step_max_ms\":{:.4},\"overruns\":{},\"stale_stops\":{},\"accepted\":{},\
+             \"rejected\":{},\"commands_sent\":{},\"commands_dropped\":{}}}",
+            now,
+            steps_total - iv.start_steps,
+            iv.steps.quantile(0.5) * 1e3,
+            iv.steps.quantile(0.99) * 1e3,
+            iv.steps.max() * 1e3,
+            self.overruns,
+            self.watchdog.stops(),
+            c.accepted,
+            c.received() - c.accepted - c.challenges_received,
+            l.sent,
+            l.dropped,
+        );
+        iv.steps.clear();
+        iv.start_steps = steps_total;
+        while iv.next_s <= now {
+            iv.next_s += iv.every_s;
         }
     }
 
@@ -389,6 +442,7 @@ impl<T: Tracker> Service<T> {
             let t2 = Instant::now();
             self.phases.send.record(secs(t1, t2));
             self.phases.step.record(secs(t0, t2));
+            self.interval_stats(now, secs(t0, t2));
             self.check_alarms(t2, now);
             return Ok(StepEnd::Continue);
         };
@@ -434,6 +488,7 @@ impl<T: Tracker> Service<T> {
         let t4 = Instant::now();
         self.phases.send.record(secs(t3, t4));
         self.phases.step.record(secs(t0, t4));
+        self.interval_stats(now, secs(t0, t4));
         self.check_alarms(t4, now);
         if self.fresh {
             self.phases
