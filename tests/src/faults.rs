@@ -337,7 +337,8 @@ fn car_on_track(o: &Outcome, c: &mut Checks) -> String {
     c.check(off == 0, format!("{off} plant steps off the track"));
     c.check(driven > 50, format!("only {driven} driving commands"));
     format!(
-        "{} driving commands, {off} plant steps off the track, {} watchdog stops",
+        "{} driving commands, {off} plant steps off the track, {} watchdog stops (the last \
+         at the end)",
         driven,
         n(&o.vcu, &["stale_stops"])
     )
@@ -563,9 +564,9 @@ fn kill_vcu() -> CaseResult {
             ms(resume)
         ),
         counted: format!(
-            "sim: {} commands for the dead VCU's session refused until the new one's \
-             challenge; new VCU: {} estimates before the handshake",
-            n(&o.sim, &["received", "wrong_session"]),
+            "sim: {} commands of the new VCU before its challenge; new VCU: {} estimates \
+             before the handshake",
+            n(&o.sim, &["received", "wrong_session"]) + n(&o.sim, &["received", "unchallenged"]),
             n(&o.vcu, &["datagrams", "unchallenged"]) + n(&o.vcu, &["datagrams", "wrong_session"])
         ),
         failures: c.0,

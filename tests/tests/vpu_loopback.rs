@@ -565,3 +565,92 @@ fn duration_ends_a_run_that_gets_no_frames() {
     // Start-up (the synthetic calibration) plus 1 s plus one 100 ms wait; 30 s is far above.
     assert!(started.elapsed() < Duration::from_secs(30));
 }
+
+/// Issue 13, keyed: the VPU's estimates go to a keyed receiver (this test, as a VCU) that
+/// refuses its first datagram and challenges it; the VPU takes the challenge on its estimate
+/// socket, and from then on every estimate carries the receiver's session and is accepted.
+#[test]
+fn a_keyed_vpu_takes_the_vcu_challenge_and_is_accepted() {
+    let dir = temp_dir("keyed");
+    let key_hex = "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff";
+    let key_file = dir.join("key.hex");
+    std::fs::write(&key_file, key_hex).expect("key file");
+    let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
+    let cfg = dir.join("vpu.toml");
+    std::fs::write(
+        &cfg,
+        base.replace(
+            "[net]\n",
+            &format!("[net]\nkey_file = {:?}\n", key_file.display().to_string()),
+        ),
+    )
+    .expect("config");
+    let me = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    me.set_read_timeout(Some(Duration::from_millis(200)))
+        .expect("timeout");
+    let me_addr = me.local_addr().expect("addr").to_string();
+    let cfg_s = cfg.display().to_string();
+    let vpu = Service::start(
+        "vpu",
+        &[
+            "run",
+            "--config",
+            &cfg_s,
+            "--listen",
+            "127.0.0.1:0",
+            "--send-to",
+            &me_addr,
+            "--json",
+        ],
+    );
+    let truth_addr = vpu.wait_for_stderr("vpu: truth on ", Duration::from_secs(60));
+    let sim = Service::start(
+        "racecars-sim",
+        &[
+            "--mode",
+            "truth",
+            "--clock",
+            "realtime",
+            "--listen",
+            "127.0.0.1:0",
+            "--send-to",
+            &truth_addr,
+            "--duration",
+            "1.5",
+        ],
+    );
+    let _ = sim.listening_addr();
+    let key = racecars_protocol::Key::from_hex(key_hex).expect("key");
+    let mut rx = Receiver::new(Some(key.clone()), 4);
+    let mut challenger = Encoder::with_random_sender(Some(key));
+    let mut buf = vec![0u8; racecars_protocol::MAX_DATAGRAM_LEN];
+    let mut reply = vec![0u8; racecars_protocol::MAX_DATAGRAM_LEN];
+    let start = Instant::now();
+    let mut accepted = 0;
+    while start.elapsed() < Duration::from_secs(3) {
+        let Ok((n, from)) = me.recv_from(&mut buf) else {
+            continue;
+        };
+        match rx.try_receive(&buf[..n]) {
+            Ok((_, Message::StateEstimate(_), _)) => accepted += 1,
+            Ok(_) => {}
+            Err(rej) => {
+                let t = start.elapsed().as_secs_f64();
+                if let Some(len) = rx.answer(&rej, t, &mut challenger, &mut reply) {
+                    me.send_to(&reply[..len], from).expect("challenge");
+                }
+            }
+        }
+    }
+    drop(sim);
+    let c = *rx.counters();
+    assert!(accepted > 50, "only {accepted} estimates accepted: {c:?}");
+    // One refused datagram (or two, if a frame went out before the challenge arrived).
+    assert!(
+        (1..=2).contains(&c.unchallenged),
+        "refused before the session: {c:?}"
+    );
+    assert_eq!(c.decode_errors() + c.wrong_session, 0, "{c:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+    drop(vpu);
+}
