@@ -501,6 +501,12 @@ fn kill_sim() -> CaseResult {
         n(vd, &["new_senders"]) == 2,
         format!("VCU saw {} senders, not 2", n(vd, &["new_senders"])),
     );
+    // The VCU's sim link took one challenge from each simulator.
+    let taken = n(&o.vcu, &["link_stats", "challenges"]);
+    c.check(
+        taken == 2,
+        format!("the sim link took {taken} challenges, not 2"),
+    );
     CaseResult {
         name: "simulator killed, restarted",
         params: "SIGKILL at 3 s, a new racecars-sim 0.5 s later, keyed".into(),
@@ -511,8 +517,8 @@ fn kill_sim() -> CaseResult {
             ms(resume)
         ),
         counted: format!(
-            "VCU: {} senders, {} challenges sent, stale_stops {}, voided laps {}, jumps {}; \
-             new sim: {} commands before its session",
+            "VCU: {} senders, {} challenges sent, {taken} taken by its link, stale_stops {}, \
+             voided laps {}, jumps {}; new sim: {} commands before its session",
             n(vd, &["new_senders"]),
             n(vd, &["challenges_sent"]),
             n(&o.vcu, &["stale_stops"]),

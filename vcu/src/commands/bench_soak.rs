@@ -258,10 +258,10 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
         let until = (due + Duration::from_millis(200)).min(start + total);
         while Instant::now() < until {
             let left = until.saturating_duration_since(Instant::now());
-            if let Some(l) = vcu.next_line(left) {
-                if let Some(j) = l.split("vcu stats: ").nth(1) {
-                    latest = serde_json::from_str(j).unwrap_or(Value::Null);
-                }
+            if let Some(l) = vcu.next_line(left)
+                && let Some(j) = l.split("vcu stats: ").nth(1)
+            {
+                latest = serde_json::from_str(j).unwrap_or(Value::Null);
             }
         }
         if Instant::now() < due {

@@ -43,6 +43,8 @@ pub struct LinkStats {
     pub reconnects: u64,
     /// Commands corrected by the guard (non-finite or out of bounds).
     pub corrected: u64,
+    /// Challenges taken (the `sim` link, keyed: one per simulator session).
+    pub challenges: u64,
 }
 
 /// A car link: hand on one Command now, without blocking for long.
@@ -122,8 +124,6 @@ pub struct SimLink {
     encoder: Encoder,
     buf: Vec<u8>,
     stats: LinkStats,
-    /// Challenges taken from the simulator (a keyed link's session handshake).
-    challenges: u64,
 }
 
 impl SimLink {
@@ -142,7 +142,6 @@ impl SimLink {
             encoder: Encoder::with_random_sender(key),
             buf: vec![0; MAX_DATAGRAM_LEN],
             stats: LinkStats::default(),
-            challenges: 0,
         })
     }
 
@@ -152,7 +151,7 @@ impl SimLink {
     fn take_challenges(&mut self) {
         while let Ok(n) = self.socket.recv(&mut self.buf) {
             if let Ok(true) = self.encoder.take_challenge_datagram(&self.buf[..n]) {
-                self.challenges += 1;
+                self.stats.challenges += 1;
                 tracing::debug!(
                     "sim link: challenged, session {:#018x}",
                     self.encoder.session()
