@@ -11,7 +11,7 @@
 
 use crate::Service;
 use crate::proxy::{Faults, Proxy, ProxyCounts, inject};
-use racecars_protocol::{Command, Key, Message, decode};
+use racecars_protocol::{Command, Key, Message, ReceiveCounters, decode};
 use serde_json::Value;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -32,7 +32,7 @@ pub struct Scale {
 }
 
 impl Scale {
-    /// The CI version: about a minute and a half in all.
+    /// The CI version: about a minute in all (53 s measured).
     pub const SHORT: Scale = Scale {
         network_s: 8.0,
         flood: 20_000,
@@ -131,43 +131,20 @@ fn json(what: &str, out: &str) -> Value {
     )
 }
 
-/// Sum of every decode error the counters of `v` (a `ReceiveCounters` object) hold.
-fn decode_errors(v: &Value) -> u64 {
-    [
-        "too_large",
-        "truncated",
-        "trailing_bytes",
-        "bad_magic",
-        "unsupported_version",
-        "unknown_kind",
-        "unknown_flags",
-        "reserved_not_zero",
-        "payload_too_large",
-        "bad_checksum",
-        "bad_tag",
-        "missing_tag",
-        "no_key",
-        "malformed",
-    ]
-    .iter()
-    .map(|k| v[*k].as_u64().unwrap_or(0))
-    .sum()
+/// A receiver's counters from a report (`datagrams` of the VCU, `received` of the
+/// simulator); all zero when the report lacks them (`finish` fails the case then).
+fn counters(v: &Value) -> ReceiveCounters {
+    serde_json::from_value(v.clone()).unwrap_or_default()
 }
 
-/// Everything a receiver counted (`ReceiveCounters::received`).
+/// Every decode error of the counters `v`.
+fn decode_errors(v: &Value) -> u64 {
+    counters(v).decode_errors()
+}
+
+/// Everything the receiver with counters `v` counted.
 fn received(v: &Value) -> u64 {
-    [
-        "accepted",
-        "challenges_received",
-        "duplicates",
-        "stale",
-        "unchallenged",
-        "wrong_session",
-    ]
-    .iter()
-    .map(|k| v[*k].as_u64().unwrap_or(0))
-    .sum::<u64>()
-        + decode_errors(v)
+    counters(v).received()
 }
 
 impl Rig {

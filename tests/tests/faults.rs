@@ -1,4 +1,4 @@
-//! Issue 13's fault suite, short version (about a minute and a half): every case of
+//! Issue 13's fault suite, short version (about a minute): every case of
 //! `racecars_integration::faults` must pass; the table is printed (run with `--nocapture` to
 //! see it). `scripts/faults --long` runs the long version.
 

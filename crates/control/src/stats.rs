@@ -26,9 +26,10 @@ pub struct LapRecord {
 /// The report of a run (the JSON of `vcu simulate`, and the core of `vcu run`'s).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct RunReport {
-    /// Laps completed.
+    /// Laps completed (all of them, also beyond the ones `laps` keeps).
     pub completed_laps: usize,
-    /// Each completed lap.
+    /// Each completed lap, the first `max_laps` of [`RunStats::new`] (the list is allocated
+    /// at start, so a long run keeps the first ones and counts the rest).
     pub laps: Vec<LapRecord>,
     /// Control steps with the car's body over a border.
     pub off_track_steps: u64,
@@ -70,6 +71,7 @@ pub struct RunStats {
     lap_steps: u64,
     records: Vec<LapRecord>,
     max_laps: usize,
+    completed: usize,
     off_track_steps: u64,
     collisions: u64,
     max_lateral: f64,
@@ -96,6 +98,7 @@ impl RunStats {
             lap_steps: 0,
             records: Vec::with_capacity(max_laps),
             max_laps,
+            completed: 0,
             off_track_steps: 0,
             collisions: 0,
             max_lateral: 0.0,
@@ -162,6 +165,7 @@ impl RunStats {
             err_mean_m: self.lap_err_sum / self.lap_steps.max(1) as f64,
             err_max_m: self.lap_err_max,
         };
+        self.completed += 1;
         if self.records.len() < self.max_laps {
             self.records.push(rec);
         }
@@ -184,7 +188,7 @@ impl RunStats {
 
     /// Laps completed so far.
     pub fn completed_laps(&self) -> usize {
-        self.records.len()
+        self.completed
     }
 
     /// Laps plus the fraction of the current one.
@@ -200,7 +204,7 @@ impl RunStats {
     /// The report so far.
     pub fn report(&self) -> RunReport {
         RunReport {
-            completed_laps: self.records.len(),
+            completed_laps: self.completed,
             laps: self.records.clone(),
             off_track_steps: self.off_track_steps,
             collisions: self.collisions,
@@ -234,6 +238,21 @@ mod tests {
         }
         assert_eq!(laps.len(), 1, "{laps:?}");
         assert!((laps[0].time_s - 10.0).abs() < 0.011);
+    }
+
+    /// Found by the 30-minute soak (issue 13): a run without a lap limit keeps 64 lap records,
+    /// and `completed_laps` stopped at 64 although the car drove about 210.
+    #[test]
+    fn laps_beyond_the_kept_records_are_still_counted() {
+        let mut st = RunStats::new(10.0, 0.0, 0.0, 2);
+        // 1 m/s on a 10 m track for 49.5 s: 4 laps.
+        for k in 1..=4950 {
+            let t = k as f64 * 0.01;
+            st.record(t, t % 10.0, 0.0, 0.0, false, 0, 1e-4);
+        }
+        assert_eq!(st.completed_laps(), 4);
+        let rep = st.report();
+        assert_eq!((rep.completed_laps, rep.laps.len()), (4, 2));
     }
 
     #[test]

@@ -363,6 +363,10 @@ fn print_table(r: &SoakReport, out: &mut impl Write) -> Result<()> {
         g.p99_drift_ratio,
         met(g.p99_drift_met)
     )?;
-    writeln!(out, "  plant steps off the track: {}", g.off_track_steps)?;
+    writeln!(
+        out,
+        "  plant steps off the track: {}; laps completed {}, watchdog stops {}, overruns {}",
+        g.off_track_steps, r.vcu["completed_laps"], r.vcu["stale_stops"], r.vcu["overruns"]
+    )?;
     Ok(())
 }
