@@ -83,9 +83,7 @@ impl Checks {
 }
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("racecars-faults-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+    crate::temp_dir("faults", name)
 }
 
 fn key() -> Key {
@@ -220,13 +218,6 @@ impl Rig {
         }
     }
 
-    fn terminate(s: &Service) {
-        // SAFETY: a plain kill(2) of our own child.
-        unsafe {
-            libc::kill(s.child.id() as libc::pid_t, libc::SIGTERM);
-        }
-    }
-
     /// Runs for `d` with the proxies as they are.
     fn run_for(&self, d: f64) {
         std::thread::sleep(Duration::from_secs_f64(d));
@@ -243,7 +234,7 @@ impl Rig {
             let Some(s) = s else {
                 return Value::Null;
             };
-            Self::terminate(&s);
+            s.terminate();
             let (status, out, err) = s.outcome(Duration::from_secs(20));
             let panicked = err.iter().any(|l| l.contains("panicked"));
             checks.check(status.success(), format!("{what} exited {status}"));

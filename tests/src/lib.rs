@@ -16,6 +16,14 @@ pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// A fresh directory `racecars-<kind>-<name>-<pid>` in the system's temp dir (emptied first).
+pub fn temp_dir(kind: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("racecars-{kind}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
 /// A file of the repository, by its path from the root.
 pub fn repo_file(rel: &str) -> PathBuf {
     repo_root().join(rel)
@@ -123,6 +131,13 @@ impl Service {
             );
             std::thread::sleep(Duration::from_millis(10));
         }
+    }
+
+    /// SIGTERM: the services end cleanly on it (a stop to the car, the report on stdout).
+    pub fn terminate(&self) {
+        // SAFETY: kill(2) on our own child's pid with a signal number touches no memory.
+        let r = unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+        assert_eq!(r, 0, "SIGTERM to {}", self.child.id());
     }
 
     /// The address the simulator (or another service) printed as `listening on ADDR`.

@@ -9,13 +9,10 @@ use racecars_protocol::{
     TrackingStatus,
 };
 use std::net::UdpSocket;
-use std::path::PathBuf;
 use std::time::Duration;
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("racecars-loud-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    racecars_integration::temp_dir("loud", name)
 }
 
 fn refused(name: &str, args: &[&str]) -> String {

@@ -3,13 +3,10 @@
 use racecars_integration::{Service, repo_file, write_vcu_config};
 use racecars_protocol::{Command, Message, Receiver};
 use std::net::{SocketAddr, UdpSocket};
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("racecars-vcu-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    racecars_integration::temp_dir("vcu", name)
 }
 
 /// A `vcu run` config on ephemeral ports; `link` is the `[link.sim]` body.
@@ -41,11 +38,7 @@ fn sim_with(send_to: &str, extra: &[&str]) -> Service {
 }
 
 fn terminate(s: &Service) {
-    let ok = std::process::Command::new("kill")
-        .args(["-TERM", &s.child.id().to_string()])
-        .status()
-        .expect("kill");
-    assert!(ok.success());
+    s.terminate();
 }
 
 fn json(out: &str) -> serde_json::Value {

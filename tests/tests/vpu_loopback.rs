@@ -10,10 +10,7 @@ use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 fn temp_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("racecars-vpu-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+    racecars_integration::temp_dir("vpu", name)
 }
 
 fn stderr_text(s: &Service) -> String {

@@ -307,13 +307,15 @@ fn figures(
     })
 }
 
+/// `p` as an absolute path, for a config the child reads from another directory.
+pub(crate) fn abs(p: &Path) -> Result<String> {
+    Ok(std::fs::canonicalize(p)
+        .with_context(|| format!("{}", p.display()))?
+        .display()
+        .to_string())
+}
+
 fn write_config(dir: &Path, args: &Args) -> Result<PathBuf> {
-    let abs = |p: &Path| -> Result<String> {
-        Ok(std::fs::canonicalize(p)
-            .with_context(|| format!("{}", p.display()))?
-            .display()
-            .to_string())
-    };
     let text = format!(
         "track = {:?}\ncar = {:?}\npreset = {:?}\nloop = {:?}\nlaps = {}\n\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\nreply_to_sender = true\n",
         abs(&args.track)?,

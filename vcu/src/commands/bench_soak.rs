@@ -14,13 +14,13 @@
 //! simulator's plant steps off the track. A goal not met is printed as NOT met and in
 //! `goals` of the JSON; the command fails only when a process fails.
 
-use super::bench_loop::Proc;
+use super::bench_loop::{Proc, abs};
 use anyhow::{Context, Result};
 use racecars_faultproxy::{Faults, Proxy, ProxyCounts};
 use serde::Serialize;
 use serde_json::Value;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// Arguments of `vcu bench soak`.
@@ -149,13 +149,6 @@ fn goals(samples: &[Sample], sim: &Value) -> Goals {
         p99_drift_met: ratio <= 1.25,
         off_track_steps: sim["off_track_steps"].as_u64().unwrap_or(u64::MAX),
     }
-}
-
-fn abs(p: &Path) -> Result<String> {
-    Ok(std::fs::canonicalize(p)
-        .with_context(|| format!("{}", p.display()))?
-        .display()
-        .to_string())
 }
 
 /// Runs `vcu bench soak`.
