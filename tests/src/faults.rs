@@ -188,21 +188,12 @@ impl Rig {
     fn start_sim(&mut self) {
         let est = self.est.addr().to_string();
         let key = self.dir.join("key.hex").display().to_string();
-        let mut args = vec![
-            "--clock",
-            "realtime",
-            "--mode",
-            "fake-vpu",
-            "--listen",
-            "127.0.0.1:0",
-            "--send-to",
-            &est,
-            "--json",
-        ];
-        if self.keyed {
-            args.extend_from_slice(&["--key-file", &key]);
-        }
-        let sim = Service::start("racecars-sim", &args);
+        let keyed: &[&str] = if self.keyed {
+            &["--key-file", &key]
+        } else {
+            &[]
+        };
+        let sim = crate::start_fake_vpu(&est, keyed);
         self.cmd.set_to(sim.listening_addr());
         self.sim = Some(sim);
     }

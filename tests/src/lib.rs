@@ -65,6 +65,24 @@ pub fn binary(name: &str) -> PathBuf {
     path
 }
 
+/// `racecars-sim` in real time as a fake VPU: estimates to `send_to`, commands taken on an
+/// ephemeral port (`listening_addr`), the JSON summary at exit; `extra` arguments appended.
+pub fn start_fake_vpu(send_to: &str, extra: &[&str]) -> Service {
+    let mut args = vec![
+        "--clock",
+        "realtime",
+        "--mode",
+        "fake-vpu",
+        "--listen",
+        "127.0.0.1:0",
+        "--send-to",
+        send_to,
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    Service::start("racecars-sim", &args)
+}
+
 /// A child process that is killed when dropped (a failing test leaves nothing running).
 pub struct Service {
     /// The process.

@@ -18,23 +18,12 @@ fn sim(send_to: &str) -> Service {
     sim_with(send_to, &[])
 }
 
-/// The simulator in real time as a fake VPU sending to `send_to`, with `extra` arguments.
+/// The simulator in real time as a fake VPU sending to `send_to`, for at most 120 s, with
+/// `extra` arguments.
 fn sim_with(send_to: &str, extra: &[&str]) -> Service {
-    let mut args = vec![
-        "--clock",
-        "realtime",
-        "--mode",
-        "fake-vpu",
-        "--listen",
-        "127.0.0.1:0",
-        "--send-to",
-        send_to,
-        "--duration",
-        "120",
-        "--json",
-    ];
+    let mut args = vec!["--duration", "120"];
     args.extend_from_slice(extra);
-    Service::start("racecars-sim", &args)
+    racecars_integration::start_fake_vpu(send_to, &args)
 }
 
 fn terminate(s: &Service) {

@@ -23,12 +23,9 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-/// Arguments of `vcu bench loop`.
+/// What the closed loop of `bench loop` and `bench soak` drives.
 #[derive(Debug, clap::Args)]
-pub struct Args {
-    /// Laps to drive (constant_mid laps the default track in about 8.5 s).
-    #[arg(long, default_value_t = 10)]
-    pub laps: u32,
+pub struct LoopSetup {
     /// Controller preset: a name in configs/controllers/ or a file.
     #[arg(long, default_value = "constant_mid")]
     pub preset: String,
@@ -42,6 +39,17 @@ pub struct Args {
     /// Car parameter file (the VCU's and the simulator's).
     #[arg(long, value_name = "FILE", default_value = "configs/cars/orca.toml")]
     pub car: PathBuf,
+}
+
+/// Arguments of `vcu bench loop`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Laps to drive (constant_mid laps the default track in about 8.5 s).
+    #[arg(long, default_value_t = 10)]
+    pub laps: u32,
+    /// Preset, track and car.
+    #[command(flatten)]
+    pub setup: LoopSetup,
     /// The VCU's loop: "clock" (100 Hz on its own clock) or "estimates".
     #[arg(long, default_value = "clock")]
     pub r#loop: String,
@@ -318,9 +326,9 @@ pub(crate) fn abs(p: &Path) -> Result<String> {
 fn write_config(dir: &Path, args: &Args) -> Result<PathBuf> {
     let text = format!(
         "track = {:?}\ncar = {:?}\npreset = {:?}\nloop = {:?}\nlaps = {}\n\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\nreply_to_sender = true\n",
-        abs(&args.track)?,
-        abs(&args.car)?,
-        args.preset,
+        abs(&args.setup.track)?,
+        abs(&args.setup.car)?,
+        args.setup.preset,
         args.r#loop,
         args.laps
     );
@@ -340,8 +348,8 @@ pub fn run(args: &Args, out: &mut impl Write) -> Result<()> {
         "{} not found: build it in the same profile (cargo build --release -p racecars-sim)",
         sim_exe.display()
     );
-    let ts_s =
-        racecars_nmpc::Preset::from_file(super::simulate::preset_path(&args.preset))?.sample_time_s;
+    let ts_s = racecars_nmpc::Preset::from_file(super::simulate::preset_path(&args.setup.preset))?
+        .sample_time_s;
     let tmp = std::env::temp_dir().join(format!("racecars-bench-loop-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let cfg = write_config(&tmp, args)?;
@@ -356,8 +364,8 @@ pub fn run(args: &Args, out: &mut impl Write) -> Result<()> {
     eprintln!(
         "bench loop: vcu run + racecars-sim (fake VPU, real time) on loopback, {} laps of {} with {}",
         args.laps,
-        args.track.display(),
-        args.preset
+        args.setup.track.display(),
+        args.setup.preset
     );
     let vcu = Proc::start("vcu", &vcu_exe, &vcu_args, true)?;
     // The planning at start takes a few seconds in a dev build.
@@ -374,9 +382,9 @@ pub fn run(args: &Args, out: &mut impl Write) -> Result<()> {
         "--send-to",
         &vcu_addr.to_string(),
         "--track",
-        &args.track.display().to_string(),
+        &args.setup.track.display().to_string(),
         "--car",
-        &args.car.display().to_string(),
+        &args.setup.car.display().to_string(),
         "--duration",
         &budget.to_string(),
         "--json",

@@ -20,7 +20,6 @@ use racecars_faultproxy::{Faults, Proxy, ProxyCounts};
 use serde::Serialize;
 use serde_json::Value;
 use std::io::Write;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// Arguments of `vcu bench soak`.
@@ -32,19 +31,9 @@ pub struct SoakArgs {
     /// Seconds between samples.
     #[arg(long, default_value_t = 60.0)]
     pub sample_s: f64,
-    /// Controller preset: a name in configs/controllers/ or a file.
-    #[arg(long, default_value = "constant_mid")]
-    pub preset: String,
-    /// Track file.
-    #[arg(
-        long,
-        value_name = "FILE",
-        default_value = "configs/tracks/default.csv"
-    )]
-    pub track: PathBuf,
-    /// Car parameter file (the VCU's and the simulator's).
-    #[arg(long, value_name = "FILE", default_value = "configs/cars/orca.toml")]
-    pub car: PathBuf,
+    /// Preset, track and car.
+    #[command(flatten)]
+    pub setup: super::bench_loop::LoopSetup,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -187,9 +176,9 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
         &cfg,
         format!(
             "track = {:?}\ncar = {:?}\npreset = {:?}\nkey_file = {:?}\n\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\nsend_to = \"{}\"\n",
-            abs(&args.track)?,
-            abs(&args.car)?,
-            args.preset,
+            abs(&args.setup.track)?,
+            abs(&args.setup.car)?,
+            args.setup.preset,
             key_path.display().to_string(),
             cmd.addr()
         ),
@@ -227,9 +216,9 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
         "--send-to",
         &est.addr().to_string(),
         "--track",
-        &args.track.display().to_string(),
+        &args.setup.track.display().to_string(),
         "--car",
-        &args.car.display().to_string(),
+        &args.setup.car.display().to_string(),
         "--key-file",
         &key_path.display().to_string(),
         "--duration",
