@@ -13,6 +13,24 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
     racecars_integration::temp_dir("vpu", name)
 }
 
+/// `racecars-sim` in real time publishing Truth to `truth_addr` for `duration` s.
+fn truth_sim(truth_addr: &str, duration: &str, extra: &[&str]) -> Service {
+    let mut args = vec![
+        "--mode",
+        "truth",
+        "--clock",
+        "realtime",
+        "--listen",
+        "127.0.0.1:0",
+        "--send-to",
+        truth_addr,
+        "--duration",
+        duration,
+    ];
+    args.extend_from_slice(extra);
+    Service::start("racecars-sim", &args)
+}
+
 fn stderr_text(s: &Service) -> String {
     s.stderr.lock().expect("stderr").join("\n")
 }
@@ -87,23 +105,7 @@ fn truth_in_estimates_out_match_the_simulated_car() {
     );
     let truth_addr = vpu.wait_for_stderr("vpu: truth on ", Duration::from_secs(60));
     let log_s = log.display().to_string();
-    let sim = Service::start(
-        "racecars-sim",
-        &[
-            "--mode",
-            "truth",
-            "--clock",
-            "realtime",
-            "--listen",
-            "127.0.0.1:0",
-            "--send-to",
-            &truth_addr,
-            "--duration",
-            "2.5",
-            "--log",
-            &log_s,
-        ],
-    );
+    let sim = truth_sim(&truth_addr, "2.5", &["--log", &log_s]);
     let sim_addr = sim.listening_addr();
     let mut enc = Encoder::with_random_sender(None);
     let mut rx = Receiver::new(None, 4);
@@ -601,21 +603,7 @@ fn a_keyed_vpu_takes_the_vcu_challenge_and_is_accepted() {
         ],
     );
     let truth_addr = vpu.wait_for_stderr("vpu: truth on ", Duration::from_secs(60));
-    let sim = Service::start(
-        "racecars-sim",
-        &[
-            "--mode",
-            "truth",
-            "--clock",
-            "realtime",
-            "--listen",
-            "127.0.0.1:0",
-            "--send-to",
-            &truth_addr,
-            "--duration",
-            "1.5",
-        ],
-    );
+    let sim = truth_sim(&truth_addr, "1.5", &[]);
     let _ = sim.listening_addr();
     let key = racecars_protocol::Key::from_hex(key_hex).expect("key");
     let mut rx = Receiver::new(Some(key.clone()), 4);

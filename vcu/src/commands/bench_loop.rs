@@ -41,6 +41,38 @@ pub struct LoopSetup {
     pub car: PathBuf,
 }
 
+/// The arguments of `racecars-sim` as the fake VPU of a loop benchmark: real time, estimates
+/// to `send_to`, the setup's track and car, ending after `duration_s`, then `extra`.
+pub(crate) fn fake_vpu_args(
+    send_to: &str,
+    setup: &LoopSetup,
+    duration_s: f64,
+    extra: &[&str],
+) -> Vec<String> {
+    let mut a: Vec<String> = [
+        "--mode",
+        "fake-vpu",
+        "--clock",
+        "realtime",
+        "--listen",
+        "127.0.0.1:0",
+        "--send-to",
+        send_to,
+        "--track",
+        &setup.track.display().to_string(),
+        "--car",
+        &setup.car.display().to_string(),
+        "--duration",
+        &duration_s.to_string(),
+        "--json",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    a.extend(extra.iter().map(|s| s.to_string()));
+    a
+}
+
 /// Arguments of `vcu bench loop`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -372,26 +404,7 @@ pub fn run(args: &Args, out: &mut impl Write) -> Result<()> {
     let vcu_addr = vcu.listening_addr(Duration::from_secs(60))?;
     // A lap takes about 8.5 s; the simulator's own limit is a safety net only.
     let budget = 30.0 * f64::from(args.laps) + 60.0;
-    let sim_args: Vec<String> = [
-        "--mode",
-        "fake-vpu",
-        "--clock",
-        "realtime",
-        "--listen",
-        "127.0.0.1:0",
-        "--send-to",
-        &vcu_addr.to_string(),
-        "--track",
-        &args.setup.track.display().to_string(),
-        "--car",
-        &args.setup.car.display().to_string(),
-        "--duration",
-        &budget.to_string(),
-        "--json",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    let sim_args = fake_vpu_args(&vcu_addr.to_string(), &args.setup, budget, &[]);
     let sim = Proc::start("racecars-sim", &sim_exe, &sim_args, false)?;
     let _ = sim.listening_addr(Duration::from_secs(20))?;
     let vcu_report = vcu.json(Duration::from_secs_f64(budget));

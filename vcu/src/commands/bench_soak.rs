@@ -206,28 +206,13 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
     )?;
     est.set_to(vcu.listening_addr(Duration::from_secs(60))?);
     let total = Duration::from_secs_f64(args.minutes * 60.0);
-    let sim_args: Vec<String> = [
-        "--mode",
-        "fake-vpu",
-        "--clock",
-        "realtime",
-        "--listen",
-        "127.0.0.1:0",
-        "--send-to",
+    let key_arg = key_path.display().to_string();
+    let sim_args = super::bench_loop::fake_vpu_args(
         &est.addr().to_string(),
-        "--track",
-        &args.setup.track.display().to_string(),
-        "--car",
-        &args.setup.car.display().to_string(),
-        "--key-file",
-        &key_path.display().to_string(),
-        "--duration",
-        &(total.as_secs_f64() + 120.0).to_string(),
-        "--json",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+        &args.setup,
+        total.as_secs_f64() + 120.0,
+        &["--key-file", &key_arg],
+    );
     let sim = Proc::start("racecars-sim", &sim_exe, &sim_args, false)?;
     cmd.set_to(sim.listening_addr(Duration::from_secs(20))?);
     let start = Instant::now();
