@@ -1,0 +1,214 @@
+//! What is recorded: one [`VcuStep`] per control step, one [`AvoidGrid`] per step with a
+//! threat on the grid, one [`VpuFrame`] per camera frame, and the [`RunSpec`] that tells a
+//! replay how to rebuild the controller. Every field is in SI units (m, s, rad, m/s) unless
+//! its name says otherwise (`_ms`, `_ns`). The JSON on the channels is these structs as serde
+//! writes them; floats are written in their shortest round-trip form, so reading a record
+//! back gives the same bits (what `vcu replay` relies on).
+
+use serde::{Deserialize, Serialize};
+
+/// A car's state as the controller takes it: x, y (m), yaw (rad), v_x, v_y (m/s, body frame),
+/// yaw rate (rad/s), steering (rad), duty cycle (-1..1).
+pub type State = [f64; 8];
+
+/// The command a step issued.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct CommandRecord {
+    /// Command sequence number (1, 2, ...).
+    pub seq: u64,
+    /// Steering angle, rad.
+    pub steering: f64,
+    /// Duty cycle, -1..1.
+    pub duty_cycle: f64,
+    /// The estimate's frame the command answers (0: a stop or a repeat).
+    pub estimate_seq: u64,
+}
+
+/// An obstacle as the controller was given it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ObstacleRecord {
+    /// The VPU's id.
+    pub id: u32,
+    /// Centre, m.
+    pub x: f64,
+    /// Centre, m.
+    pub y: f64,
+    /// Heading of the body's length axis, rad.
+    pub yaw: f64,
+    /// World-frame velocity, m/s.
+    pub vx: f64,
+    /// World-frame velocity, m/s.
+    pub vy: f64,
+    /// Body length, m.
+    pub length: f64,
+    /// Body width, m.
+    pub width: f64,
+}
+
+/// Time of each phase of the step, ms (0 for a phase the step did not run).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct PhaseTimes {
+    /// Draining the estimate socket and the watchdog.
+    pub receive: f64,
+    /// Latency compensation.
+    pub predict: f64,
+    /// Projection and the reference over the horizon (and the replanner).
+    pub reference: f64,
+    /// Obstacle avoidance's grid and path.
+    pub avoid: f64,
+    /// The horizon plan in the narrowed borders.
+    pub plan: f64,
+    /// NMPC preparation (linearisation, condensing).
+    pub prepare: f64,
+    /// NMPC feedback (the QP).
+    pub feedback: f64,
+    /// Sending the command.
+    pub send: f64,
+    /// The whole step.
+    pub step: f64,
+}
+
+/// One control step of `vcu run` or `vcu simulate`: what came in, what the controller made of
+/// it, what went out. Channel `/vcu/step`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct VcuStep {
+    /// Step number from 0.
+    pub step: u64,
+    /// The controller's clock at the step, s (`vcu run`: since start; `vcu simulate`:
+    /// simulated time).
+    pub t_s: f64,
+    /// False for a stop step: no fresh estimate (watchdog) or none yet; the command is D = 0
+    /// with the steering held and the controller did not run.
+    pub driving: bool,
+    /// The car's state as the estimate gave it (steering and duty cycle: the last command).
+    pub measured: State,
+    /// The latency the step compensated, s (`vcu run`); none when the state was not
+    /// predicted (`vcu simulate`: `state` = `measured`).
+    pub latency_s: Option<f64>,
+    /// The latency-compensated state the controller got.
+    pub state: State,
+    /// The estimate's frame number (0 in `vcu simulate` on the true state).
+    pub frame_seq: u64,
+    /// The obstacles the controller was given.
+    pub obstacles: Vec<ObstacleRecord>,
+    /// The step overran Ts: the previous command was repeated instead of this step's.
+    pub overrun: bool,
+    /// The command issued.
+    pub command: CommandRecord,
+    /// The car's arc length on the centre line, m.
+    pub s_m: f64,
+    /// The car's offset to the right of the centre line, m.
+    pub offset_m: f64,
+    /// E_rr of the step: distance to the planned position, m.
+    pub e_rr_m: f64,
+    /// The planned speed now, m/s.
+    pub v_ref_mps: f64,
+    /// Phase times, ms.
+    pub phases_ms: PhaseTimes,
+    /// QP iterations of the NMPC.
+    pub qp_iterations: u32,
+    /// The NMPC was on its fallback (failed QP or refused reference).
+    pub fallback: bool,
+    /// Avoidance: a threat on the grid, the horizon plan in narrowed borders followed.
+    pub avoid_active: bool,
+    /// Avoidance: no way past; braking towards the stop point.
+    pub avoid_blocked: bool,
+    /// Avoidance: stopping.
+    pub avoid_stop: bool,
+    /// Some corner of the car's body outside the borders (`vcu simulate`: the true state;
+    /// `vcu run`: the estimate).
+    pub off_track: bool,
+    /// The reference over the horizon: x, y (m), phi (rad), v (m/s) per stage.
+    pub reference: Vec<[f64; 4]>,
+    /// The NMPC's predicted trajectory: x, y (m), phi (rad), v_x (m/s) per stage.
+    pub predicted: Vec<[f64; 4]>,
+    /// `vcu simulate`: the simulated car's true state after the step's Ts.
+    pub truth: Option<State>,
+}
+
+/// Obstacle avoidance's grid at a step with a threat. Channel `/vcu/avoid`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct AvoidGrid {
+    /// The step.
+    pub step: u64,
+    /// Its time, s.
+    pub t_s: f64,
+    /// Nodes per line.
+    pub nodes_per_line: u32,
+    /// Every node, line by line: x, y (m), 1 if free else 0.
+    pub nodes: Vec<[f64; 3]>,
+    /// The new path through the grid, x, y (m).
+    pub path: Vec<[f64; 2]>,
+    /// The left border as narrowed at the planner's samples, x, y (m).
+    pub border_left: Vec<[f64; 2]>,
+    /// The right border as narrowed, x, y (m).
+    pub border_right: Vec<[f64; 2]>,
+}
+
+/// One target found (or coasted) in a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TargetRecord {
+    /// Target id.
+    pub id: u32,
+    /// 0 tracking, 1 coasting, 2 lost, 3 not found yet.
+    pub status: u8,
+    /// Measured centre, m (NaN written as null when nothing was measured).
+    pub measured_x: Option<f64>,
+    /// Measured centre, m.
+    pub measured_y: Option<f64>,
+    /// Measured heading, rad.
+    pub measured_yaw: Option<f64>,
+    /// Filtered state: x, y (m), yaw (rad), v_x, v_y (m/s, body frame), yaw rate (rad/s).
+    pub filtered: [f64; 6],
+}
+
+/// The VPU's phase times for one frame, ms.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct VpuPhases {
+    /// Grabbing the frame.
+    pub grab: f64,
+    /// Detection (colour, blobs, boxes).
+    pub detect: f64,
+    /// Filtering (Kalman).
+    pub filter: f64,
+    /// Sending the estimate.
+    pub send: f64,
+    /// The whole frame.
+    pub total: f64,
+}
+
+/// One camera frame of `vpu run`. Channel `/vpu/frame`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct VpuFrame {
+    /// Frame number of the source (0-based).
+    pub frame: u64,
+    /// Capture time, s since the VPU started.
+    pub t_s: f64,
+    /// The targets.
+    pub targets: Vec<TargetRecord>,
+    /// Phase times, ms.
+    pub phases_ms: VpuPhases,
+}
+
+/// How a recorded VCU run was set up: enough for `vcu replay` to build the same controller.
+/// Stored as the MCAP metadata record `racecars.run` (one key, `json`); the files it names are
+/// attachments with the role as name (`track`, `car`, `preset`, `planner`, `avoid`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct RunSpec {
+    /// `run` or `simulate`.
+    pub command: String,
+    /// `slip` or `kinematic`.
+    pub model: String,
+    /// The preset's name.
+    pub preset: String,
+    /// Replanning every step (`vcu simulate --replan`).
+    pub replan: bool,
+    /// Obstacle avoidance on.
+    pub avoid: bool,
+    /// `vcu simulate --speed`: the constant target that replaced the preset's profile, m/s.
+    pub constant_speed_mps: Option<f64>,
+    /// The files used, role and path as given (their contents are the attachments).
+    pub files: Vec<(String, String)>,
+    /// The whole command line, for people.
+    pub command_line: String,
+}
