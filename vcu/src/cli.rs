@@ -35,4 +35,14 @@ pub enum Command {
     /// Benchmarks (`bench nmpc`: NMPC step time in closed loop; `bench loop`: the service over
     /// loopback, latency and overruns); run in release.
     Bench(commands::bench::Args),
+    /// Feed a recording's estimates through the VCU again and check every command is
+    /// bit-identical (first difference reported with its step and field).
+    Replay(commands::replay::Args),
+    /// One CSV per channel of a recording (`--csv DIR`).
+    Export(commands::export::Args),
+    /// The plots of a recorded run (PNG and SVG) into a folder.
+    Report(commands::report::Args),
+    /// The thesis's chapter-4 cases in lock-step simulation on the thesis track, beside the
+    /// thesis's figures (run in release).
+    Experiment(commands::experiment::Args),
 }

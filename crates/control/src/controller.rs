@@ -89,6 +89,13 @@ pub trait Tracker {
     fn feedback(&mut self, state: &CarMeasurement) -> TrackerAnswer;
     /// Forget the previous solution (after a stop or a jump of the state).
     fn reset(&mut self);
+    /// The predicted trajectory's stage `k = 0..=N` after the last feedback: x, y (m),
+    /// heading (rad), forward speed (m/s); none for a tracker that does not predict (for the
+    /// recordings).
+    fn predicted(&self, k: usize) -> Option<[f64; 4]> {
+        let _ = k;
+        None
+    }
 }
 
 /// One step's outcome.

@@ -93,4 +93,13 @@ impl<M: TrackingModel<NX>, const NX: usize> Tracker for NmpcTracker<M, NX> {
     fn reset(&mut self) {
         self.nmpc.reset();
     }
+
+    /// Both models start their state with X, Y, phi and the forward speed (v_x of the slip
+    /// model, v of the no-slip one).
+    fn predicted(&self, k: usize) -> Option<[f64; 4]> {
+        (k <= self.nmpc.horizon()).then(|| {
+            let x = self.nmpc.predicted_state(k);
+            [x[0], x[1], x[2], x[3]]
+        })
+    }
 }

@@ -282,6 +282,7 @@ pub fn bench_step(args: &StepArgs, out: &mut dyn Write) -> Result<()> {
             avoid_config: None,
             no_avoid: false,
             always: true,
+            exact_files: false,
             constant_speed: None,
         },
     );

@@ -4,8 +4,13 @@ pub mod bench;
 pub mod bench_avoid;
 pub mod bench_loop;
 pub mod bench_soak;
+pub mod experiment;
+pub mod export;
 pub mod plan;
 pub mod plot;
+pub mod record;
+pub mod replay;
+pub mod report;
 pub mod run;
 pub mod scenes;
 pub mod simulate;
@@ -23,5 +28,9 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Run(args) => run::run(&args, &mut std::io::stdout().lock()),
         Command::Scenes(args) => scenes::run(&args, &mut std::io::stdout().lock()),
         Command::Bench(args) => bench::run(&args, &mut std::io::stdout().lock()),
+        Command::Replay(args) => replay::run(&args, &mut std::io::stdout().lock()),
+        Command::Export(args) => export::run(&args, &mut std::io::stdout().lock()),
+        Command::Report(args) => report::run(&args, &mut std::io::stdout().lock()),
+        Command::Experiment(args) => experiment::run(&args, &mut std::io::stdout().lock()),
     }
 }

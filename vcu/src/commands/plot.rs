@@ -157,7 +157,7 @@ fn read_log(log: &Path, raceline: &Path) -> Result<Vec<Row>> {
 }
 
 /// Register the label font (once per process).
-fn register_font(path: &Path) -> Result<()> {
+pub fn register_font(path: &Path) -> Result<()> {
     let bytes = std::fs::read(path).with_context(|| {
         format!(
             "reading font {} (install fonts-dejavu-core, or pass --font)",

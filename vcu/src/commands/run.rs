@@ -66,6 +66,11 @@ pub struct Args {
     /// (`vcu bench soak` reads it).
     #[arg(long, value_name = "S")]
     pub stats_every: Option<f64>,
+    /// Record every step to this MCAP file (Foxglove's schemas; `vcu replay`, `vcu report`
+    /// and `vcu export` read it). A writer thread does the writing; a record it could not take
+    /// is counted as dropped and makes the run fail at exit.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Real-time flags of the control thread.
     #[command(flatten)]
     pub realtime: RealtimeArgs,
@@ -190,6 +195,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             avoid_config: cfg.avoidance.config.clone(),
             no_avoid: !cfg.avoidance.enabled,
             always: true,
+            exact_files: false,
             constant_speed: None,
         },
     )?;
@@ -222,25 +228,74 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             tracing::info!("real time: {applied}");
         }
     }
-    let report = rt.block_on(async {
+    let recording = match &args.record {
+        Some(p) => {
+            let spec = super::record::run_spec(
+                &setup,
+                &super::record::SpecArgs {
+                    command: "run",
+                    model: match cfg.model {
+                        ModelChoice::Slip => "slip",
+                        ModelChoice::Kinematic => "kinematic",
+                    },
+                    replan: false,
+                    constant_speed: None,
+                },
+            );
+            let t0 = service::realtime_now().0;
+            Some(service::Recording {
+                recorder: super::record::start(p, &setup, &spec, setup.preset.horizon, t0)?,
+                geometry: super::record::BorderGeometry::of(&setup),
+            })
+        }
+        None => None,
+    };
+    let opts = ServeOptions {
+        stats_every: args.stats_every,
+        recording,
+    };
+    let (report, recording) = rt.block_on(async {
         match cfg.model {
             ModelChoice::Slip => {
                 let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
-                serve(&args.config, &cfg, &setup, key, t, args.stats_every).await
+                serve(&args.config, &cfg, &setup, key, t, opts).await
             }
             ModelChoice::Kinematic => {
                 let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
-                serve(&args.config, &cfg, &setup, key, t, args.stats_every).await
+                serve(&args.config, &cfg, &setup, key, t, opts).await
             }
         }
     })?;
+    let recorded = match (recording, &args.record) {
+        (Some(r), Some(p)) => Some(super::record::finish(r.recorder, p)?),
+        _ => None,
+    };
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report)?;
+        let mut v = serde_json::to_value(&report)?;
+        if let Some(r) = recorded {
+            v["recording"] = serde_json::to_value(r)?;
+        }
+        serde_json::to_writer_pretty(&mut *out, &v)?;
         writeln!(out)?;
     } else {
         print_table(&report, out)?;
     }
+    if let Some(r) = recorded
+        && r.dropped > 0
+    {
+        anyhow::bail!(
+            "--record: {} of {} records were dropped (the writer fell behind)",
+            r.dropped,
+            r.records + r.dropped
+        );
+    }
     Ok(())
+}
+
+/// What `serve` takes beyond the settings.
+struct ServeOptions {
+    stats_every: Option<f64>,
+    recording: Option<service::Recording>,
 }
 
 async fn serve<T: Tracker>(
@@ -249,8 +304,12 @@ async fn serve<T: Tracker>(
     setup: &super::simulate::Setup,
     key: Option<Key>,
     tracker: T,
-    stats_every: Option<f64>,
-) -> Result<ServiceReport> {
+    opts: ServeOptions,
+) -> Result<(ServiceReport, Option<service::Recording>)> {
+    let ServeOptions {
+        stats_every,
+        recording,
+    } = opts;
     use tokio::signal::unix::{SignalKind, signal};
     let sock = udp_socket(cfg.net.listen, &cfg.net, true)?;
     let socket = tokio::net::UdpSocket::from_std(sock.into())?;
@@ -299,6 +358,7 @@ async fn serve<T: Tracker>(
         ctl = ctl.with_avoidance(a);
     }
     let mut svc = Service::new(ServiceParts {
+        recording,
         stats_every_s: stats_every,
         socket,
         challenger: Encoder::with_random_sender(key.clone()),
@@ -355,7 +415,8 @@ async fn serve<T: Tracker>(
     };
     svc.stop();
     tracing::info!("{why}: D = 0 sent, exiting");
-    Ok(svc.report())
+    let recording = svc.take_recording();
+    Ok((svc.report(), recording))
 }
 
 fn print_table(r: &ServiceReport, out: &mut dyn Write) -> Result<()> {

@@ -124,8 +124,9 @@ fn run_one(
         estimates: false,
         replan: false,
         grid: None,
+        keep_path: false,
     };
-    let r = run_loop(&setup, tracker, &opts, None)?;
+    let r = run_loop(&setup, tracker, &opts, None, None)?;
     let steps = r.avoidance.as_ref().map_or(0, |a| a.stats.avoidance_steps);
     Ok((r.run, r.min_gap_m, steps))
 }

@@ -21,6 +21,8 @@ use racecars_planner::{GlobalPlanner, PlannerConfig, Reference, SpeedMode, Vehic
 use racecars_protocol::{Command, Timestamp};
 use racecars_simulator::SceneConfig;
 use racecars_simulator::{SimConfig, World};
+use racecars_telemetry::Recorder;
+use racecars_telemetry::vcu::VcuRecord;
 use racecars_track::Track;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -32,6 +34,16 @@ pub enum ModelKind {
     Slip,
     /// The no-slip baseline (eq 2.16-2.19, 6 states with the actuators).
     Kinematic,
+}
+
+impl ModelKind {
+    /// Its name in reports and recordings.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Slip => "slip",
+            ModelKind::Kinematic => "kinematic",
+        }
+    }
 }
 
 /// Where the simulated car starts.
@@ -84,6 +96,10 @@ pub struct Args {
     /// Write every step (time, car, reference, command) to this CSV file.
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// Record every step to this MCAP file (Foxglove's schemas; `vcu replay`, `vcu report`
+    /// and `vcu export` read it).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Replan over the horizon every step from the car's state (the receding-horizon QPs of
     /// section 3.2, joined to the global line) instead of following the global plan alone.
     #[arg(long)]
@@ -127,12 +143,24 @@ pub fn preset_path(name: &str) -> PathBuf {
     }
 }
 
+/// The planner settings file a preset uses: `base`, else configs/planner/<preset>.toml when
+/// it exists, else none (the built-in defaults).
+pub fn planner_file(base: Option<&Path>, preset: &Preset) -> Option<PathBuf> {
+    let own = Path::new("configs/planner").join(format!("{}.toml", preset.name));
+    base.map(Path::to_path_buf)
+        .or_else(|| own.exists().then_some(own))
+}
+
 /// The planner settings for a preset: `base`, else configs/planner/<preset>.toml when it
 /// exists, else the defaults; with the preset's speed profile (see the module documentation).
 pub fn planner_config(base: Option<&Path>, preset: &Preset) -> Result<PlannerConfig> {
-    let own = Path::new("configs/planner").join(format!("{}.toml", preset.name));
-    let base = base.or_else(|| own.exists().then_some(own.as_path()));
-    let mut cfg = match base {
+    planner_config_from(planner_file(base, preset).as_deref(), preset)
+}
+
+/// The planner settings from exactly this file (none: the defaults) with the preset's speed
+/// profile.
+fn planner_config_from(file: Option<&Path>, preset: &Preset) -> Result<PlannerConfig> {
+    let mut cfg = match file {
         Some(p) => PlannerConfig::from_file(p)?,
         None => PlannerConfig::default(),
     };
@@ -181,6 +209,12 @@ pub struct Setup {
     pub limits: VehicleLimits,
     /// Obstacle-avoidance settings, when avoidance is on.
     pub avoid: Option<AvoidConfig>,
+    /// The files it was loaded from, by role (`track`, `car`, `preset`, `planner`, `avoid`;
+    /// a role without a file used the built-in defaults): what a recording attaches.
+    pub files: Vec<(&'static str, PathBuf)>,
+    /// The simulated car when it differs from the car the controller knows (a sim-to-real
+    /// scenario: model mismatch); none: the same car.
+    pub plant_car: Option<CarParams>,
 }
 
 impl Setup {
@@ -252,7 +286,7 @@ impl Setup {
         let line = racecars_simulator::RacingLine::from_points(&self.track, &points)
             .map_err(|e| anyhow::anyhow!("the plan as a racing line: {e}"))?;
         Ok(World::with_racing_line(
-            &self.car,
+            self.plant_car.as_ref().unwrap_or(&self.car),
             self.track.clone(),
             &self.sim,
             Some(line),
@@ -260,14 +294,12 @@ impl Setup {
     }
 }
 
-/// Avoidance settings: `file`, else configs/avoid/default.toml when it exists, else the
-/// built-in defaults.
-pub fn avoid_config(file: Option<&Path>) -> Result<AvoidConfig> {
+/// The avoidance settings file: `file`, else configs/avoid/default.toml when it exists, else
+/// none (the built-in defaults).
+pub fn avoid_file(file: Option<&Path>) -> Option<PathBuf> {
     let own = Path::new("configs/avoid/default.toml");
-    match file.or_else(|| own.exists().then_some(own)) {
-        Some(p) => Ok(AvoidConfig::from_file(p)?),
-        None => Ok(AvoidConfig::default()),
-    }
+    file.map(Path::to_path_buf)
+        .or_else(|| own.exists().then(|| own.to_path_buf()))
 }
 
 impl Setup {
@@ -294,6 +326,11 @@ impl Setup {
         start: StartAt,
         extras: &Extras,
     ) -> Result<Setup> {
+        let mut files = vec![
+            ("track", track.to_path_buf()),
+            ("car", car.to_path_buf()),
+            ("preset", preset_path(preset)),
+        ];
         let car = CarParams::from_file(car)?;
         let track = racecars_track::from_file(track)?.track;
         let mut preset = Preset::from_file(preset_path(preset))?;
@@ -304,7 +341,13 @@ impl Setup {
             );
             preset.speed = SpeedProfile::Constant { target_mps: v };
         }
-        let mut pcfg = planner_config(planner, &preset)?;
+        let planner_file = if extras.exact_files {
+            planner.map(Path::to_path_buf)
+        } else {
+            planner_file(planner, &preset)
+        };
+        let mut pcfg = planner_config_from(planner_file.as_deref(), &preset)?;
+        files.extend(planner_file.map(|p| ("planner", p)));
         // `--speed`: a constant target the car can hold, capped where its tyres cannot.
         pcfg.speed.constant_capped |= extras.constant_speed.is_some();
         let limits = VehicleLimits::new(&car, &pcfg.speed)?;
@@ -325,7 +368,17 @@ impl Setup {
         let avoid = if (sim.obstacles.is_empty() && !extras.always) || extras.no_avoid {
             None
         } else {
-            Some(avoid_config(extras.avoid_config.as_deref())?)
+            let file = if extras.exact_files {
+                extras.avoid_config.clone()
+            } else {
+                avoid_file(extras.avoid_config.as_deref())
+            };
+            let cfg = match &file {
+                Some(p) => AvoidConfig::from_file(p)?,
+                None => AvoidConfig::default(),
+            };
+            files.extend(file.map(|p| ("avoid", p)));
+            Some(cfg)
         };
         Ok(Setup {
             car,
@@ -337,6 +390,8 @@ impl Setup {
             planner_config: pcfg,
             limits,
             avoid,
+            files,
+            plant_car: None,
         })
     }
 }
@@ -356,6 +411,10 @@ pub struct Extras {
     /// Avoid even when the simulator settings have no obstacles (`vcu run`: they come with
     /// the estimates).
     pub always: bool,
+    /// Use exactly the planner and avoidance files given (none: the built-in defaults), with
+    /// no look-up of configs/planner/<preset>.toml or configs/avoid/default.toml (`vcu
+    /// replay`: the recording says which files there were).
+    pub exact_files: bool,
 }
 
 /// The report of `vcu simulate`.
@@ -430,6 +489,8 @@ pub struct LoopOptions {
     pub replan: bool,
     /// Write one step's avoidance grid.
     pub grid: Option<GridRequest>,
+    /// Keep the true state of every step in [`LoopResult::path`].
+    pub keep_path: bool,
 }
 
 /// Which step's avoidance grid to write, and where.
@@ -519,6 +580,9 @@ pub struct LoopResult {
     pub min_gap_m: Option<f64>,
     /// Avoidance, when on.
     pub avoidance: Option<AvoidReport>,
+    /// With [`LoopOptions::keep_path`]: after each step, the time and the true state (t, x,
+    /// y, yaw, v_x, v_y, yaw rate) and whether the car was off the track.
+    pub path: Vec<([f64; 7], bool)>,
 }
 
 /// Run the closed loop with `tracker` until `laps` laps or `max_time`.
@@ -527,6 +591,7 @@ pub fn run_loop<T: Tracker>(
     tracker: T,
     opts: &LoopOptions,
     mut trace: Option<&mut dyn Write>,
+    mut recorder: Option<&mut Recorder<VcuRecord>>,
 ) -> Result<LoopResult> {
     let LoopOptions {
         laps,
@@ -534,7 +599,9 @@ pub fn run_loop<T: Tracker>(
         estimates,
         replan,
         ref grid,
+        keep_path,
     } = *opts;
+    let mut path = Vec::new();
     let grid = grid.as_ref();
     let ts = tracker.ts();
     let mut world = setup.world()?;
@@ -556,6 +623,7 @@ pub fn run_loop<T: Tracker>(
     let mut fallbacks = 0u64;
     let mut seq = 0u64;
     let mut last_estimate: Option<(CarMeasurement, racecars_protocol::ObstacleList)> = None;
+    let geom = super::record::BorderGeometry::of(setup);
     if let Some(w) = trace.as_deref_mut() {
         writeln!(
             w,
@@ -585,7 +653,9 @@ pub fn run_loop<T: Tracker>(
             racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
             truth
         };
+        let step_start = std::time::Instant::now();
         let out = ctl.step(t, &m, &setup.track, &obstacles);
+        let step_s = step_start.elapsed().as_secs_f64();
         if let Some(g) = grid {
             if seq.is_multiple_of(50) {
                 for o in world.obstacle_list().iter() {
@@ -614,6 +684,41 @@ pub fn run_loop<T: Tracker>(
         let collisions = world.stats().collisions;
         world.advance_to(t + ts);
         let new_collisions = world.stats().collisions - collisions;
+        if keep_path {
+            let c = world.car();
+            path.push((
+                [world.time(), c.x, c.y, c.yaw, c.vx, c.vy, c.yaw_rate],
+                world.is_off_track(),
+            ));
+        }
+        if let Some(slot) = recorder.as_deref_mut().and_then(Recorder::slot) {
+            let mut slot = slot;
+            let st = &mut slot.step;
+            st.step = seq - 1;
+            st.t_s = t;
+            st.driving = true;
+            st.measured = super::record::state(&m);
+            st.latency_s = None;
+            st.state = st.measured;
+            st.frame_seq = 0;
+            super::record::obstacles_into(&obstacles, &mut st.obstacles);
+            st.overrun = false;
+            st.command = racecars_telemetry::CommandRecord {
+                seq,
+                steering: out.answer.steering,
+                duty_cycle: out.answer.duty_cycle,
+                estimate_seq: seq,
+            };
+            st.off_track = world.is_off_track();
+            st.truth = Some(super::record::state(&measured(&world.car())));
+            super::record::fill_controller(&mut slot, &geom, &setup.track, &ctl, &out);
+            let ph = &mut slot.step.phases_ms;
+            ph.step = step_s * 1e3;
+            ph.reference = (ph.step - ph.prepare - ph.feedback - ph.avoid - ph.plan).max(0.0);
+            if let Some(r) = recorder.as_deref_mut() {
+                r.commit(slot);
+            }
+        }
         // The step is judged where the car really is (truth), not where the estimate says.
         let (s_true, off_true) = world.car_on_track();
         let judged = racecars_control::StepOutcome {
@@ -686,6 +791,7 @@ pub fn run_loop<T: Tracker>(
         sim_time: world.time(),
         min_gap_m: world.stats().min_gap_m,
         avoidance,
+        path,
     })
 }
 
@@ -696,6 +802,7 @@ fn drive<T: Tracker>(
     args: &Args,
     max_time: f64,
     trace: Option<&mut dyn Write>,
+    recorder: Option<&mut Recorder<VcuRecord>>,
 ) -> Result<(LoopResult, usize)> {
     let n = tracker.horizon();
     let opts = LoopOptions {
@@ -707,8 +814,9 @@ fn drive<T: Tracker>(
             step: args.grid_step,
             path: p.clone(),
         }),
+        keep_path: false,
     };
-    let r = run_loop(setup, tracker, &opts, trace)?;
+    let r = run_loop(setup, tracker, &opts, trace, recorder)?;
     Ok((r, n))
 }
 
@@ -729,6 +837,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             avoid_config: args.avoid_config.clone(),
             no_avoid: args.no_avoid,
             always: false,
+            exact_files: false,
             constant_speed: args.speed,
         },
     )?;
@@ -740,26 +849,47 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         None => None,
     };
     let trace = trace_file.as_mut().map(|w| w as &mut dyn Write);
+    let mut recorder = match &args.record {
+        Some(p) => {
+            let spec = super::record::run_spec(
+                &setup,
+                &super::record::SpecArgs {
+                    command: "simulate",
+                    model: args.model.name(),
+                    replan: args.replan,
+                    constant_speed: args.speed,
+                },
+            );
+            Some(super::record::start(
+                p,
+                &setup,
+                &spec,
+                setup.preset.horizon,
+                0,
+            )?)
+        }
+        None => None,
+    };
     let wall = std::time::Instant::now();
     let (r, horizon) = match args.model {
         ModelKind::Slip => {
             let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
-            drive(&setup, t, args, max_time, trace)?
+            drive(&setup, t, args, max_time, trace, recorder.as_mut())?
         }
         ModelKind::Kinematic => {
             let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
-            drive(&setup, t, args, max_time, trace)?
+            drive(&setup, t, args, max_time, trace, recorder.as_mut())?
         }
     };
+    if let (Some(rec), Some(p)) = (recorder, &args.record) {
+        super::record::finish(rec, p)?;
+    }
     if let Some(w) = trace_file.as_mut() {
         w.flush()?;
     }
     let report = SimulateReport {
         preset: setup.preset.name.clone(),
-        model: match args.model {
-            ModelKind::Slip => "slip",
-            ModelKind::Kinematic => "kinematic",
-        },
+        model: args.model.name(),
         horizon,
         run: r.run,
         step_cpu_ms: r.cpu,

@@ -184,9 +184,28 @@ pub struct Service<T: Tracker> {
     min_gap: Option<f64>,
     touching: u64,
     alarms: super::alarms::Alarms,
+    recording: Option<Recording>,
 }
 
-fn realtime_now() -> Timestamp {
+/// `--record`: the recorder and what filling a record needs.
+pub struct Recording {
+    /// The recorder.
+    pub recorder: racecars_telemetry::Recorder<racecars_telemetry::vcu::VcuRecord>,
+    /// For the narrowed borders.
+    pub geometry: crate::commands::record::BorderGeometry,
+}
+
+fn command_record(c: &Command) -> racecars_telemetry::CommandRecord {
+    racecars_telemetry::CommandRecord {
+        seq: c.seq,
+        steering: c.steering,
+        duty_cycle: c.duty_cycle,
+        estimate_seq: c.estimate_seq,
+    }
+}
+
+/// The wall clock as a protocol timestamp (ns since the Unix epoch).
+pub fn realtime_now() -> Timestamp {
     let d = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or_default();
@@ -231,6 +250,8 @@ pub struct ServiceParts<T: Tracker> {
     pub loop_mode: &'static str,
     /// Print a `vcu stats:` line every this many seconds.
     pub stats_every_s: Option<f64>,
+    /// Record every step.
+    pub recording: Option<Recording>,
 }
 
 impl<T: Tracker> Service<T> {
@@ -287,7 +308,13 @@ impl<T: Tracker> Service<T> {
             min_gap: None,
             touching: 0,
             alarms: super::alarms::Alarms::default(),
+            recording: p.recording,
         }
+    }
+
+    /// The recording, to finish after the last step.
+    pub fn take_recording(&mut self) -> Option<Recording> {
+        self.recording.take()
     }
 
     /// Records the step's time and, when an interval is over, prints its `vcu stats:` line
@@ -442,6 +469,7 @@ impl<T: Tracker> Service<T> {
             let t2 = Instant::now();
             self.phases.send.record(secs(t1, t2));
             self.phases.step.record(secs(t0, t2));
+            self.record_stop(now, [secs(t0, t1), secs(t1, t2), secs(t0, t2)]);
             self.interval_stats(now, secs(t0, t2));
             self.check_alarms(t2, now);
             return Ok(StepEnd::Continue);
@@ -473,18 +501,19 @@ impl<T: Tracker> Service<T> {
         self.phases.feedback.record(a.feedback_s);
         self.phases.avoid.record(out.avoid.avoid_s);
         self.phases.plan.record(out.avoid.plan_s);
-        self.phases.reference.record(
+        let reference_s =
             (secs(t2, t3) - a.prepare_s - a.feedback_s - out.avoid.avoid_s - out.avoid.plan_s)
-                .max(0.0),
-        );
+                .max(0.0);
+        self.phases.reference.record(reference_s);
         let work = secs(t0, t3);
-        if work > self.ts {
+        let overrun = work > self.ts;
+        let sent = if overrun {
             self.overruns += 1;
             let (s, d) = (self.last.steering, self.last.duty_cycle);
-            self.issue(s, d, self.last.estimate_seq);
+            self.issue(s, d, self.last.estimate_seq)
         } else {
-            self.issue(a.steering, a.duty_cycle, frame_seq);
-        }
+            self.issue(a.steering, a.duty_cycle, frame_seq)
+        };
         let t4 = Instant::now();
         self.phases.send.record(secs(t3, t4));
         self.phases.step.record(secs(t0, t4));
@@ -497,6 +526,32 @@ impl<T: Tracker> Service<T> {
         }
         // The run is judged from the state the controller was given (the VCU sees no truth).
         let off = self.body_off_track(&m, out.s);
+        if let Some(rec) = self.recording.as_mut()
+            && let Some(mut slot) = rec.recorder.slot()
+        {
+            use crate::commands::record as r;
+            let st = &mut slot.step;
+            st.step = self.phases.step.count() - 1;
+            st.t_s = now;
+            st.driving = true;
+            st.measured = r::state(&measured);
+            st.latency_s = Some(lat);
+            st.state = r::state(&m);
+            st.frame_seq = frame_seq;
+            r::obstacles_into(&self.obstacles, &mut st.obstacles);
+            st.overrun = overrun;
+            st.command = command_record(&sent);
+            st.off_track = off;
+            st.truth = None;
+            r::fill_controller(&mut slot, &rec.geometry, &self.track, &self.ctl, &out);
+            let ph = &mut slot.step.phases_ms;
+            ph.receive = secs(t0, t1) * 1e3;
+            ph.predict = secs(t1, t2) * 1e3;
+            ph.reference = reference_s * 1e3;
+            ph.send = secs(t3, t4) * 1e3;
+            ph.step = secs(t0, t4) * 1e3;
+            rec.recorder.commit(slot);
+        }
         let contacts = self.contacts(&m);
         let max_laps = self.laps.map_or(64, |l| l as usize + 1);
         let stats = self
@@ -538,6 +593,48 @@ impl<T: Tracker> Service<T> {
             }
         }
         Ok(StepEnd::Continue)
+    }
+
+    /// Record a stop step (`times`: receive, send and the whole step, s).
+    fn record_stop(&mut self, now: f64, times: [f64; 3]) {
+        let step = self.phases.step.count() - 1;
+        let last = self.last;
+        let Some(rec) = self.recording.as_mut() else {
+            return;
+        };
+        let Some(mut slot) = rec.recorder.slot() else {
+            return;
+        };
+        let st = &mut slot.step;
+        st.step = step;
+        st.t_s = now;
+        st.driving = false;
+        st.measured = [0.0; 8];
+        st.latency_s = None;
+        st.state = [0.0; 8];
+        st.frame_seq = 0;
+        st.obstacles.clear();
+        st.overrun = false;
+        st.command = command_record(&last);
+        st.s_m = 0.0;
+        st.offset_m = 0.0;
+        st.e_rr_m = 0.0;
+        st.v_ref_mps = 0.0;
+        st.qp_iterations = 0;
+        st.fallback = false;
+        (st.avoid_active, st.avoid_blocked, st.avoid_stop) = (false, false, false);
+        st.off_track = false;
+        st.reference.clear();
+        st.predicted.clear();
+        st.truth = None;
+        st.phases_ms = racecars_telemetry::PhaseTimes {
+            receive: times[0] * 1e3,
+            send: times[1] * 1e3,
+            step: times[2] * 1e3,
+            ..Default::default()
+        };
+        slot.has_grid = false;
+        rec.recorder.commit(slot);
     }
 
     /// Warn (at most once a second per cause) about what went wrong since the last step.

@@ -1,0 +1,261 @@
+//! `--record FILE.mcap` of `vcu run` and `vcu simulate`: what a step writes into its pooled
+//! record (see `racecars_telemetry` for the file's channels), and the recording's start.
+//! Filling a record copies into vectors sized at start: nothing is allocated per step.
+
+use super::simulate::Setup;
+use anyhow::{Context, Result};
+use racecars_control::{CarMeasurement, Controller, StepOutcome, Tracker};
+use racecars_telemetry::vcu::{TrackScene, VcuRecord};
+use racecars_telemetry::{ObstacleRecord, Recorder, RunSpec};
+use std::path::Path;
+
+/// A recording's options beyond the setup.
+pub struct SpecArgs<'a> {
+    /// `run` or `simulate`.
+    pub command: &'a str,
+    /// `slip` or `kinematic`.
+    pub model: &'a str,
+    /// Replanning every step.
+    pub replan: bool,
+    /// `--speed`.
+    pub constant_speed: Option<f64>,
+}
+
+/// How a run was set up, for `vcu replay`.
+pub fn run_spec(setup: &Setup, a: &SpecArgs<'_>) -> RunSpec {
+    RunSpec {
+        command: a.command.into(),
+        model: a.model.into(),
+        preset: setup.preset.name.clone(),
+        replan: a.replan,
+        avoid: setup.avoid.is_some(),
+        constant_speed_mps: a.constant_speed,
+        files: setup
+            .files
+            .iter()
+            .map(|(r, p)| ((*r).to_string(), p.display().to_string()))
+            .collect(),
+        command_line: std::env::args().collect::<Vec<_>>().join(" "),
+    }
+}
+
+/// The track's borders, centre line and the global plan, every 2.5 cm.
+pub fn track_scene(setup: &Setup) -> TrackScene {
+    let t = &setup.track;
+    let n = (t.length() / 0.025).ceil().max(3.0) as usize;
+    let mut scene = TrackScene::default();
+    for i in 0..n {
+        let smp = t.sample(i as f64 * t.length() / n as f64);
+        let (r, l, c) = (smp.point_at(0.0), smp.point_at(1.0), smp.position);
+        scene.right.push([r.x, r.y]);
+        scene.left.push([l.x, l.y]);
+        scene.centre.push([c.x, c.y]);
+    }
+    scene.plan = setup.plan.points.iter().map(|p| [p.x, p.y]).collect();
+    scene
+}
+
+/// Start recording to `path`; `t0_ns` is the log time of t = 0.
+pub fn start(
+    path: &Path,
+    setup: &Setup,
+    spec: &RunSpec,
+    horizon: usize,
+    t0_ns: u64,
+) -> Result<Recorder<VcuRecord>> {
+    let (nodes, samples) = setup.avoid.as_ref().map_or((0, 0), |a| {
+        (
+            a.lines * a.nodes,
+            setup.planner_config.horizon.samples.max(a.lines),
+        )
+    });
+    let body = [setup.car.body.length_m, setup.car.body.width_m];
+    racecars_telemetry::vcu::start_vcu(path, spec, track_scene(setup), body, t0_ns, || {
+        VcuRecord::with_capacity(horizon + 1, racecars_avoid::MAX_OBSTACLES, nodes, samples)
+    })
+    .with_context(|| format!("--record {}", path.display()))
+}
+
+/// A measurement as a recorded state.
+pub fn state(m: &CarMeasurement) -> [f64; 8] {
+    [
+        m.x,
+        m.y,
+        m.yaw,
+        m.vx,
+        m.vy,
+        m.yaw_rate,
+        m.steering,
+        m.duty_cycle,
+    ]
+}
+
+/// A recorded state as a measurement.
+pub fn measurement(s: &[f64; 8]) -> CarMeasurement {
+    CarMeasurement {
+        x: s[0],
+        y: s[1],
+        yaw: s[2],
+        vx: s[3],
+        vy: s[4],
+        yaw_rate: s[5],
+        steering: s[6],
+        duty_cycle: s[7],
+    }
+}
+
+/// The obstacles as recorded.
+pub fn obstacles_into(obstacles: &[racecars_avoid::ObstacleState], out: &mut Vec<ObstacleRecord>) {
+    out.clear();
+    out.extend(obstacles.iter().map(|o| ObstacleRecord {
+        id: o.id,
+        x: o.x,
+        y: o.y,
+        yaw: o.yaw,
+        vx: o.vx,
+        vy: o.vy,
+        length: o.length,
+        width: o.width,
+    }));
+}
+
+/// The recorded obstacles as the controller takes them.
+pub fn obstacles_from(recorded: &[ObstacleRecord], out: &mut Vec<racecars_avoid::ObstacleState>) {
+    out.clear();
+    out.extend(recorded.iter().map(|o| racecars_avoid::ObstacleState {
+        id: o.id,
+        x: o.x,
+        y: o.y,
+        yaw: o.yaw,
+        vx: o.vx,
+        vy: o.vy,
+        length: o.length,
+        width: o.width,
+    }));
+}
+
+/// What drawing the narrowed borders needs: the planner's horizon samples and the margin.
+#[derive(Debug, Clone, Copy)]
+pub struct BorderGeometry {
+    /// Samples of the planner's horizon.
+    pub samples: usize,
+    /// Their spacing, m.
+    pub spacing_m: f64,
+    /// Half the car's width plus the planner's safety margin, m.
+    pub margin_m: f64,
+}
+
+impl BorderGeometry {
+    /// The setup's.
+    pub fn of(setup: &Setup) -> BorderGeometry {
+        let pc = &setup.planner_config;
+        BorderGeometry {
+            samples: pc.horizon.samples,
+            spacing_m: pc.horizon.spacing_m,
+            margin_m: 0.5 * setup.limits.car_width + pc.geometry.safety_margin_m,
+        }
+    }
+}
+
+/// What the controller made of a step: outcome, reference, prediction and, when avoidance
+/// acted, its grid and narrowed borders.
+pub fn fill_controller<T: Tracker>(
+    rec: &mut VcuRecord,
+    geom: &BorderGeometry,
+    track: &racecars_track::Track,
+    ctl: &Controller<T>,
+    out: &StepOutcome,
+) {
+    let s = &mut rec.step;
+    s.s_m = out.s;
+    s.offset_m = out.offset;
+    s.e_rr_m = out.e_rr;
+    s.v_ref_mps = out.v_ref;
+    s.qp_iterations = out.answer.qp_iterations;
+    s.fallback = out.answer.fallback;
+    s.avoid_active = out.avoid.active;
+    s.avoid_blocked = out.avoid.blocked;
+    s.avoid_stop = out.avoid.stop;
+    s.phases_ms.prepare = out.answer.prepare_s * 1e3;
+    s.phases_ms.feedback = out.answer.feedback_s * 1e3;
+    s.phases_ms.avoid = out.avoid.avoid_s * 1e3;
+    s.phases_ms.plan = out.avoid.plan_s * 1e3;
+    s.reference.clear();
+    let cap = s.reference.capacity();
+    s.reference.extend(
+        ctl.last_reference()
+            .iter()
+            .take(cap)
+            .map(|p| [p.x, p.y, p.phi, p.vx]),
+    );
+    s.predicted.clear();
+    let t = ctl.tracker();
+    let cap = s.predicted.capacity();
+    s.predicted
+        .extend((0..=t.horizon()).take(cap).map_while(|k| t.predicted(k)));
+    rec.has_grid = false;
+    let Some(a) = ctl.avoidance().filter(|_| out.avoid.active) else {
+        return;
+    };
+    let av = a.avoider();
+    let g = &mut rec.grid;
+    if g.nodes.capacity() == 0 {
+        return;
+    }
+    rec.has_grid = true;
+    let n = av.config().nodes;
+    g.step = rec.step.step;
+    g.t_s = rec.step.t_s;
+    g.nodes_per_line = n as u32;
+    g.nodes.clear();
+    g.path.clear();
+    for (k, line) in av.lines().iter().enumerate() {
+        for j in 0..n {
+            let p = av.node_positions()[k * n + j];
+            if g.nodes.len() < g.nodes.capacity() {
+                g.nodes
+                    .push([p.x, p.y, f64::from(u8::from(line.free & (1 << j) != 0))]);
+            }
+        }
+        if k < av.outcome().path_lines && g.path.len() < g.path.capacity() {
+            let p = av.node_positions()[k * n + line.path_node];
+            g.path.push([p.x, p.y]);
+        }
+    }
+    let margin = geom.margin_m;
+    g.border_left.clear();
+    g.border_right.clear();
+    let samples = geom.samples.min(g.border_left.capacity());
+    for i in 0..samples {
+        let smp = track.sample(out.s + i as f64 * geom.spacing_m);
+        let w = smp.width_left + smp.width_right;
+        let (mut lo, mut hi) = (margin / w, 1.0 - margin / w);
+        if let Some(nw) = av.outcome().narrowings.iter().find(|nw| nw.index == i) {
+            (lo, hi) = (nw.lo, nw.hi);
+        }
+        let (r, l) = (smp.point_at(lo), smp.point_at(hi));
+        g.border_right.push([r.x, r.y]);
+        g.border_left.push([l.x, l.y]);
+    }
+}
+
+/// Print what a recording wrote on stderr, and fail loudly if records were lost or the
+/// writer failed.
+pub fn finish(rec: Recorder<VcuRecord>, path: &Path) -> Result<racecars_telemetry::RecordSummary> {
+    let failure = rec.failure();
+    let s = rec
+        .finish()
+        .with_context(|| format!("--record {}", path.display()))?;
+    eprintln!(
+        "recorded {} steps ({} messages, {:.1} MB) to {}; {} dropped",
+        s.records,
+        s.messages,
+        s.bytes as f64 / 1e6,
+        path.display(),
+        s.dropped
+    );
+    if let Some(f) = failure {
+        anyhow::bail!("--record {}: the writer failed: {f}", path.display());
+    }
+    Ok(s)
+}
