@@ -10,9 +10,9 @@ makes the chicanes count: counter-clockwise,
   - a left U-turn (180 deg, 0.34 m centre-line radius) at the right end;
   - the back straight, driving towards -x, with a double chicane: two chicanes back to back,
     the first swinging the line outwards (right, left, right), the second inwards, with bends
-    of 0.30 m radius. The centre line moves about 0.26 m sideways in each, in a lane of 0.30 m:
-    a car (0.05 m wide, kept 4 cm from each border) has 0.13 m of room across, so the racing line
-    must steer through every bend, not straight past them;
+    of 0.30 m radius. The centre line moves about 0.26 m to each side, in a lane of 0.30 m:
+    a car's centre (half its 0.05 m width and the planner's 1 cm margin from each border) has
+    0.23 m of room across, so the racing line must steer through every bend, not straight past;
   - a second left U-turn back onto the start straight.
 
 Width 0.30 m (0.15 m each side). The inner border radius is 0.34 - 0.15 = 0.19 m in the U-turns

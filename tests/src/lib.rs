@@ -158,6 +158,12 @@ impl Service {
         assert_eq!(r, 0, "SIGTERM to {}", self.child.id());
     }
 
+    /// SIGKILL and wait: the process ends with no chance to clean up (a crash, `kill -9`).
+    pub fn kill(&mut self) {
+        self.child.kill().expect("SIGKILL");
+        let _ = self.child.wait();
+    }
+
     /// The address the simulator (or another service) printed as `listening on ADDR`.
     pub fn listening_addr(&self) -> SocketAddr {
         self.wait_for_stderr("listening on ", Duration::from_secs(20))

@@ -460,7 +460,9 @@ fn a_directory_of_frames_is_processed() {
     let p = path.display().to_string();
     let video = dir.join("annotated.avi");
     let csv = dir.join("frames.csv");
+    let mcap = dir.join("frames.mcap");
     let (v_s, c_s) = (video.display().to_string(), csv.display().to_string());
+    let m_s = mcap.display().to_string();
     let args = [
         "run",
         "--config",
@@ -468,10 +470,12 @@ fn a_directory_of_frames_is_processed() {
         "--send-to",
         "127.0.0.1:9",
         "--json",
-        "--record",
+        "--record-video",
         &v_s,
         "--log",
         &c_s,
+        "--record",
+        &m_s,
     ];
     let (ok, stdout, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
     assert!(ok, "{err}");
@@ -486,6 +490,21 @@ fn a_directory_of_frames_is_processed() {
     // The annotated video has the four frames (MJPEG: tens of kB each, not an empty file).
     let size = std::fs::metadata(&video).expect("video written").len();
     assert!(size > 4 * 10_000, "video of {size} bytes");
+    // The telemetry: one /vpu/frame per frame, the car measured and tracked in each, with its
+    // phase times.
+    let rec = racecars_telemetry::Recording::read(&mcap).expect("recording");
+    assert!(rec.truncated.is_none(), "{:?}", rec.truncated);
+    let frames: Vec<racecars_telemetry::VpuFrame> = rec
+        .parse(racecars_telemetry::TOPIC_VPU_FRAME)
+        .expect("frames");
+    assert_eq!(frames.len(), 4);
+    for (k, f) in frames.iter().enumerate() {
+        assert_eq!(f.frame, k as u64 + 1);
+        let car = &f.targets[0];
+        assert!(car.measured.is_some(), "frame {k}: {f:?}");
+        assert!(f.phases_ms.processing > 0.0, "frame {k}: {f:?}");
+    }
+    assert_eq!(frames[3].targets[0].status, 0, "tracking by the last frame");
     // The per-frame log: a header and one line per frame, with every phase time.
     let log = std::fs::read_to_string(&csv).expect("log written");
     let lines: Vec<&str> = log.lines().collect();

@@ -27,15 +27,22 @@ impl Time {
     }
 }
 
-/// A 3-vector (position, size).
+/// A 3-vector (position, size); written to the micrometre.
 #[derive(Debug, Clone, Copy, Serialize, Default)]
 pub struct Vec3 {
     /// x.
+    #[serde(serialize_with = "micro")]
     pub x: f64,
     /// y.
+    #[serde(serialize_with = "micro")]
     pub y: f64,
     /// z.
+    #[serde(serialize_with = "micro")]
     pub z: f64,
+}
+
+fn micro<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64(crate::records::micro(*x))
 }
 
 /// A rotation.

@@ -5,7 +5,22 @@
 //! writes them; floats are written in their shortest round-trip form, so reading a record
 //! back gives the same bits (what `vcu replay` relies on).
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Serialize, Serializer};
+
+/// `x` to the micrometre (or microradian, or µm/s): what the drawn lines need, in a third of
+/// the characters of a full-precision float.
+pub fn micro(x: f64) -> f64 {
+    if x.is_finite() {
+        (x * 1e6).round() / 1e6
+    } else {
+        x
+    }
+}
+
+/// Serialise stage vectors with every value to 1e-6 ([`micro`]).
+fn micro_stages<S: Serializer>(v: &[[f64; 4]], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(v.iter().map(|p| p.map(micro)))
+}
 
 /// A car's state as the controller takes it: x, y (m), yaw (rad), v_x, v_y (m/s, body frame),
 /// yaw rate (rad/s), steering (rad), duty cycle (-1..1).
@@ -89,6 +104,8 @@ pub struct VcuStep {
     pub state: State,
     /// The estimate's frame number (0 in `vcu simulate` on the true state).
     pub frame_seq: u64,
+    /// The estimate's capture time, ns on the VPU's clock (0 in `vcu simulate`).
+    pub capture_time_ns: u64,
     /// The obstacles the controller was given.
     pub obstacles: Vec<ObstacleRecord>,
     /// The step overran Ts: the previous command was repeated instead of this step's.
@@ -118,9 +135,12 @@ pub struct VcuStep {
     /// Some corner of the car's body outside the borders (`vcu simulate`: the true state;
     /// `vcu run`: the estimate).
     pub off_track: bool,
-    /// The reference over the horizon: x, y (m), phi (rad), v (m/s) per stage.
+    /// The reference over the horizon: x, y (m), phi (rad), v (m/s) per stage, each to 1e-6
+    /// (not replay inputs: rounded to keep the file small).
+    #[serde(serialize_with = "micro_stages")]
     pub reference: Vec<[f64; 4]>,
-    /// The NMPC's predicted trajectory: x, y (m), phi (rad), v_x (m/s) per stage.
+    /// The NMPC's predicted trajectory: x, y (m), phi (rad), v_x (m/s) per stage, each to 1e-6.
+    #[serde(serialize_with = "micro_stages")]
     pub predicted: Vec<[f64; 4]>,
     /// `vcu simulate`: the simulated car's true state after the step's Ts.
     pub truth: Option<State>,
@@ -145,46 +165,56 @@ pub struct AvoidGrid {
     pub border_right: Vec<[f64; 2]>,
 }
 
-/// One target found (or coasted) in a frame.
+/// One target in a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct TargetRecord {
-    /// Target id.
-    pub id: u32,
-    /// 0 tracking, 1 coasting, 2 lost, 3 not found yet.
+    /// Target index (0 is the controlled car unless the config says otherwise).
+    pub index: u32,
+    /// The filter: 0 tracking, 1 coasting, 2 lost, 3 not found yet.
     pub status: u8,
-    /// Measured centre, m (NaN written as null when nothing was measured).
-    pub measured_x: Option<f64>,
-    /// Measured centre, m.
-    pub measured_y: Option<f64>,
-    /// Measured heading, rad.
+    /// Frames coasted (status 1).
+    pub coasting_frames: u32,
+    /// The measured centre on the track, x, y (m); none when not seen this frame.
+    pub measured: Option<[f64; 2]>,
+    /// The measured heading after disambiguation, rad.
     pub measured_yaw: Option<f64>,
+    /// Apparent size of the blob, length and width (m).
+    pub size_m: Option<[f64; 2]>,
     /// Filtered state: x, y (m), yaw (rad), v_x, v_y (m/s, body frame), yaw rate (rad/s).
     pub filtered: [f64; 6],
 }
 
-/// The VPU's phase times for one frame, ms.
+/// The VPU's phase times for one frame, ms (thesis Figure 1.8's split).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct VpuPhases {
-    /// Grabbing the frame.
-    pub grab: f64,
-    /// Detection (colour, blobs, boxes).
-    pub detect: f64,
-    /// Filtering (Kalman).
+    /// Waiting for and reading the frame.
+    pub acquire: f64,
+    /// Resize and colour conversion.
+    pub convert: f64,
+    /// inRange, track mask, morphology.
+    pub threshold: f64,
+    /// Contours, rectangles, moments, mapping.
+    pub contours: f64,
+    /// Heading disambiguation and Kalman filters.
     pub filter: f64,
-    /// Sending the estimate.
+    /// Encoding and sending the estimate.
     pub send: f64,
-    /// The whole frame.
-    pub total: f64,
+    /// Everything but acquisition.
+    pub processing: f64,
 }
 
 /// One camera frame of `vpu run`. Channel `/vpu/frame`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct VpuFrame {
-    /// Frame number of the source (0-based).
+    /// Frame number (the estimate's `frame_seq`, from 1).
     pub frame: u64,
     /// Capture time, s since the VPU started.
     pub t_s: f64,
-    /// The targets.
+    /// The frame needed a full-frame search.
+    pub full_frame: bool,
+    /// The estimate's status as sent: 0 tracking, 1 coasting, 2 lost.
+    pub sent_status: u8,
+    /// Every target.
     pub targets: Vec<TargetRecord>,
     /// Phase times, ms.
     pub phases_ms: VpuPhases,

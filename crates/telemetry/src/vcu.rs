@@ -283,9 +283,22 @@ impl RecordWriter<VpuFrame> for VpuWriter {
     }
 }
 
-/// Start a VPU recording (`targets`: the most targets a frame has).
-pub fn start_vpu(path: &Path, t0_ns: u64, targets: usize) -> Result<Recorder<VpuFrame>, Error> {
+/// Name of the VPU recording's metadata record: `settings`, a line saying how it ran.
+pub const VPU_METADATA: &str = "racecars.vpu";
+
+/// Start a VPU recording (`targets`: the most targets a frame has; `settings`: how the VPU
+/// runs, for the plots' titles).
+pub fn start_vpu(
+    path: &Path,
+    t0_ns: u64,
+    targets: usize,
+    settings: &str,
+) -> Result<Recorder<VpuFrame>, Error> {
     let mut sink = McapSink::create(path)?;
+    sink.metadata(
+        VPU_METADATA,
+        BTreeMap::from([("settings".to_string(), settings.to_string())]),
+    )?;
     let w = VpuWriter {
         frame: sink.channel(
             TOPIC_VPU_FRAME,

@@ -156,6 +156,16 @@ impl McapSink {
     }
 }
 
+/// The writer thread yields the CPU to the control thread: nice 10 (Linux sets it per
+/// thread). Refused (a sandbox): it runs at the process's priority.
+fn lower_priority() {
+    // SAFETY: plain system calls on this thread's id; no memory is passed.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+    }
+}
+
 /// Turns a record into messages (runs on the writer thread).
 pub trait RecordWriter<R>: Send + 'static {
     /// Write `record`.
@@ -213,6 +223,7 @@ impl<R: Send + 'static> Recorder<R> {
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
+                lower_priority();
                 let mut fail = |e: Error| {
                     *sh.failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
                     e
@@ -253,6 +264,19 @@ impl<R: Send + 'static> Recorder<R> {
         match self.free.try_recv() {
             Ok(b) => Some(b),
             Err(TryRecvError::Empty | TryRecvError::Disconnected) => {
+                self.dropped += 1;
+                None
+            }
+        }
+    }
+
+    /// A free buffer, waiting for the writer to return one when all are in use (none: the
+    /// writer has stopped, counted as dropped). For lock-step runs, where nothing is lost by
+    /// waiting and a record should never be.
+    pub fn slot_waiting(&mut self) -> Option<Box<R>> {
+        match self.free.recv() {
+            Ok(b) => Some(b),
+            Err(_) => {
                 self.dropped += 1;
                 None
             }

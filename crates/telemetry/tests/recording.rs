@@ -103,6 +103,16 @@ fn a_recording_reads_back_bit_for_bit() {
     let mut want = VcuRecord::with_capacity(41, 4, 0, 0);
     for (k, got) in steps.iter().enumerate() {
         fill(&mut want, k as u64);
+        // The drawn lines are written to 1e-6, every other field exactly.
+        let micro = racecars_telemetry::records::micro;
+        for p in want
+            .step
+            .reference
+            .iter_mut()
+            .chain(want.step.predicted.iter_mut())
+        {
+            *p = p.map(micro);
+        }
         assert_eq!(got, &want.step, "step {k}");
         assert_eq!(
             got.command.steering.to_bits(),

@@ -54,6 +54,9 @@ pub enum What {
     /// The service left running with faults on loopback: RSS, step p99 and counters sampled
     /// every minute (issue 13's soak).
     Soak(super::bench_soak::SoakArgs),
+    /// What `--record` costs: the service over loopback for N minutes without recording,
+    /// then N minutes with it; step p99 ratio, dropped records, file size (issue 12).
+    Record(super::bench_record::RecordArgs),
 }
 
 /// Arguments of `vcu bench nmpc`.
@@ -386,5 +389,6 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         What::Avoid(a) => super::bench_avoid::bench_avoid(a, out),
         What::Step(a) => super::bench_avoid::bench_step(a, out),
         What::Soak(a) => super::bench_soak::run(a, out),
+        What::Record(a) => super::bench_record::run(a, out),
     }
 }

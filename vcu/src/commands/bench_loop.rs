@@ -115,6 +115,11 @@ impl Proc {
         self.lines.recv_timeout(timeout).ok()
     }
 
+    /// Whether the child has exited.
+    pub(crate) fn exited(&mut self) -> bool {
+        !matches!(self.child.try_wait(), Ok(None))
+    }
+
     /// The child's process id.
     pub(crate) fn pid(&self) -> u32 {
         self.child.id()

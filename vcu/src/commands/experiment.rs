@@ -38,8 +38,12 @@ use std::path::{Path, PathBuf};
 pub struct Args {
     /// Every case (the only mode today; required so that a bare `vcu experiment` says what
     /// it would do).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "cases")]
     pub all: bool,
+    /// Only these cases, comma-separated: the thesis's (`optimal_low`, ..., `best_lap`),
+    /// `race`, `kinematic_best`, `slip_best`.
+    #[arg(long, value_delimiter = ',')]
+    pub cases: Vec<String>,
     /// Print the table as JSON.
     #[arg(long)]
     pub json: bool,
@@ -505,9 +509,23 @@ fn findings(cases: &[CaseReport]) -> Vec<Finding> {
 
 /// Run `vcu experiment`.
 pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
-    if !args.all {
-        bail!("vcu experiment: pass --all (every case of the thesis's table; see --help)");
+    if !args.all && args.cases.is_empty() {
+        bail!(
+            "vcu experiment: pass --all (every case of the thesis's table) or --cases A,B (see --help)"
+        );
     }
+    let known: Vec<&str> = CASES
+        .iter()
+        .map(|(n, _)| *n)
+        .chain(["race", "kinematic_best", "slip_best"])
+        .collect();
+    if let Some(bad) = args.cases.iter().find(|c| !known.contains(&c.as_str())) {
+        bail!(
+            "--cases: unknown case {bad:?}; the cases are {}",
+            known.join(", ")
+        );
+    }
+    let wanted = |name: &str| args.all || args.cases.iter().any(|c| c == name);
     let wall = std::time::Instant::now();
     let rec_path = |name: &str, v: Variant| -> Option<PathBuf> {
         args.out
@@ -519,7 +537,12 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     }
     let mut jobs = Vec::new();
     for v in [Variant::Ideal, Variant::Vpu, Variant::Sim2Real] {
-        for name in CASES.iter().map(|(n, _)| *n).chain(std::iter::once("race")) {
+        for name in CASES
+            .iter()
+            .map(|(n, _)| *n)
+            .chain(std::iter::once("race"))
+            .filter(|n| wanted(n))
+        {
             jobs.push(Job {
                 name: name.into(),
                 preset: name.into(),
@@ -532,6 +555,13 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     }
     let mut cases = run_all(args, &jobs)?;
     for kinematic in [true, false] {
+        if !wanted(if kinematic {
+            "kinematic_best"
+        } else {
+            "slip_best"
+        }) {
+            continue;
+        }
         match best_speed(args, kinematic)? {
             Some(r) => cases.push(r),
             None => eprintln!(

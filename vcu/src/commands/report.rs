@@ -540,13 +540,20 @@ pub fn vpu_plots(rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>> {
         dir,
         "vpu_phases",
         &Chart {
-            title: &format!("VPU time per frame by phase ({} frames)", frames.len()),
+            title: &format!(
+                "VPU time per frame by phase, {} frames: {}",
+                frames.len(),
+                rec.metadata(racecars_telemetry::vcu::VPU_METADATA)
+                    .and_then(|m| m.get("settings"))
+                    .map_or("vpu run", String::as_str)
+            ),
             x_label: "frame [-]",
             y_label: "time [ms]",
             series: vec![
-                Series::line("whole frame", p(|x| x.total), BLACK),
-                Series::line("grab", p(|x| x.grab), GREY),
-                Series::line("detect", p(|x| x.detect), RED),
+                Series::line("processing (all but acquire)", p(|x| x.processing), BLACK),
+                Series::line("convert", p(|x| x.convert), GREY),
+                Series::line("threshold + morphology", p(|x| x.threshold), RED),
+                Series::line("contours", p(|x| x.contours), GREEN_D),
                 Series::line("filter", p(|x| x.filter), BLUE),
                 Series::line("send", p(|x| x.send), ORANGE),
             ],

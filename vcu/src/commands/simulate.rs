@@ -691,7 +691,8 @@ pub fn run_loop<T: Tracker>(
                 world.is_off_track(),
             ));
         }
-        if let Some(slot) = recorder.as_deref_mut().and_then(Recorder::slot) {
+        // Lock-step: wait for the writer rather than lose a record.
+        if let Some(slot) = recorder.as_deref_mut().and_then(Recorder::slot_waiting) {
             let mut slot = slot;
             let st = &mut slot.step;
             st.step = seq - 1;
@@ -701,6 +702,7 @@ pub fn run_loop<T: Tracker>(
             st.latency_s = None;
             st.state = st.measured;
             st.frame_seq = 0;
+            st.capture_time_ns = 0;
             super::record::obstacles_into(&obstacles, &mut st.obstacles);
             st.overrun = false;
             st.command = racecars_telemetry::CommandRecord {

@@ -482,6 +482,7 @@ impl<T: Tracker> Service<T> {
         }
         let measured = CarMeasurement::from_estimate(e, self.last.steering, self.last.duty_cycle);
         let frame_seq = e.frame_seq;
+        let capture_ns = e.capture_time.0;
         let (lat, comparable) = predict::latency(
             e.capture_time,
             e.send_time,
@@ -538,6 +539,7 @@ impl<T: Tracker> Service<T> {
             st.latency_s = Some(lat);
             st.state = r::state(&m);
             st.frame_seq = frame_seq;
+            st.capture_time_ns = capture_ns;
             r::obstacles_into(&self.obstacles, &mut st.obstacles);
             st.overrun = overrun;
             st.command = command_record(&sent);
@@ -613,6 +615,7 @@ impl<T: Tracker> Service<T> {
         st.latency_s = None;
         st.state = [0.0; 8];
         st.frame_seq = 0;
+        st.capture_time_ns = 0;
         st.obstacles.clear();
         st.overrun = false;
         st.command = command_record(&last);

@@ -15,7 +15,8 @@
 //!
 //! `--show` opens a window with the overlays of Figures 1.6/1.7 (box, heading, state text)
 //! when a display exists (DISPLAY or WAYLAND_DISPLAY), and is ignored with a warning
-//! otherwise; `--record FILE` writes the annotated frames as an MJPEG AVI.
+//! otherwise; `--record-video FILE.avi` writes the annotated frames as an MJPEG AVI and
+//! `--record FILE.mcap` every frame's detections, states and phase times (telemetry).
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
@@ -66,7 +67,11 @@ pub struct Args {
     #[arg(long)]
     pub show: bool,
     /// Write the annotated frames to this video file (MJPEG AVI).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE.avi")]
+    pub record_video: Option<PathBuf>,
+    /// Record every frame's detections, filtered states and phase times to this MCAP file
+    /// (`/vpu/frame`; `vcu report` plots it, `vcu export` writes its CSV).
+    #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
@@ -118,6 +123,57 @@ pub struct RunSummary {
     pub fps: f64,
     /// Phase times, ms.
     pub phases: Option<PhaseReport>,
+    /// `--record`: frames written to the MCAP file.
+    pub recorded_frames: Option<u64>,
+    /// `--record`: frames the writer could not take (none when all were written).
+    pub dropped_records: Option<u64>,
+}
+
+/// One frame into its pooled record (nothing allocated: the targets' vector has its room).
+fn fill_frame(
+    r: &mut racecars_telemetry::VpuFrame,
+    tr: &Tracker,
+    est: &racecars_protocol::StateEstimate,
+    fp: &FramePhases,
+    full_frame: bool,
+) {
+    use racecars_vision::kalman::TrackStatus;
+    r.frame = est.frame_seq;
+    r.full_frame = full_frame;
+    r.sent_status = match est.status {
+        TrackingStatus::Tracking => 0,
+        TrackingStatus::Coasting(_) => 1,
+        TrackingStatus::Lost => 2,
+    };
+    r.targets.clear();
+    let room = r.targets.capacity();
+    for (i, t) in tr.results().iter().enumerate().take(room) {
+        let e = &t.estimate;
+        let (status, coasting_frames) = match e.status {
+            TrackStatus::Tracking => (0, 0),
+            TrackStatus::Coasting(n) => (1, n),
+            TrackStatus::Lost => (2, 0),
+            TrackStatus::Uninitialised => (3, 0),
+        };
+        r.targets.push(racecars_telemetry::records::TargetRecord {
+            index: i as u32,
+            status,
+            coasting_frames,
+            measured: t.detection.as_ref().map(|d| d.track),
+            measured_yaw: t.measured_heading,
+            size_m: t.detection.as_ref().map(|d| d.size_m),
+            filtered: [e.x, e.y, e.theta, e.v_x_body, e.v_y_body, e.yaw_rate],
+        });
+    }
+    r.phases_ms = racecars_telemetry::records::VpuPhases {
+        acquire: fp.acquire_s * 1e3,
+        convert: fp.convert_s * 1e3,
+        threshold: fp.threshold_s * 1e3,
+        contours: fp.contours_s * 1e3,
+        filter: fp.filter_s * 1e3,
+        send: fp.send_s * 1e3,
+        processing: fp.processing_s() * 1e3,
+    };
 }
 
 /// Runs the service.
@@ -232,6 +288,30 @@ pub fn run(args: &Args) -> Result<()> {
     let mut stats = PhaseStats::default();
     let mut summary = RunSummary::default();
     let mut phases = TrackerPhases::default();
+    let mut recorder = match &args.record {
+        Some(p) => {
+            anyhow::ensure!(
+                p.extension().is_some_and(|e| e == "mcap"),
+                "--record {}: an MCAP file (FILE.mcap); the annotated video is --record-video FILE.avi",
+                p.display()
+            );
+            let t0 = source::realtime_now().0;
+            Some(
+                racecars_telemetry::vcu::start_vpu(
+                    p,
+                    t0,
+                    cfg.targets.len().max(1),
+                    &format!(
+                        "vpu run --config {}, {} target(s)",
+                        args.config.display(),
+                        cfg.targets.len()
+                    ),
+                )
+                .with_context(|| format!("--record {}", p.display()))?,
+            )
+        }
+        None => None,
+    };
     let start = Instant::now();
     let mut last_report = Instant::now();
     let mut seq: u64 = 0;
@@ -356,7 +436,14 @@ pub fn run(args: &Args) -> Result<()> {
                 fp.send_s * 1e3,
             )?;
         }
-        if show || args.record.is_some() {
+        if let Some(r) = recorder.as_mut()
+            && let Some(mut slot) = r.slot()
+        {
+            fill_frame(&mut slot, tr, &est, &fp, phases.detect.full_frame);
+            slot.t_s = start.elapsed().as_secs_f64();
+            r.commit(slot);
+        }
+        if show || args.record_video.is_some() {
             draw_overlay(&frame, tr, &mut overlay, &est)?;
             if show {
                 highgui::imshow("vpu", &overlay)?;
@@ -364,7 +451,7 @@ pub fn run(args: &Args) -> Result<()> {
                     break; // Esc
                 }
             }
-            if let Some(path) = &args.record {
+            if let Some(path) = &args.record_video {
                 if writer.is_none() {
                     let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?;
                     let w = videoio::VideoWriter::new(
@@ -375,7 +462,10 @@ pub fn run(args: &Args) -> Result<()> {
                         true,
                     )?;
                     if !w.is_opened()? {
-                        bail!("--record {}: cannot write this video file", path.display());
+                        bail!(
+                            "--record-video {}: cannot write this video file",
+                            path.display()
+                        );
                     }
                     writer = Some(w);
                 }
@@ -398,6 +488,24 @@ pub fn run(args: &Args) -> Result<()> {
     }
     if let Some(mut w) = log {
         w.flush()?;
+    }
+    if let (Some(r), Some(p)) = (recorder, &args.record) {
+        let failure = r.failure();
+        let s = r
+            .finish()
+            .with_context(|| format!("--record {}", p.display()))?;
+        eprintln!(
+            "recorded {} frames ({:.1} MB) to {}; {} dropped",
+            s.records,
+            s.bytes as f64 / 1e6,
+            p.display(),
+            s.dropped
+        );
+        if let Some(f) = failure {
+            bail!("--record {}: the writer failed: {f}", p.display());
+        }
+        summary.recorded_frames = Some(s.records);
+        summary.dropped_records = Some(s.dropped);
     }
     summary.truths_skipped = src.skipped();
     summary.wall_s = start.elapsed().as_secs_f64();
