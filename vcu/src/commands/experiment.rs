@@ -624,7 +624,7 @@ fn solver_vs_n(dir: &Path, jobs: &[Job]) -> Result<()> {
         dir,
         "solver_time_vs_n",
         &Chart {
-            title: "NMPC time (prepare + feedback) against the horizon N, thesis cases (lock-step, this machine)",
+            title: "NMPC time (prepare + feedback) against N over the thesis cases (N = 20, 40; vcu bench nmpc: 20..50)",
             x_label: "N [stages]",
             y_label: "time [ms]",
             series: vec![

@@ -217,6 +217,11 @@ fn track_lines(rec: &Recording) -> Vec<Vec<(f64, f64)>> {
                         .collect()
                 })
                 .unwrap_or_default();
+            // Drawn as a loop in Foxglove (LINE_LOOP): close it here too.
+            let mut pts = pts;
+            if let Some(&p0) = pts.first() {
+                pts.push(p0);
+            }
             out.push(pts);
         }
     }
