@@ -168,7 +168,7 @@ impl Service {
                 let mut w = std::io::BufWriter::new(f);
                 writeln!(
                     w,
-                    "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,steering_rad,duty_cycle,s_m,offset_m,off_track"
+                    "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,steering_rad,duty_cycle,s_m,offset_m,off_track,wall_s"
                 )?;
                 Some(w)
             }
@@ -255,7 +255,7 @@ impl Service {
             let (s, off) = self.world.car_on_track();
             writeln!(
                 w,
-                "{:.4},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{}",
+                "{:.4},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{},{:.6}",
                 self.world.time(),
                 c.x,
                 c.y,
@@ -267,7 +267,11 @@ impl Service {
                 c.duty_cycle,
                 s,
                 off,
-                u8::from(self.world.is_off_track())
+                u8::from(self.world.is_off_track()),
+                // The wall clock (Unix epoch, s): to line the log up with other processes.
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0.0, |d| d.as_secs_f64())
             )?;
         }
         Ok(())

@@ -1,7 +1,9 @@
 //! Helpers for the integration tests: the binaries that `cargo test --workspace` built, started
 //! as separate processes on loopback with ephemeral ports.
 
+pub mod browser;
 pub mod faults;
+pub mod http;
 /// The fault proxy (its own crate, shared with `vcu bench soak`).
 pub use racecars_faultproxy as proxy;
 

@@ -3,8 +3,15 @@
 
 mod cli;
 mod commands;
+mod web;
 
 use std::process::ExitCode;
+
+// The unit tests' "allocates nothing" checks count the allocations of the thread that arms
+// the counter (racecars_testkit); other threads are not disturbed.
+#[cfg(test)]
+#[global_allocator]
+static GLOBAL: racecars_testkit::CountingAllocator = racecars_testkit::CountingAllocator;
 
 use clap::Parser;
 

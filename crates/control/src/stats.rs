@@ -81,6 +81,11 @@ pub struct RunStats {
 }
 
 impl RunStats {
+    /// The completed laps kept so far (the first `max_laps`).
+    pub fn laps(&self) -> &[LapRecord] {
+        &self.records
+    }
+
     /// Statistics for a track of `length` m, the run starting at time `t0` with the car at `s0`.
     pub fn new(length: f64, t0: f64, s0: f64, max_laps: usize) -> Self {
         let mut laps = LapCounter::new(length);

@@ -69,25 +69,26 @@ pub fn export(rec: &Recording, dir: &Path, all: bool) -> Result<Vec<(PathBuf, us
         if !all && ch.schema == "foxglove.SceneUpdate" {
             continue;
         }
+        // Two passes: the columns first (the union over the messages), then the rows, so a
+        // long recording is never held as cells.
         let mut columns: Vec<String> = vec!["log_time_s".into()];
         let mut index: HashMap<String, usize> = HashMap::new();
-        let mut rows: Vec<Vec<(usize, String)>> = Vec::new();
-        for (i, m) in rec.topic(&ch.topic).enumerate() {
-            let v: Value = serde_json::from_slice(&m.data).map_err(|e| Error::Format {
+        let mut cells = Vec::new();
+        let parse = |i: usize, data: &[u8]| -> Result<Value, Error> {
+            serde_json::from_slice(data).map_err(|e| Error::Format {
                 path: String::new(),
                 message: format!("{} message {i}: {e}", ch.topic),
-            })?;
-            let mut cells = Vec::new();
-            flatten(&mut String::new(), &v, &mut cells);
-            let mut row = vec![(0, format!("{}", m.log_time as f64 * 1e-9))];
-            for (k, c) in cells {
-                let j = *index.entry(k.clone()).or_insert_with(|| {
+            })
+        };
+        for (i, m) in rec.topic(&ch.topic).enumerate() {
+            cells.clear();
+            flatten(&mut String::new(), &parse(i, &m.data)?, &mut cells);
+            for (k, _) in cells.drain(..) {
+                if !index.contains_key(&k) {
+                    index.insert(k.clone(), columns.len());
                     columns.push(k);
-                    columns.len() - 1
-                });
-                row.push((j, c));
+                }
             }
-            rows.push(row);
         }
         let path = dir.join(file_name(&ch.topic));
         let f = std::fs::File::create(&path).map_err(|e| Error::io(&path, e))?;
@@ -95,15 +96,22 @@ pub fn export(rec: &Recording, dir: &Path, all: bool) -> Result<Vec<(PathBuf, us
         let io = |e| Error::io(&path, e);
         writeln!(w, "{}", columns.join(",")).map_err(io)?;
         let mut line = vec![String::new(); columns.len()];
-        for row in &rows {
+        let mut rows = 0usize;
+        for (i, m) in rec.topic(&ch.topic).enumerate() {
             line.iter_mut().for_each(String::clear);
-            for (j, c) in row {
-                line[*j].push_str(c);
+            line[0] = format!("{}", m.log_time as f64 * 1e-9);
+            cells.clear();
+            flatten(&mut String::new(), &parse(i, &m.data)?, &mut cells);
+            for (k, c) in cells.drain(..) {
+                if let Some(&j) = index.get(&k) {
+                    line[j] = c;
+                }
             }
             writeln!(w, "{}", line.join(",")).map_err(io)?;
+            rows += 1;
         }
         w.flush().map_err(io)?;
-        written.push((path, rows.len()));
+        written.push((path, rows));
     }
     Ok(written)
 }

@@ -47,8 +47,14 @@ pub struct Recording {
 impl Recording {
     /// Read a file.
     pub fn read(path: &Path) -> Result<Recording, Error> {
+        Recording::read_topics(path, |_| true)
+    }
+
+    /// Read a file, keeping only the messages of the topics `keep` accepts (a ten-minute
+    /// run's scene channels are hundreds of MB that a replay does not need).
+    pub fn read_topics(path: &Path, keep: impl Fn(&str) -> bool) -> Result<Recording, Error> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        Recording::from_bytes(&bytes).map_err(|e| match e {
+        Recording::from_bytes_keeping(&bytes, &keep).map_err(|e| match e {
             Error::Format { message, .. } => Error::Format {
                 path: path.display().to_string(),
                 message,
@@ -59,6 +65,14 @@ impl Recording {
 
     /// Read a file's bytes.
     pub fn from_bytes(bytes: &[u8]) -> Result<Recording, Error> {
+        Recording::from_bytes_keeping(bytes, &|_| true)
+    }
+
+    /// Read a file's bytes, keeping the messages of the topics `keep` accepts.
+    pub fn from_bytes_keeping(
+        bytes: &[u8],
+        keep: &dyn Fn(&str) -> bool,
+    ) -> Result<Recording, Error> {
         if bytes.len() < mcap::MAGIC.len() || bytes[..mcap::MAGIC.len()] != *mcap::MAGIC {
             return Err(Error::Format {
                 path: String::new(),
@@ -98,7 +112,7 @@ impl Recording {
                     };
                     for r in inner {
                         match r {
-                            Ok(r) => rec.take(r, &mut schemas, &mut channels),
+                            Ok(r) => rec.take(r, &mut schemas, &mut channels, keep),
                             Err(e) => {
                                 rec.truncated = Some(format!("a chunk cannot be read: {e}"));
                                 break;
@@ -110,7 +124,7 @@ impl Recording {
                     }
                 }
                 mcap::records::Record::Footer(_) => footer = true,
-                r => rec.take(r, &mut schemas, &mut channels),
+                r => rec.take(r, &mut schemas, &mut channels, keep),
             }
         }
         if !footer && rec.truncated.is_none() {
@@ -124,6 +138,7 @@ impl Recording {
         r: mcap::records::Record<'_>,
         schemas: &mut BTreeMap<u16, String>,
         channels: &mut BTreeMap<u16, usize>,
+        keep: &dyn Fn(&str) -> bool,
     ) {
         use mcap::records::Record;
         match r {
@@ -144,8 +159,12 @@ impl Recording {
             Record::Message { header, data } => {
                 let topic = channels
                     .get(&header.channel_id)
-                    .map(|&i| self.channels[i].topic.clone())
+                    .map(|&i| self.channels[i].topic.as_str())
                     .unwrap_or_default();
+                if !keep(topic) {
+                    return;
+                }
+                let topic = topic.to_string();
                 self.messages.push(Message {
                     topic,
                     log_time: header.log_time,

@@ -146,6 +146,95 @@ pub struct VcuStep {
     pub truth: Option<State>,
 }
 
+impl VcuStep {
+    /// Become a copy of `src` without allocating when the vectors have the room (a derived
+    /// `clone_from` would allocate anew). Every field is named, so a new field must be added
+    /// here too.
+    pub fn copy_from(&mut self, src: &VcuStep) {
+        let VcuStep {
+            step,
+            t_s,
+            driving,
+            measured,
+            latency_s,
+            state,
+            frame_seq,
+            capture_time_ns,
+            obstacles,
+            overrun,
+            command,
+            s_m,
+            offset_m,
+            e_rr_m,
+            v_ref_mps,
+            phases_ms,
+            qp_iterations,
+            fallback,
+            avoid_active,
+            avoid_blocked,
+            avoid_stop,
+            off_track,
+            reference,
+            predicted,
+            truth,
+        } = src;
+        self.step = *step;
+        self.t_s = *t_s;
+        self.driving = *driving;
+        self.measured = *measured;
+        self.latency_s = *latency_s;
+        self.state = *state;
+        self.frame_seq = *frame_seq;
+        self.capture_time_ns = *capture_time_ns;
+        self.obstacles.clear();
+        self.obstacles.extend_from_slice(obstacles);
+        self.overrun = *overrun;
+        self.command = *command;
+        self.s_m = *s_m;
+        self.offset_m = *offset_m;
+        self.e_rr_m = *e_rr_m;
+        self.v_ref_mps = *v_ref_mps;
+        self.phases_ms = *phases_ms;
+        self.qp_iterations = *qp_iterations;
+        self.fallback = *fallback;
+        self.avoid_active = *avoid_active;
+        self.avoid_blocked = *avoid_blocked;
+        self.avoid_stop = *avoid_stop;
+        self.off_track = *off_track;
+        self.reference.clear();
+        self.reference.extend_from_slice(reference);
+        self.predicted.clear();
+        self.predicted.extend_from_slice(predicted);
+        self.truth = *truth;
+    }
+}
+
+impl AvoidGrid {
+    /// Become a copy of `src` without allocating when the vectors have the room.
+    pub fn copy_from(&mut self, src: &AvoidGrid) {
+        let AvoidGrid {
+            step,
+            t_s,
+            nodes_per_line,
+            nodes,
+            path,
+            border_left,
+            border_right,
+        } = src;
+        self.step = *step;
+        self.t_s = *t_s;
+        self.nodes_per_line = *nodes_per_line;
+        self.nodes.clear();
+        self.nodes.extend_from_slice(nodes);
+        self.path.clear();
+        self.path.extend_from_slice(path);
+        self.border_left.clear();
+        self.border_left.extend_from_slice(border_left);
+        self.border_right.clear();
+        self.border_right.extend_from_slice(border_right);
+    }
+}
+
 /// Obstacle avoidance's grid at a step with a threat. Channel `/vcu/avoid`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct AvoidGrid {

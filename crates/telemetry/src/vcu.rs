@@ -41,6 +41,16 @@ pub struct VcuRecord {
 }
 
 impl VcuRecord {
+    /// Become a copy of `src` without allocating when the vectors have the room; the grid is
+    /// copied only when `src` has one.
+    pub fn copy_from(&mut self, src: &VcuRecord) {
+        self.step.copy_from(&src.step);
+        self.has_grid = src.has_grid;
+        if src.has_grid {
+            self.grid.copy_from(&src.grid);
+        }
+    }
+
     /// A record whose vectors hold a horizon of `stages` and `obstacles` obstacles and a grid
     /// of `nodes` nodes and `samples` border samples without growing.
     pub fn with_capacity(stages: usize, obstacles: usize, nodes: usize, samples: usize) -> Self {

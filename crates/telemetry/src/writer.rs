@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 /// The longest a written record waits in an open chunk before it is flushed to the file.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 /// Uncompressed size at which a chunk is closed.
-pub const CHUNK_BYTES: u64 = 512 * 1024;
+pub const CHUNK_BYTES: u64 = 256 * 1024;
 
 /// An MCAP file being written: JSON channels with their schemas, attachments, metadata.
 pub struct McapSink {
@@ -156,13 +156,18 @@ impl McapSink {
     }
 }
 
-/// The writer thread yields the CPU to the control thread: nice 10 (Linux sets it per
+/// The writer thread yields the CPU to everything else: SCHED_IDLE (it runs only on a core
+/// nothing else wants; the pool gives it seconds of slack), else nice 19 (Linux sets both per
 /// thread). Refused (a sandbox): it runs at the process's priority.
 fn lower_priority() {
-    // SAFETY: plain system calls on this thread's id; no memory is passed.
+    // SAFETY: plain system calls on this thread (id 0: the caller); the sched_param lives on
+    // the stack for the call.
     unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+        let param = libc::sched_param { sched_priority: 0 };
+        if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) != 0 {
+            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+            let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 19);
+        }
     }
 }
 

@@ -318,10 +318,10 @@ fn run_job(args: &Args, job: &Job) -> Result<CaseReport> {
     };
     let r: LoopResult = if job.kinematic {
         let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
-        run_loop(&setup, t, &opts, None, recorder.as_mut())?
+        run_loop(&setup, t, &opts, None, recorder.as_mut(), None)?
     } else {
         let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
-        run_loop(&setup, t, &opts, None, recorder.as_mut())?
+        run_loop(&setup, t, &opts, None, recorder.as_mut(), None)?
     };
     if let (Some(rec), Some(p)) = (recorder, &job.record) {
         super::record::finish(rec, p)?;
@@ -573,7 +573,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     if let Some(d) = &args.out {
         for job in &jobs {
             if let Some(p) = &job.record {
-                let rec = racecars_telemetry::Recording::read(p)?;
+                let rec = racecars_telemetry::Recording::read_topics(p, |t| {
+                    t != racecars_telemetry::TOPIC_SCENE
+                })?;
                 let dir = p.parent().unwrap_or(Path::new("."));
                 super::report::vcu_plots(&rec, dir)
                     .with_context(|| format!("plots of {}", p.display()))?;
@@ -604,7 +606,9 @@ fn solver_vs_n(dir: &Path, jobs: &[Job]) -> Result<()> {
     let mut p99 = Vec::new();
     for job in jobs.iter().filter(|j| j.variant == Variant::Ideal) {
         let Some(p) = &job.record else { continue };
-        let rec = racecars_telemetry::Recording::read(p)?;
+        let rec = racecars_telemetry::Recording::read_topics(p, |t| {
+            t != racecars_telemetry::TOPIC_SCENE
+        })?;
         let steps: Vec<racecars_telemetry::VcuStep> = rec.parse(racecars_telemetry::TOPIC_STEP)?;
         let n = steps
             .first()

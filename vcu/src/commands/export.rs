@@ -24,7 +24,10 @@ pub struct Args {
 
 /// Run `vcu export`.
 pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
-    let rec = racecars_telemetry::Recording::read(&args.file)?;
+    let all = args.all;
+    let rec = racecars_telemetry::Recording::read_topics(&args.file, |t| {
+        all || (t != racecars_telemetry::TOPIC_SCENE && t != racecars_telemetry::TOPIC_TRACK)
+    })?;
     if let Some(t) = &rec.truncated {
         eprintln!("vcu export: {}: {t}", args.file.display());
     }

@@ -55,6 +55,18 @@ pub fn track_scene(setup: &Setup) -> TrackScene {
     scene
 }
 
+/// A record sized for this setup: a horizon of `horizon` stages, the most obstacles, the
+/// avoidance's grid.
+pub fn new_record(setup: &Setup, horizon: usize) -> VcuRecord {
+    let (nodes, samples) = setup.avoid.as_ref().map_or((0, 0), |a| {
+        (
+            a.lines * a.nodes,
+            setup.planner_config.horizon.samples.max(a.lines),
+        )
+    });
+    VcuRecord::with_capacity(horizon + 1, racecars_avoid::MAX_OBSTACLES, nodes, samples)
+}
+
 /// Start recording to `path`; `t0_ns` is the log time of t = 0.
 pub fn start(
     path: &Path,
@@ -63,15 +75,9 @@ pub fn start(
     horizon: usize,
     t0_ns: u64,
 ) -> Result<Recorder<VcuRecord>> {
-    let (nodes, samples) = setup.avoid.as_ref().map_or((0, 0), |a| {
-        (
-            a.lines * a.nodes,
-            setup.planner_config.horizon.samples.max(a.lines),
-        )
-    });
     let body = [setup.car.body.length_m, setup.car.body.width_m];
     racecars_telemetry::vcu::start_vcu(path, spec, track_scene(setup), body, t0_ns, || {
-        VcuRecord::with_capacity(horizon + 1, racecars_avoid::MAX_OBSTACLES, nodes, samples)
+        new_record(setup, horizon)
     })
     .with_context(|| format!("--record {}", path.display()))
 }

@@ -251,7 +251,7 @@ fn replay<T: Tracker>(
 
 /// Replay a recording; the report (a difference is not an error here: [`run`] makes it one).
 pub fn replay_file(file: &Path) -> Result<ReplayReport> {
-    let rec = Recording::read(file)?;
+    let rec = Recording::read_topics(file, |t| t == TOPIC_STEP)?;
     let steps: Vec<VcuStep> = rec.parse(TOPIC_STEP)?;
     if steps.is_empty() {
         bail!("{}: no /vcu/step message to replay", file.display());

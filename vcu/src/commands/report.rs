@@ -569,7 +569,8 @@ pub fn vpu_plots(rec: &Recording, dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Run `vcu report`.
 pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
-    let rec = Recording::read(&args.file)?;
+    // The scene channels only redraw what the steps hold: not read (they are most of a file).
+    let rec = Recording::read_topics(&args.file, |t| t != racecars_telemetry::TOPIC_SCENE)?;
     if let Some(t) = &rec.truncated {
         eprintln!("vcu report: {}: {t}", args.file.display());
     }

@@ -71,6 +71,11 @@ pub struct Args {
     /// is counted as dropped and makes the run fail at exit.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Serve the live view (and its e-stop) on this address, e.g. 127.0.0.1:8080 (port 0:
+    /// any; the address and the e-stop token are printed on stderr). Loopback only unless
+    /// --insecure.
+    #[arg(long, value_name = "ADDR")]
+    pub web: Option<SocketAddr>,
     /// Real-time flags of the control thread.
     #[command(flatten)]
     pub realtime: RealtimeArgs,
@@ -221,6 +226,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
+    // The recorder's and the web view's threads start before the real-time flags, so that
+    // they do not inherit the control thread's scheduling.
+    let outputs = outputs(args, &cfg, &setup)?;
     // The control loop runs on this thread (current-thread runtime): the flags go here, after
     // the planning at start and before the first step.
     if cfg.realtime.any() {
@@ -228,33 +236,11 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             tracing::info!("real time: {applied}");
         }
     }
-    let recording = match &args.record {
-        Some(p) => {
-            let spec = super::record::run_spec(
-                &setup,
-                &super::record::SpecArgs {
-                    command: "run",
-                    model: match cfg.model {
-                        ModelChoice::Slip => "slip",
-                        ModelChoice::Kinematic => "kinematic",
-                    },
-                    replan: false,
-                    constant_speed: None,
-                },
-            );
-            let t0 = service::realtime_now().0;
-            Some(service::Recording {
-                recorder: super::record::start(p, &setup, &spec, setup.preset.horizon, t0)?,
-                geometry: super::record::BorderGeometry::of(&setup),
-            })
-        }
-        None => None,
-    };
     let opts = ServeOptions {
         stats_every: args.stats_every,
-        recording,
+        outputs,
     };
-    let (report, recording) = rt.block_on(async {
+    let (report, outputs) = rt.block_on(async {
         match cfg.model {
             ModelChoice::Slip => {
                 let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
@@ -266,8 +252,8 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             }
         }
     })?;
-    let recorded = match (recording, &args.record) {
-        (Some(r), Some(p)) => Some(super::record::finish(r.recorder, p)?),
+    let recorded = match (outputs.and_then(|o| o.recorder), &args.record) {
+        (Some(r), Some(p)) => Some(super::record::finish(r, p)?),
         _ => None,
     };
     if args.json {
@@ -295,7 +281,73 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
 /// What `serve` takes beyond the settings.
 struct ServeOptions {
     stats_every: Option<f64>,
-    recording: Option<service::Recording>,
+    outputs: Option<service::Outputs>,
+}
+
+/// `--record` and `--web`, started.
+fn outputs(
+    args: &Args,
+    cfg: &RunConfig,
+    setup: &super::simulate::Setup,
+) -> Result<Option<service::Outputs>> {
+    if args.record.is_none() && args.web.is_none() {
+        return Ok(None);
+    }
+    let recorder = match &args.record {
+        Some(p) => {
+            let spec = super::record::run_spec(
+                setup,
+                &super::record::SpecArgs {
+                    command: "run",
+                    model: match cfg.model {
+                        ModelChoice::Slip => "slip",
+                        ModelChoice::Kinematic => "kinematic",
+                    },
+                    replan: false,
+                    constant_speed: None,
+                },
+            );
+            let t0 = service::realtime_now().0;
+            Some(super::record::start(
+                p,
+                setup,
+                &spec,
+                setup.preset.horizon,
+                t0,
+            )?)
+        }
+        None => None,
+    };
+    let make = || super::record::new_record(setup, setup.preset.horizon);
+    let web = match args.web {
+        Some(addr) => {
+            if !addr.ip().is_loopback() && !args.insecure {
+                anyhow::bail!(
+                    "--web {addr}: not a loopback address; the page shows the car and its stop \
+                     needs only the token printed here: pass --insecure to serve it to the network"
+                );
+            }
+            let (view, publisher) = crate::web::start(
+                addr,
+                &super::record::track_scene(setup),
+                [setup.car.body.length_m, setup.car.body.width_m],
+                setup.preset.sample_time_s,
+                make,
+            )?;
+            eprintln!(
+                "vcu: web view on http://{}/ (e-stop token {})",
+                view.addr, view.token
+            );
+            Some(publisher)
+        }
+        None => None,
+    };
+    Ok(Some(service::Outputs {
+        recorder,
+        web,
+        geometry: super::record::BorderGeometry::of(setup),
+        scratch: Box::new(make()),
+    }))
 }
 
 async fn serve<T: Tracker>(
@@ -305,10 +357,10 @@ async fn serve<T: Tracker>(
     key: Option<Key>,
     tracker: T,
     opts: ServeOptions,
-) -> Result<(ServiceReport, Option<service::Recording>)> {
+) -> Result<(ServiceReport, Option<service::Outputs>)> {
     let ServeOptions {
         stats_every,
-        recording,
+        outputs,
     } = opts;
     use tokio::signal::unix::{SignalKind, signal};
     let sock = udp_socket(cfg.net.listen, &cfg.net, true)?;
@@ -358,7 +410,7 @@ async fn serve<T: Tracker>(
         ctl = ctl.with_avoidance(a);
     }
     let mut svc = Service::new(ServiceParts {
-        recording,
+        outputs,
         stats_every_s: stats_every,
         socket,
         challenger: Encoder::with_random_sender(key.clone()),
@@ -415,8 +467,9 @@ async fn serve<T: Tracker>(
     };
     svc.stop();
     tracing::info!("{why}: D = 0 sent, exiting");
-    let recording = svc.take_recording();
-    Ok((svc.report(), recording))
+    // The report first: it reads the web view's counters from the outputs.
+    let report = svc.report();
+    Ok((report, svc.take_outputs()))
 }
 
 fn print_table(r: &ServiceReport, out: &mut dyn Write) -> Result<()> {
@@ -480,6 +533,17 @@ fn print_table(r: &ServiceReport, out: &mut dyn Write) -> Result<()> {
             out,
             "  {:<34} {g:.3} m, {} contacts",
             "min gap to obstacles (estimate)", r.run.collisions
+        )?;
+    }
+    if r.estop_steps > 0 || r.estop_refused > 0 {
+        writeln!(
+            out,
+            "  {:<34} {} steps latched, {} requests refused, request -> stop {}",
+            "e-stop (web view)",
+            r.estop_steps,
+            r.estop_refused,
+            r.estop_latency_ms
+                .map_or("-".to_string(), |l| format!("{l:.2} ms"))
         )?;
     }
     for a in &r.alarms {

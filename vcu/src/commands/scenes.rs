@@ -126,7 +126,7 @@ fn run_one(
         grid: None,
         keep_path: false,
     };
-    let r = run_loop(&setup, tracker, &opts, None, None)?;
+    let r = run_loop(&setup, tracker, &opts, None, None, None)?;
     let steps = r.avoidance.as_ref().map_or(0, |a| a.stats.avoidance_steps);
     Ok((r.run, r.min_gap_m, steps))
 }

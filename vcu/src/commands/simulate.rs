@@ -100,6 +100,14 @@ pub struct Args {
     /// and `vcu export` read it).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Serve the live view and its e-stop on this address (port 0: any; the address and the
+    /// token are printed on stderr); the run is then paced in real time. Loopback only unless
+    /// --insecure.
+    #[arg(long, value_name = "ADDR")]
+    pub web: Option<std::net::SocketAddr>,
+    /// With --web: serve a non-loopback address.
+    #[arg(long)]
+    pub insecure: bool,
     /// Replan over the horizon every step from the car's state (the receding-horizon QPs of
     /// section 3.2, joined to the global line) instead of following the global plan alone.
     #[arg(long)]
@@ -592,6 +600,7 @@ pub fn run_loop<T: Tracker>(
     opts: &LoopOptions,
     mut trace: Option<&mut dyn Write>,
     mut recorder: Option<&mut Recorder<VcuRecord>>,
+    mut web: Option<&mut crate::web::Publisher>,
 ) -> Result<LoopResult> {
     let LoopOptions {
         laps,
@@ -624,6 +633,12 @@ pub fn run_loop<T: Tracker>(
     let mut seq = 0u64;
     let mut last_estimate: Option<(CarMeasurement, racecars_protocol::ObstacleList)> = None;
     let geom = super::record::BorderGeometry::of(setup);
+    // One record a step, filled once, then copied to the recorder and the web view.
+    let mut scratch = (recorder.is_some() || web.is_some())
+        .then(|| Box::new(super::record::new_record(setup, ctl.tracker().horizon())));
+    // With a web view the run is paced in real time, so that a person can watch it.
+    let wall_start = std::time::Instant::now();
+    let mut last_steering = setup.car.limits.steering_rad.clamp(0.0);
     if let Some(w) = trace.as_deref_mut() {
         writeln!(
             w,
@@ -674,10 +689,24 @@ pub fn run_loop<T: Tracker>(
             plan_h.record(out.avoid.plan_s);
         }
         seq += 1;
+        // The web view's e-stop: D = 0 with the steering held, latched until released.
+        let estop = web.as_deref().is_some_and(crate::web::Publisher::estop);
+        let (steering, duty_cycle) = if estop {
+            if let Some(w) = web.as_deref_mut() {
+                w.stop_sent();
+            }
+            (last_steering, setup.car.limits.duty_cycle.clamp(0.0))
+        } else {
+            if let Some(w) = web.as_deref_mut() {
+                w.released();
+            }
+            (out.answer.steering, out.answer.duty_cycle)
+        };
+        last_steering = steering;
         world.command(&Command {
             seq,
-            steering: out.answer.steering,
-            duty_cycle: out.answer.duty_cycle,
+            steering,
+            duty_cycle,
             estimate_seq: seq,
             issue_time: Timestamp::from_secs_f64(t),
         });
@@ -691,13 +720,11 @@ pub fn run_loop<T: Tracker>(
                 world.is_off_track(),
             ));
         }
-        // Lock-step: wait for the writer rather than lose a record.
-        if let Some(slot) = recorder.as_deref_mut().and_then(Recorder::slot_waiting) {
-            let mut slot = slot;
+        if let Some(slot) = scratch.as_deref_mut() {
             let st = &mut slot.step;
             st.step = seq - 1;
             st.t_s = t;
-            st.driving = true;
+            st.driving = !estop;
             st.measured = super::record::state(&m);
             st.latency_s = None;
             st.state = st.measured;
@@ -707,18 +734,39 @@ pub fn run_loop<T: Tracker>(
             st.overrun = false;
             st.command = racecars_telemetry::CommandRecord {
                 seq,
-                steering: out.answer.steering,
-                duty_cycle: out.answer.duty_cycle,
+                steering,
+                duty_cycle,
                 estimate_seq: seq,
             };
             st.off_track = world.is_off_track();
             st.truth = Some(super::record::state(&measured(&world.car())));
-            super::record::fill_controller(&mut slot, &geom, &setup.track, &ctl, &out);
+            super::record::fill_controller(slot, &geom, &setup.track, &ctl, &out);
             let ph = &mut slot.step.phases_ms;
             ph.step = step_s * 1e3;
             ph.reference = (ph.step - ph.prepare - ph.feedback - ph.avoid - ph.plan).max(0.0);
-            if let Some(r) = recorder.as_deref_mut() {
-                r.commit(slot);
+            // Lock-step: wait for the writer rather than lose a record.
+            if let Some(r) = recorder.as_deref_mut()
+                && let Some(mut buf) = r.slot_waiting()
+            {
+                buf.copy_from(slot);
+                r.commit(buf);
+            }
+            if let Some(w) = web.as_deref_mut() {
+                let laps = stats.laps();
+                let counters = crate::web::counters(0, 0, 0, 0, 0, seq, 0, 0);
+                w.publish(|s| {
+                    s.record.copy_from(slot);
+                    s.laps.clear();
+                    let n = laps.len().min(s.laps.capacity());
+                    s.laps.extend_from_slice(&laps[..n]);
+                    s.counters = counters;
+                });
+            }
+        }
+        if web.is_some() {
+            let due = wall_start + std::time::Duration::from_secs_f64(world.time());
+            if let Some(wait) = due.checked_duration_since(std::time::Instant::now()) {
+                std::thread::sleep(wait);
             }
         }
         // The step is judged where the car really is (truth), not where the estimate says.
@@ -805,6 +853,7 @@ fn drive<T: Tracker>(
     max_time: f64,
     trace: Option<&mut dyn Write>,
     recorder: Option<&mut Recorder<VcuRecord>>,
+    web: Option<&mut crate::web::Publisher>,
 ) -> Result<(LoopResult, usize)> {
     let n = tracker.horizon();
     let opts = LoopOptions {
@@ -818,7 +867,7 @@ fn drive<T: Tracker>(
         }),
         keep_path: false,
     };
-    let r = run_loop(setup, tracker, &opts, trace, recorder)?;
+    let r = run_loop(setup, tracker, &opts, trace, recorder, web)?;
     Ok((r, n))
 }
 
@@ -872,15 +921,53 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         }
         None => None,
     };
+    let mut web = match args.web {
+        Some(addr) => {
+            anyhow::ensure!(
+                addr.ip().is_loopback() || args.insecure,
+                "--web {addr}: not a loopback address; pass --insecure to serve the view and its \
+                 e-stop to the network"
+            );
+            let (view, publisher) = crate::web::start(
+                addr,
+                &super::record::track_scene(&setup),
+                [setup.car.body.length_m, setup.car.body.width_m],
+                setup.preset.sample_time_s,
+                || super::record::new_record(&setup, setup.preset.horizon),
+            )?;
+            eprintln!(
+                "vcu: web view on http://{}/ (e-stop token {}); paced in real time",
+                view.addr, view.token
+            );
+            Some(publisher)
+        }
+        None => None,
+    };
     let wall = std::time::Instant::now();
     let (r, horizon) = match args.model {
         ModelKind::Slip => {
             let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
-            drive(&setup, t, args, max_time, trace, recorder.as_mut())?
+            drive(
+                &setup,
+                t,
+                args,
+                max_time,
+                trace,
+                recorder.as_mut(),
+                web.as_mut(),
+            )?
         }
         ModelKind::Kinematic => {
             let t = NmpcTracker::new(KinematicNmpc::new(&setup.car, &setup.preset)?);
-            drive(&setup, t, args, max_time, trace, recorder.as_mut())?
+            drive(
+                &setup,
+                t,
+                args,
+                max_time,
+                trace,
+                recorder.as_mut(),
+                web.as_mut(),
+            )?
         }
     };
     if let (Some(rec), Some(p)) = (recorder, &args.record) {

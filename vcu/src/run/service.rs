@@ -143,6 +143,15 @@ pub struct ServiceReport {
     pub avoidance: Option<racecars_control::AvoidStats>,
     /// What went wrong while it ran, each cause with its count (see [`super::alarms`]).
     pub alarms: Vec<super::alarms::AlarmReport>,
+    /// `--web`: steps sent as D = 0 with the e-stop latched.
+    pub estop_steps: u64,
+    /// `--web`: e-stop requests refused (no or a wrong token).
+    pub estop_refused: u64,
+    /// `--web`: the longest time from an e-stop request's arrival to the first stop command
+    /// after it, ms (none: never latched).
+    pub estop_latency_ms: Option<f64>,
+    /// `--web`: steps not shown (the snapshot was being read).
+    pub web_skipped: u64,
     /// Wall time, s.
     pub wall_time_s: f64,
 }
@@ -184,15 +193,22 @@ pub struct Service<T: Tracker> {
     min_gap: Option<f64>,
     touching: u64,
     alarms: super::alarms::Alarms,
-    recording: Option<Recording>,
+    outputs: Option<Outputs>,
+    estop_steps: u64,
 }
 
-/// `--record`: the recorder and what filling a record needs.
-pub struct Recording {
-    /// The recorder.
-    pub recorder: racecars_telemetry::Recorder<racecars_telemetry::vcu::VcuRecord>,
+/// `--record` and `--web`: each step is filled once into `scratch` (sized at start), then
+/// copied into a recorder's buffer and into the web view's snapshot; neither allocates or
+/// waits.
+pub struct Outputs {
+    /// The recorder (`--record`).
+    pub recorder: Option<racecars_telemetry::Recorder<racecars_telemetry::vcu::VcuRecord>>,
+    /// The web view (`--web`).
+    pub web: Option<crate::web::Publisher>,
     /// For the narrowed borders.
     pub geometry: crate::commands::record::BorderGeometry,
+    /// This step's record.
+    pub scratch: Box<racecars_telemetry::vcu::VcuRecord>,
 }
 
 fn command_record(c: &Command) -> racecars_telemetry::CommandRecord {
@@ -250,8 +266,8 @@ pub struct ServiceParts<T: Tracker> {
     pub loop_mode: &'static str,
     /// Print a `vcu stats:` line every this many seconds.
     pub stats_every_s: Option<f64>,
-    /// Record every step.
-    pub recording: Option<Recording>,
+    /// Record every step and/or show it in the web view.
+    pub outputs: Option<Outputs>,
 }
 
 impl<T: Tracker> Service<T> {
@@ -308,13 +324,58 @@ impl<T: Tracker> Service<T> {
             min_gap: None,
             touching: 0,
             alarms: super::alarms::Alarms::default(),
-            recording: p.recording,
+            outputs: p.outputs,
+            estop_steps: 0,
         }
     }
 
-    /// The recording, to finish after the last step.
-    pub fn take_recording(&mut self) -> Option<Recording> {
-        self.recording.take()
+    /// The outputs, to finish the recording after the last step.
+    pub fn take_outputs(&mut self) -> Option<Outputs> {
+        self.outputs.take()
+    }
+
+    fn web_ref(&self) -> Option<&crate::web::Publisher> {
+        self.outputs.as_ref().and_then(|o| o.web.as_ref())
+    }
+
+    fn web(&mut self) -> Option<&mut crate::web::Publisher> {
+        self.outputs.as_mut().and_then(|o| o.web.as_mut())
+    }
+
+    /// Hand this step's record to the recorder and the web view.
+    fn emit(&mut self) {
+        let Some(o) = self.outputs.as_mut() else {
+            return;
+        };
+        if let Some(rec) = o.recorder.as_mut()
+            && let Some(mut slot) = rec.slot()
+        {
+            slot.copy_from(&o.scratch);
+            rec.commit(slot);
+        }
+        if let Some(w) = o.web.as_mut() {
+            let laps = self.stats.as_ref().map_or(&[][..], RunStats::laps);
+            let c = self.rx.counters();
+            let l = self.link.stats();
+            let counters = crate::web::counters(
+                self.overruns,
+                self.watchdog.stops(),
+                self.stopped_steps,
+                c.accepted,
+                c.received() - c.accepted - c.challenges_received,
+                l.sent,
+                l.dropped,
+                self.estop_steps,
+            );
+            let scratch = &o.scratch;
+            w.publish(|s| {
+                s.record.copy_from(scratch);
+                s.laps.clear();
+                let n = laps.len().min(s.laps.capacity());
+                s.laps.extend_from_slice(&laps[..n]);
+                s.counters = counters;
+            });
+        }
     }
 
     /// Records the step's time and, when an interval is over, prints its `vcu stats:` line
@@ -457,15 +518,29 @@ impl<T: Tracker> Service<T> {
         self.drain()?;
         let now = secs(self.start, Instant::now());
         let health = self.watchdog.check(now);
+        let estop = self.web().is_some_and(|w| w.estop());
+        if !estop && let Some(w) = self.web() {
+            w.released();
+        }
         let t1 = Instant::now();
         self.phases.receive.record(secs(t0, t1));
-        let (Some(e), true) = (self.latest.as_ref(), health.may_drive()) else {
+        let (Some(e), true) = (self.latest.as_ref(), health.may_drive() && !estop) else {
             if self.driving {
-                self.alarms.watchdog_stop(t1, now, health.name());
+                if estop {
+                    tracing::warn!("e-stop latched: D = 0, steering held");
+                } else {
+                    self.alarms.watchdog_stop(t1, now, health.name());
+                }
             }
             self.driving = false;
             self.stopped_steps += 1;
             self.stop();
+            if estop {
+                self.estop_steps += 1;
+                if let Some(w) = self.web() {
+                    w.stop_sent();
+                }
+            }
             let t2 = Instant::now();
             self.phases.send.record(secs(t1, t2));
             self.phases.step.record(secs(t0, t2));
@@ -527,11 +602,9 @@ impl<T: Tracker> Service<T> {
         }
         // The run is judged from the state the controller was given (the VCU sees no truth).
         let off = self.body_off_track(&m, out.s);
-        if let Some(rec) = self.recording.as_mut()
-            && let Some(mut slot) = rec.recorder.slot()
-        {
+        if let Some(o) = self.outputs.as_mut() {
             use crate::commands::record as r;
-            let st = &mut slot.step;
+            let st = &mut o.scratch.step;
             st.step = self.phases.step.count() - 1;
             st.t_s = now;
             st.driving = true;
@@ -545,14 +618,13 @@ impl<T: Tracker> Service<T> {
             st.command = command_record(&sent);
             st.off_track = off;
             st.truth = None;
-            r::fill_controller(&mut slot, &rec.geometry, &self.track, &self.ctl, &out);
-            let ph = &mut slot.step.phases_ms;
+            r::fill_controller(&mut o.scratch, &o.geometry, &self.track, &self.ctl, &out);
+            let ph = &mut o.scratch.step.phases_ms;
             ph.receive = secs(t0, t1) * 1e3;
             ph.predict = secs(t1, t2) * 1e3;
             ph.reference = reference_s * 1e3;
             ph.send = secs(t3, t4) * 1e3;
             ph.step = secs(t0, t4) * 1e3;
-            rec.recorder.commit(slot);
         }
         let contacts = self.contacts(&m);
         let max_laps = self.laps.map_or(64, |l| l as usize + 1);
@@ -569,7 +641,10 @@ impl<T: Tracker> Service<T> {
             contacts,
             a.prepare_s + a.feedback_s,
         );
-        if stats.jumps() > jumps {
+        let jumped = stats.jumps() > jumps;
+        let completed = stats.completed_laps();
+        self.emit();
+        if jumped {
             tracing::warn!(
                 s_m = format!("{:.2}", out.s),
                 "the car jumped along the track (or its estimates stopped for over {} s): \
@@ -579,7 +654,7 @@ impl<T: Tracker> Service<T> {
         }
         if let Some(lap) = lap {
             tracing::info!(
-                lap = stats.completed_laps(),
+                lap = completed,
                 time_s = format!("{:.3}", lap.time_s),
                 err_mean_cm = format!("{:.2}", lap.err_mean_m * 100.0),
                 err_max_cm = format!("{:.2}", lap.err_max_m * 100.0),
@@ -587,10 +662,7 @@ impl<T: Tracker> Service<T> {
                 stale_stops = self.watchdog.stops(),
                 "lap"
             );
-            if self
-                .laps
-                .is_some_and(|l| stats.completed_laps() >= l as usize)
-            {
+            if self.laps.is_some_and(|l| completed >= l as usize) {
                 return Ok(StepEnd::LapsDone);
             }
         }
@@ -601,12 +673,10 @@ impl<T: Tracker> Service<T> {
     fn record_stop(&mut self, now: f64, times: [f64; 3]) {
         let step = self.phases.step.count() - 1;
         let last = self.last;
-        let Some(rec) = self.recording.as_mut() else {
+        let Some(o) = self.outputs.as_mut() else {
             return;
         };
-        let Some(mut slot) = rec.recorder.slot() else {
-            return;
-        };
+        let slot = &mut o.scratch;
         let st = &mut slot.step;
         st.step = step;
         st.t_s = now;
@@ -637,7 +707,7 @@ impl<T: Tracker> Service<T> {
             ..Default::default()
         };
         slot.has_grid = false;
-        rec.recorder.commit(slot);
+        self.emit();
     }
 
     /// Warn (at most once a second per cause) about what went wrong since the last step.
@@ -714,6 +784,10 @@ impl<T: Tracker> Service<T> {
             min_gap_m: self.min_gap,
             avoidance: self.ctl.avoidance().map(|a| *a.stats()),
             alarms: self.alarms.report(),
+            estop_steps: self.estop_steps,
+            estop_refused: self.web_ref().map_or(0, |w| w.refused()),
+            estop_latency_ms: self.web_ref().and_then(|w| w.estop_latency_ms()),
+            web_skipped: self.web_ref().map_or(0, |w| w.skipped()),
             wall_time_s: self.start.elapsed().as_secs_f64(),
         }
     }

@@ -511,7 +511,14 @@ pub fn run(args: &Args) -> Result<()> {
     summary.wall_s = start.elapsed().as_secs_f64();
     summary.fps = summary.frames as f64 / summary.wall_s.max(1e-9);
     summary.phases = Some(stats.report());
-    print_summary(&summary, args.json)
+    print_summary(&summary, args.json)?;
+    if let Some(d) = summary.dropped_records.filter(|&d| d > 0) {
+        bail!(
+            "--record: {d} of {} frames were not recorded (the writer fell behind)",
+            summary.frames
+        );
+    }
+    Ok(())
 }
 
 /// The estimate as Lost: status, zero pose, velocities and variances, no obstacles.
