@@ -80,7 +80,9 @@ pub struct Args {
     /// Pre-shared key file (hex) for HMAC-SHA256 datagrams; CRC-32 without.
     #[arg(long)]
     pub key_file: Option<PathBuf>,
-    /// Write the true state at every publication to this CSV file.
+    /// Write the true state at every publication to this CSV file (t_s, pose, velocities,
+    /// steering and duty cycle as applied, s, offset, off_track, and wall_s: the Unix time, to
+    /// line the log up with other processes).
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// Obstacle scene (configs/obstacles/*.toml): its cars replace the settings' obstacles.
