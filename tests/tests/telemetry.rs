@@ -369,3 +369,59 @@ fn the_experiment_shows_the_thesis_horizon_finding_beside_its_figures() {
         .expect("the N finding");
     assert_eq!(horizon["holds"], true, "{horizon}");
 }
+
+#[test]
+fn an_estop_from_the_web_view_is_recorded_and_the_run_still_replays_bit_identical() {
+    let dir = temp_dir("estop");
+    let rec = dir.join("run.mcap");
+    let r = rec.display().to_string();
+    let vcu = Service::start(
+        "vcu",
+        &[
+            "simulate",
+            "--preset",
+            "race",
+            "--laps",
+            "2",
+            "--web",
+            "127.0.0.1:0",
+            "--record",
+            &r,
+            "--json",
+        ],
+    );
+    let rest = vcu.wait_for_stderr("web view on http://", Duration::from_secs(60));
+    let addr = rest.split('/').next().unwrap_or_default().to_string();
+    let token = rest
+        .split("token ")
+        .nth(1)
+        .and_then(|t| t.split(')').next())
+        .unwrap_or_default()
+        .to_string();
+    let http = racecars_integration::http::request;
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(
+        http(&addr, "POST", "/estop", Some(r#"{"token":"no"}"#))
+            .unwrap()
+            .0,
+        403
+    );
+    let body = format!(r#"{{"token":"{token}"}}"#);
+    assert_eq!(http(&addr, "POST", "/estop", Some(&body)).unwrap().0, 200);
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(http(&addr, "POST", "/release", Some(&body)).unwrap().0, 200);
+    let report = json(&vcu.finish(Duration::from_secs(120)));
+    assert_eq!(report["completed_laps"], 2, "{report}");
+    let st = steps(&rec);
+    let stopped: Vec<&VcuStep> = st.iter().filter(|s| !s.driving).collect();
+    // About 0.5 s latched at 100 Hz, every one D = 0 with the steering held.
+    assert!(
+        (30..=70).contains(&stopped.len()),
+        "{} stop steps",
+        stopped.len()
+    );
+    assert!(stopped.iter().all(|s| s.command.duty_cycle == 0.0));
+    let p = rec.display().to_string();
+    let rp = json(&run_ok(&["replay", &p, "--json"], Duration::from_secs(120)));
+    assert_eq!(rp["identical"].as_u64(), Some(st.len() as u64), "{rp}");
+}

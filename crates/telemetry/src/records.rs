@@ -96,6 +96,7 @@ pub struct VcuStep {
     /// with the steering held and the controller did not run.
     pub driving: bool,
     /// The car's state as the estimate gave it (steering and duty cycle: the last command).
+    /// A stop step has the last estimate's (zeros before the first one).
     pub measured: State,
     /// The latency the step compensated, s (`vcu run`); none when the state was not
     /// predicted (`vcu simulate`: `state` = `measured`).

@@ -6,7 +6,8 @@
 //! car, preset, planner, avoidance settings), written to a temporary folder; nothing in the
 //! working directory is read. Each recorded step then runs as the VCU ran it:
 //! - a stop step (`driving` false) is D = 0 with the steering held, the controller idle;
-//! - the first driving step after a stop resets the controller (as `vcu run` does);
+//! - the first driving step after a stop resets the controller (as `vcu run` does, and
+//!   `vcu simulate` after a web view's e-stop);
 //! - `vcu run`: the estimate's state, with the steering and duty cycle of the last command,
 //!   is predicted over the recorded latency (the same latency compensation), then the
 //!   controller steps at the recorded time with the recorded obstacles; an overrun step
@@ -148,6 +149,9 @@ fn replay<T: Tracker>(
         issue_time: Timestamp(0),
     };
     let mut driving = false;
+    // A stop step since the last driving one: `vcu simulate` resets its controller after an
+    // e-stop; `vcu run` resets it on every start of driving (its first step included).
+    let mut stopped = false;
     let differ = |step: u64, field: &str, a: f64, b: f64| -> Option<Difference> {
         (a.to_bits() != b.to_bits()).then(|| Difference {
             step,
@@ -159,12 +163,14 @@ fn replay<T: Tracker>(
     for (i, st) in steps.iter().enumerate() {
         let (steering, duty, estimate_seq) = if !st.driving {
             driving = false;
+            stopped = true;
             (last.steering, limits.duty_cycle.clamp(0.0), 0)
         } else {
-            if !driving && is_run {
+            if (is_run && !driving) || (!is_run && stopped) {
                 ctl.reset();
             }
             driving = true;
+            stopped = false;
             let m = if is_run {
                 // The estimate's state, with the actuators of the command last sent.
                 if let Some(d) = differ(st.step, "measured.steering", st.measured[6], last.steering)

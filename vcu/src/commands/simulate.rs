@@ -639,6 +639,7 @@ pub fn run_loop<T: Tracker>(
     // With a web view the run is paced in real time, so that a person can watch it.
     let wall_start = std::time::Instant::now();
     let mut last_steering = setup.car.limits.steering_rad.clamp(0.0);
+    let mut was_stopped = false;
     if let Some(w) = trace.as_deref_mut() {
         writeln!(
             w,
@@ -668,8 +669,26 @@ pub fn run_loop<T: Tracker>(
             racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
             truth
         };
+        // The web view's e-stop: D = 0 with the steering held, the controller idle (as in `vcu
+        // run`), latched until released; the controller starts afresh after it.
+        let estop = web.as_deref().is_some_and(crate::web::Publisher::estop);
         let step_start = std::time::Instant::now();
-        let out = ctl.step(t, &m, &setup.track, &obstacles);
+        let out = if estop {
+            racecars_control::StepOutcome {
+                answer: racecars_control::TrackerAnswer {
+                    steering: last_steering,
+                    duty_cycle: setup.car.limits.duty_cycle.clamp(0.0),
+                    ..Default::default()
+                },
+                ..Default::default()
+            }
+        } else {
+            if was_stopped {
+                ctl.reset();
+            }
+            ctl.step(t, &m, &setup.track, &obstacles)
+        };
+        was_stopped = estop;
         let step_s = step_start.elapsed().as_secs_f64();
         if let Some(g) = grid {
             if seq.is_multiple_of(50) {
@@ -689,19 +708,14 @@ pub fn run_loop<T: Tracker>(
             plan_h.record(out.avoid.plan_s);
         }
         seq += 1;
-        // The web view's e-stop: D = 0 with the steering held, latched until released.
-        let estop = web.as_deref().is_some_and(crate::web::Publisher::estop);
-        let (steering, duty_cycle) = if estop {
-            if let Some(w) = web.as_deref_mut() {
+        if let Some(w) = web.as_deref_mut() {
+            if estop {
                 w.stop_sent();
-            }
-            (last_steering, setup.car.limits.duty_cycle.clamp(0.0))
-        } else {
-            if let Some(w) = web.as_deref_mut() {
+            } else {
                 w.released();
             }
-            (out.answer.steering, out.answer.duty_cycle)
-        };
+        }
+        let (steering, duty_cycle) = (out.answer.steering, out.answer.duty_cycle);
         last_steering = steering;
         world.command(&Command {
             seq,

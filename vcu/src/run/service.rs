@@ -673,6 +673,19 @@ impl<T: Tracker> Service<T> {
     fn record_stop(&mut self, now: f64, times: [f64; 3]) {
         let step = self.phases.step.count() - 1;
         let last = self.last;
+        // Where the car was last seen (the view keeps drawing it there); zeros before any
+        // estimate. Not a replay input: a stop step's command does not depend on it.
+        let seen = self.latest.as_ref().map(|e| {
+            (
+                crate::commands::record::state(&CarMeasurement::from_estimate(
+                    e,
+                    last.steering,
+                    last.duty_cycle,
+                )),
+                e.frame_seq,
+                e.capture_time.0,
+            )
+        });
         let Some(o) = self.outputs.as_mut() else {
             return;
         };
@@ -681,11 +694,9 @@ impl<T: Tracker> Service<T> {
         st.step = step;
         st.t_s = now;
         st.driving = false;
-        st.measured = [0.0; 8];
+        (st.measured, st.frame_seq, st.capture_time_ns) = seen.unwrap_or(([0.0; 8], 0, 0));
         st.latency_s = None;
-        st.state = [0.0; 8];
-        st.frame_seq = 0;
-        st.capture_time_ns = 0;
+        st.state = st.measured;
         st.obstacles.clear();
         st.overrun = false;
         st.command = command_record(&last);
