@@ -65,6 +65,18 @@ pub struct Report {
 }
 
 impl Report {
+    /// The report of a suite that could not start (its failed check says why).
+    fn not_started(checks: Vec<Check>) -> Report {
+        Report {
+            checks,
+            fps: 0.0,
+            estop_latency_ms: None,
+            vcu_estop_latency_ms: None,
+            screenshot: None,
+            loop_impact: None,
+        }
+    }
+
     /// Every check passed.
     pub fn ok(&self) -> bool {
         !self.checks.is_empty() && self.checks.iter().all(|c| c.ok)
@@ -123,7 +135,7 @@ fn start_driver() -> Result<Driver, String> {
 }
 
 /// The address and token a `--web` service printed.
-fn web_of(s: &Service) -> (String, String) {
+pub fn web_of(s: &Service) -> (String, String) {
     let rest = s.wait_for_stderr("web view on http://", Duration::from_secs(90));
     let addr = rest.split('/').next().unwrap_or_default().to_string();
     let token = rest
@@ -480,14 +492,7 @@ pub fn run(loop_s: f64, out: &Path) -> Report {
         Ok(d) => d,
         Err(e) => {
             s.check("chromedriver starts", false, e);
-            return Report {
-                checks: s.checks,
-                fps: 0.0,
-                estop_latency_ms: None,
-                vcu_estop_latency_ms: None,
-                screenshot: None,
-                loop_impact: None,
-            };
+            return Report::not_started(s.checks);
         }
     };
     let chromium = which(&["chromium", "chromium-browser"])
@@ -496,14 +501,7 @@ pub fn run(loop_s: f64, out: &Path) -> Report {
         Ok(w) => w,
         Err(e) => {
             s.check("headless Chromium starts", false, e);
-            return Report {
-                checks: s.checks,
-                fps: 0.0,
-                estop_latency_ms: None,
-                vcu_estop_latency_ms: None,
-                screenshot: None,
-                loop_impact: None,
-            };
+            return Report::not_started(s.checks);
         }
     };
     let (fps, screenshot) = simulate_part(&mut s, &wd, out);

@@ -390,14 +390,7 @@ fn an_estop_from_the_web_view_is_recorded_and_the_run_still_replays_bit_identica
             "--json",
         ],
     );
-    let rest = vcu.wait_for_stderr("web view on http://", Duration::from_secs(60));
-    let addr = rest.split('/').next().unwrap_or_default().to_string();
-    let token = rest
-        .split("token ")
-        .nth(1)
-        .and_then(|t| t.split(')').next())
-        .unwrap_or_default()
-        .to_string();
+    let (addr, token) = racecars_integration::browser::web_of(&vcu);
     let http = racecars_integration::http::request;
     std::thread::sleep(Duration::from_millis(1500));
     assert_eq!(

@@ -352,6 +352,21 @@ fn figures(
     })
 }
 
+/// This `vcu` and the `racecars-sim` beside it (built in the same profile).
+pub(crate) fn exes() -> Result<(PathBuf, PathBuf)> {
+    let vcu_exe = std::env::current_exe().context("the path of this vcu")?;
+    let sim_exe = vcu_exe
+        .parent()
+        .context("the directory of this vcu")?
+        .join("racecars-sim");
+    anyhow::ensure!(
+        sim_exe.exists(),
+        "{} not found: build it in the same profile",
+        sim_exe.display()
+    );
+    Ok((vcu_exe, sim_exe))
+}
+
 /// `p` as an absolute path, for a config the child reads from another directory.
 pub(crate) fn abs(p: &Path) -> Result<String> {
     Ok(std::fs::canonicalize(p)

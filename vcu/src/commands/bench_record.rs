@@ -83,16 +83,7 @@ pub struct RecordReport {
 }
 
 fn one_run(args: &RecordArgs, tmp: &Path, record: Option<&Path>) -> Result<(RunFigures, Value)> {
-    let vcu_exe = std::env::current_exe().context("the path of this vcu")?;
-    let sim_exe = vcu_exe
-        .parent()
-        .context("the directory of this vcu")?
-        .join("racecars-sim");
-    anyhow::ensure!(
-        sim_exe.exists(),
-        "{} not found: build it in the same profile",
-        sim_exe.display()
-    );
+    let (vcu_exe, sim_exe) = super::bench_loop::exes()?;
     let cfg = tmp.join("vcu.toml");
     std::fs::write(
         &cfg,

@@ -150,16 +150,7 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
         args.sample_s.is_finite() && args.sample_s >= 1.0,
         "--sample-s must be at least 1"
     );
-    let vcu_exe = std::env::current_exe().context("the path of this vcu")?;
-    let sim_exe = vcu_exe
-        .parent()
-        .context("the directory of this vcu")?
-        .join("racecars-sim");
-    anyhow::ensure!(
-        sim_exe.exists(),
-        "{} not found: build it in the same profile",
-        sim_exe.display()
-    );
+    let (vcu_exe, sim_exe) = super::bench_loop::exes()?;
     let tmp = std::env::temp_dir().join(format!("racecars-soak-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let key_path = tmp.join("key.hex");

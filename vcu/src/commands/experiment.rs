@@ -297,7 +297,8 @@ fn run_job(args: &Args, job: &Job) -> Result<CaseReport> {
             if let Some(d) = p.parent() {
                 std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
             }
-            let spec = super::record::run_spec(
+            Some(super::record::start(
+                p,
                 &setup,
                 &super::record::SpecArgs {
                     command: "simulate",
@@ -305,12 +306,6 @@ fn run_job(args: &Args, job: &Job) -> Result<CaseReport> {
                     replan: false,
                     constant_speed: job.speed,
                 },
-            );
-            Some(super::record::start(
-                p,
-                &setup,
-                &spec,
-                setup.preset.horizon,
                 0,
             )?)
         }

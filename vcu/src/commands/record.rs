@@ -22,7 +22,7 @@ pub struct SpecArgs<'a> {
 }
 
 /// How a run was set up, for `vcu replay`.
-pub fn run_spec(setup: &Setup, a: &SpecArgs<'_>) -> RunSpec {
+fn run_spec(setup: &Setup, a: &SpecArgs<'_>) -> RunSpec {
     RunSpec {
         command: a.command.into(),
         model: a.model.into(),
@@ -67,17 +67,17 @@ pub fn new_record(setup: &Setup, horizon: usize) -> VcuRecord {
     VcuRecord::with_capacity(horizon + 1, racecars_avoid::MAX_OBSTACLES, nodes, samples)
 }
 
-/// Start recording to `path`; `t0_ns` is the log time of t = 0.
+/// Start recording the run `how` describes to `path`; `t0_ns` is the log time of t = 0.
 pub fn start(
     path: &Path,
     setup: &Setup,
-    spec: &RunSpec,
-    horizon: usize,
+    how: &SpecArgs<'_>,
     t0_ns: u64,
 ) -> Result<Recorder<VcuRecord>> {
+    let spec = run_spec(setup, how);
     let body = [setup.car.body.length_m, setup.car.body.width_m];
-    racecars_telemetry::vcu::start_vcu(path, spec, track_scene(setup), body, t0_ns, || {
-        new_record(setup, horizon)
+    racecars_telemetry::vcu::start_vcu(path, &spec, track_scene(setup), body, t0_ns, || {
+        new_record(setup, setup.preset.horizon)
     })
     .with_context(|| format!("--record {}", path.display()))
 }

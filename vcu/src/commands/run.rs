@@ -295,25 +295,20 @@ fn outputs(
     }
     let recorder = match &args.record {
         Some(p) => {
-            let spec = super::record::run_spec(
-                setup,
-                &super::record::SpecArgs {
-                    command: "run",
-                    model: match cfg.model {
-                        ModelChoice::Slip => "slip",
-                        ModelChoice::Kinematic => "kinematic",
-                    },
-                    replan: false,
-                    constant_speed: None,
+            let how = super::record::SpecArgs {
+                command: "run",
+                model: match cfg.model {
+                    ModelChoice::Slip => "slip",
+                    ModelChoice::Kinematic => "kinematic",
                 },
-            );
-            let t0 = service::realtime_now().0;
+                replan: false,
+                constant_speed: None,
+            };
             Some(super::record::start(
                 p,
                 setup,
-                &spec,
-                setup.preset.horizon,
-                t0,
+                &how,
+                service::realtime_now().0,
             )?)
         }
         None => None,

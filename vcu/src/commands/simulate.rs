@@ -915,24 +915,17 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     };
     let trace = trace_file.as_mut().map(|w| w as &mut dyn Write);
     let mut recorder = match &args.record {
-        Some(p) => {
-            let spec = super::record::run_spec(
-                &setup,
-                &super::record::SpecArgs {
-                    command: "simulate",
-                    model: args.model.name(),
-                    replan: args.replan,
-                    constant_speed: args.speed,
-                },
-            );
-            Some(super::record::start(
-                p,
-                &setup,
-                &spec,
-                setup.preset.horizon,
-                0,
-            )?)
-        }
+        Some(p) => Some(super::record::start(
+            p,
+            &setup,
+            &super::record::SpecArgs {
+                command: "simulate",
+                model: args.model.name(),
+                replan: args.replan,
+                constant_speed: args.speed,
+            },
+            0,
+        )?),
         None => None,
     };
     let mut web = match args.web {
