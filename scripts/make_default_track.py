@@ -127,20 +127,18 @@ def layout():
     )
 
 
-def main():
-    out = sys.argv[1] if len(sys.argv) > 1 else os.path.join(
-        os.path.dirname(os.path.abspath(__file__)), "..", "configs", "tracks", "default.csv"
-    )
-    pieces = layout()
+def closed_points(pieces, spacing):
+    """Points every ~`spacing` of arc length along a closed loop of pieces.
+
+    Returns (points, fine, step): the points (the last is not a copy of the first), the dense
+    integration (step/200) they were picked from, and the spacing used. Each point is the
+    dense sample at or before its station, corrected along the heading for the (tiny)
+    leftover distance. Asserts that the loop closes in position and heading."""
     length = sum(p[0] for p in pieces)
-    n_points = round(length / SPACING)
+    n_points = round(length / spacing)
     step = length / n_points
-    # Integrate on a grid that contains every output point exactly: split the
-    # pieces at the output stations.
     stations = [i * step for i in range(n_points + 1)]
     fine = list(integrate(pieces, step / STEPS_PER_POINT))
-    # `fine` is dense (step/200); pick the sample nearest to each station and
-    # correct along the heading for the (tiny) leftover distance.
     points = []
     j = 0
     for st in stations[:-1]:
@@ -153,6 +151,28 @@ def main():
     closure = math.hypot(x_end, y_end)
     assert closure < 1e-9, f"the loop does not close: {closure} m"
     assert abs(th_end - 2.0 * math.pi) < 1e-9, th_end
+    return points, fine, step
+
+
+def write_csv(out, points, half_width):
+    """The TUM layout, 6 decimals, constant widths."""
+    with open(out, "w", newline="\n") as f:
+        f.write("# x_m,y_m,w_tr_right_m,w_tr_left_m\n")
+        for x, y in points:
+            # round(..) + 0.0 turns -0.0 into 0.0: no "-0.000000" in the file.
+            x, y = round(x, 6) + 0.0, round(y, 6) + 0.0
+            f.write(f"{x:.6f},{y:.6f},{half_width:.6f},{half_width:.6f}\n")
+
+
+def main():
+    out = sys.argv[1] if len(sys.argv) > 1 else os.path.join(
+        os.path.dirname(os.path.abspath(__file__)), "..", "configs", "tracks", "default.csv"
+    )
+    pieces = layout()
+    length = sum(p[0] for p in pieces)
+    points, fine, step = closed_points(pieces, SPACING)
+    n_points = len(points)
+    closure = math.hypot(fine[-1][1], fine[-1][2])
 
     # Report the figures.
     kappa_max = max(abs(f[4]) for f in fine)
@@ -162,12 +182,7 @@ def main():
     )
     xs = [p[0] for p in points]
     ys = [p[1] for p in points]
-    with open(out, "w", newline="\n") as f:
-        f.write("# x_m,y_m,w_tr_right_m,w_tr_left_m\n")
-        for x, y in points:
-            # round(..) + 0.0 turns -0.0 into 0.0: no "-0.000000" in the file.
-            x, y = round(x, 6) + 0.0, round(y, 6) + 0.0
-            f.write(f"{x:.6f},{y:.6f},{HALF_WIDTH:.6f},{HALF_WIDTH:.6f}\n")
+    write_csv(out, points, HALF_WIDTH)
     print(f"wrote {os.path.normpath(out)}")
     print(f"centre-line length {length:.4f} m, {n_points} points every {step * 100:.3f} cm")
     print(f"start/finish straight {pieces[0][0] + pieces[-1][0]:.3f} m")

@@ -33,11 +33,10 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from make_default_track import integrate  # noqa: E402
+from make_default_track import closed_points, integrate, write_csv  # noqa: E402
 
 HALF_WIDTH = 0.15  # m, each side
 SPACING = 0.025  # m, target point spacing along the centre line
-STEPS_PER_POINT = 200  # integration steps between two output points
 
 R_UTURN = 0.34  # m, centre-line radius of the U-turns
 CLOTHOID_UTURN = 0.16  # m
@@ -98,30 +97,13 @@ def main():
     )
     pieces, swing = layout()
     length = sum(p[0] for p in pieces)
-    n_points = round(length / SPACING)
-    step = length / n_points
-    fine = list(integrate(pieces, step / STEPS_PER_POINT))
-    points = []
-    j = 0
-    for i in range(n_points):
-        st = i * step
-        while j + 1 < len(fine) and fine[j + 1][0] <= st:
-            j += 1
-        s, x, y, th, _ = fine[j]
-        d = st - s
-        points.append((x + d * math.cos(th), y + d * math.sin(th)))
-    _, x_end, y_end, th_end, _ = fine[-1]
-    closure = math.hypot(x_end, y_end)
-    assert closure < 1e-9, f"the loop does not close: {closure} m"
-    assert abs(th_end - 2.0 * math.pi) < 1e-9, th_end
+    points, fine, step = closed_points(pieces, SPACING)
+    n_points = len(points)
+    closure = math.hypot(fine[-1][1], fine[-1][2])
     kappa_max = max(abs(f[4]) for f in fine)
     xs = [p[0] for p in points]
     ys = [p[1] for p in points]
-    with open(out, "w", newline="\n") as f:
-        f.write("# x_m,y_m,w_tr_right_m,w_tr_left_m\n")
-        for x, y in points:
-            x, y = round(x, 6) + 0.0, round(y, 6) + 0.0
-            f.write(f"{x:.6f},{y:.6f},{HALF_WIDTH:.6f},{HALF_WIDTH:.6f}\n")
+    write_csv(out, points, HALF_WIDTH)
     print(f"wrote {os.path.normpath(out)}")
     print(f"centre-line length {length:.4f} m, {n_points} points every {step * 100:.3f} cm")
     print(f"chicane swing of the centre line {swing:.3f} m each way")

@@ -82,6 +82,33 @@ pub fn start(
     .with_context(|| format!("--record {}", path.display()))
 }
 
+/// Start the web view of this setup on `addr` (loopback only unless `insecure`) and print its
+/// address and e-stop token on stderr, with `note` after them.
+pub fn start_web(
+    setup: &Setup,
+    addr: std::net::SocketAddr,
+    insecure: bool,
+    note: &str,
+) -> Result<crate::web::Publisher> {
+    anyhow::ensure!(
+        addr.ip().is_loopback() || insecure,
+        "--web {addr}: not a loopback address; the page shows the car and its stop needs only \
+         the token printed here: pass --insecure to serve it to the network"
+    );
+    let (view, publisher) = crate::web::start(
+        addr,
+        &track_scene(setup),
+        [setup.car.body.length_m, setup.car.body.width_m],
+        setup.preset.sample_time_s,
+        || new_record(setup, setup.preset.horizon),
+    )?;
+    eprintln!(
+        "vcu: web view on http://{}/ (e-stop token {}){note}",
+        view.addr, view.token
+    );
+    Ok(publisher)
+}
+
 /// A measurement as a recorded state.
 pub fn state(m: &CarMeasurement) -> [f64; 8] {
     [

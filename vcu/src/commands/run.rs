@@ -313,35 +313,15 @@ fn outputs(
         }
         None => None,
     };
-    let make = || super::record::new_record(setup, setup.preset.horizon);
-    let web = match args.web {
-        Some(addr) => {
-            if !addr.ip().is_loopback() && !args.insecure {
-                anyhow::bail!(
-                    "--web {addr}: not a loopback address; the page shows the car and its stop \
-                     needs only the token printed here: pass --insecure to serve it to the network"
-                );
-            }
-            let (view, publisher) = crate::web::start(
-                addr,
-                &super::record::track_scene(setup),
-                [setup.car.body.length_m, setup.car.body.width_m],
-                setup.preset.sample_time_s,
-                make,
-            )?;
-            eprintln!(
-                "vcu: web view on http://{}/ (e-stop token {})",
-                view.addr, view.token
-            );
-            Some(publisher)
-        }
-        None => None,
-    };
+    let web = args
+        .web
+        .map(|addr| super::record::start_web(setup, addr, args.insecure, ""))
+        .transpose()?;
     Ok(Some(service::Outputs {
         recorder,
         web,
         geometry: super::record::BorderGeometry::of(setup),
-        scratch: Box::new(make()),
+        scratch: Box::new(super::record::new_record(setup, setup.preset.horizon)),
     }))
 }
 

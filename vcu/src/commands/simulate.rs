@@ -928,28 +928,10 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         )?),
         None => None,
     };
-    let mut web = match args.web {
-        Some(addr) => {
-            anyhow::ensure!(
-                addr.ip().is_loopback() || args.insecure,
-                "--web {addr}: not a loopback address; pass --insecure to serve the view and its \
-                 e-stop to the network"
-            );
-            let (view, publisher) = crate::web::start(
-                addr,
-                &super::record::track_scene(&setup),
-                [setup.car.body.length_m, setup.car.body.width_m],
-                setup.preset.sample_time_s,
-                || super::record::new_record(&setup, setup.preset.horizon),
-            )?;
-            eprintln!(
-                "vcu: web view on http://{}/ (e-stop token {}); paced in real time",
-                view.addr, view.token
-            );
-            Some(publisher)
-        }
-        None => None,
-    };
+    let mut web = args
+        .web
+        .map(|addr| super::record::start_web(&setup, addr, args.insecure, "; paced in real time"))
+        .transpose()?;
     let wall = std::time::Instant::now();
     let (r, horizon) = match args.model {
         ModelKind::Slip => {
