@@ -40,6 +40,9 @@ pub enum Command {
     Replay(commands::replay::Args),
     /// One CSV per channel of a recording (`--csv DIR`).
     Export(commands::export::Args),
+    /// The recorded run's estimates (the VPU's, the EKF's) against a simulator's truth: RMS
+    /// of position, heading, v_x, v_y and yaw rate.
+    Estimates(commands::estimates::Args),
     /// The plots of a recorded run (PNG and SVG) into a folder.
     Report(commands::report::Args),
     /// The thesis's chapter-4 cases in lock-step simulation on the thesis track, beside the

@@ -3,6 +3,7 @@
 
 mod cli;
 mod commands;
+mod estimator;
 mod web;
 
 use std::process::ExitCode;

@@ -35,7 +35,8 @@ pub mod writer;
 
 pub use reader::Recording;
 pub use records::{
-    AvoidGrid, CommandRecord, ObstacleRecord, PhaseTimes, RunSpec, VcuStep, VpuFrame,
+    AvoidGrid, CommandRecord, MAX_RECEIVED, ObstacleRecord, PhaseTimes, ReceivedEstimate, RunSpec,
+    VcuStep, VpuFrame,
 };
 pub use writer::{McapSink, RecordSummary, RecordWriter, Recorder};
 

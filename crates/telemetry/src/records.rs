@@ -145,6 +145,37 @@ pub struct VcuStep {
     pub predicted: Vec<[f64; 4]>,
     /// `vcu simulate`: the simulated car's true state after the step's Ts.
     pub truth: Option<State>,
+    /// Every estimate received since the previous step, in arrival order, with what the
+    /// VCU's estimator made of it (at most [`MAX_RECEIVED`]; absent in older recordings).
+    #[serde(default)]
+    pub received: Vec<ReceivedEstimate>,
+    /// Estimates received in the step beyond [`MAX_RECEIVED`], not in `received` (such a
+    /// step cannot be replayed with the EKF; `vcu replay` says so).
+    #[serde(default)]
+    pub received_dropped: u32,
+}
+
+/// Estimates a step records at most.
+pub const MAX_RECEIVED: usize = 16;
+
+/// An estimate as the VCU received it, and what its estimator made of it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ReceivedEstimate {
+    /// The VPU's frame number.
+    pub frame_seq: u64,
+    /// Capture time, ns on the VPU's clock.
+    pub capture_time_ns: u64,
+    /// Capture time on the step clock (`t_s`'s), s: arrival minus the latency then.
+    pub t_capture_s: f64,
+    /// As the VPU sent it: x, y (m), yaw (rad), v_x, v_y (m/s), yaw rate (rad/s).
+    pub vpu: [f64; 6],
+    /// The car was seen in the frame (a pose the EKF may fuse; coasting and lost are not).
+    pub seen: bool,
+    /// The EKF fused it.
+    pub fused: bool,
+    /// The EKF's posterior at the newest fused capture time after it, same units as `vpu`
+    /// (none: no EKF, or not fused).
+    pub posterior: Option<[f64; 6]>,
 }
 
 impl VcuStep {
@@ -178,6 +209,8 @@ impl VcuStep {
             reference,
             predicted,
             truth,
+            received,
+            received_dropped,
         } = src;
         self.step = *step;
         self.t_s = *t_s;
@@ -207,6 +240,9 @@ impl VcuStep {
         self.predicted.clear();
         self.predicted.extend_from_slice(predicted);
         self.truth = *truth;
+        self.received.clear();
+        self.received.extend_from_slice(received);
+        self.received_dropped = *received_dropped;
     }
 }
 
@@ -331,4 +367,9 @@ pub struct RunSpec {
     pub files: Vec<(String, String)>,
     /// The whole command line, for people.
     pub command_line: String,
+    /// The VCU's state estimator: none (or absent, in older recordings) for the pass-through
+    /// of the VPU's estimate with latency prediction; the EKF's settings as a JSON object
+    /// (`racecars_estimation::EkfConfig`) for the EKF.
+    #[serde(default)]
+    pub estimator: Option<serde_json::Value>,
 }

@@ -58,6 +58,7 @@ impl VcuRecord {
         r.step.reference.reserve(stages);
         r.step.predicted.reserve(stages);
         r.step.obstacles.reserve(obstacles);
+        r.step.received.reserve(crate::MAX_RECEIVED);
         r.grid.nodes.reserve(nodes);
         r.grid.path.reserve(samples);
         r.grid.border_left.reserve(samples);

@@ -36,6 +36,9 @@ fn run_spec(setup: &Setup, a: &SpecArgs<'_>) -> RunSpec {
             .map(|(r, p)| ((*r).to_string(), p.display().to_string()))
             .collect(),
         command_line: std::env::args().collect::<Vec<_>>().join(" "),
+        estimator: setup
+            .estimator
+            .map(|c| serde_json::to_value(c).expect("settings are plain numbers")),
     }
 }
 

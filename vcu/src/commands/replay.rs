@@ -14,6 +14,11 @@
 //!   repeats the previous command; the command goes through the same bounds check as the
 //!   car link's;
 //! - `vcu simulate`: the recorded state goes to the controller as it is.
+//! - with the EKF (`racecars.run`'s `estimator`): every estimate the step received goes to a
+//!   filter built with the recorded settings, at its recorded capture time, and each one's
+//!   fused flag and posterior must come out as recorded; the controller's state is the
+//!   filter's at the step's time (as `vcu run` computes it), and each command sent goes back
+//!   to the filter at the step's time.
 //!
 //! What the VCU's wall clock decided (the time of each step, the latency, an overrun) is an
 //! input and is taken from the recording. The first difference is reported with its step and
@@ -138,6 +143,13 @@ fn replay<T: Tracker>(
         ctl = ctl.with_avoidance(a);
     }
     let model = DynamicModel::new(&setup.car);
+    let ekf_cfg: Option<racecars_estimation::EkfConfig> = spec
+        .estimator
+        .clone()
+        .map(serde_json::from_value)
+        .transpose()
+        .context("the recording's estimator settings")?;
+    let mut filter = crate::estimator::StateFilter::new(&setup.car, ekf_cfg);
     let limits = setup.car.limits;
     let is_run = spec.command == "run";
     let mut obstacles = Vec::with_capacity(racecars_avoid::MAX_OBSTACLES);
@@ -161,6 +173,50 @@ fn replay<T: Tracker>(
         })
     };
     for (i, st) in steps.iter().enumerate() {
+        if filter.ekf().is_some() {
+            if st.received_dropped > 0 {
+                bail!(
+                    "step {}: {} estimates were not recorded (more than {} in one step): the \
+                     EKF's inputs are incomplete, so the run cannot be replayed",
+                    st.step,
+                    st.received_dropped,
+                    racecars_telemetry::MAX_RECEIVED
+                );
+            }
+            for (k, rec) in st.received.iter().enumerate() {
+                let again = filter.on_received(racecars_telemetry::ReceivedEstimate {
+                    fused: false,
+                    posterior: None,
+                    ..*rec
+                });
+                if again.fused != rec.fused {
+                    return Ok((
+                        i,
+                        Some(Difference {
+                            step: st.step,
+                            field: format!("received[{k}].fused"),
+                            recorded: f64::from(u8::from(rec.fused)),
+                            replayed: f64::from(u8::from(again.fused)),
+                        }),
+                    ));
+                }
+                let (a, b) = (
+                    rec.posterior.unwrap_or_default(),
+                    again.posterior.unwrap_or_default(),
+                );
+                for j in 0..6 {
+                    if let Some(d) = differ(
+                        st.step,
+                        &format!("received[{k}].posterior[{j}]"),
+                        a[j],
+                        b[j],
+                    ) {
+                        return Ok((i, Some(d)));
+                    }
+                }
+            }
+            filter.clear_received();
+        }
         let (steering, duty, estimate_seq) = if !st.driving {
             driving = false;
             stopped = true;
@@ -189,7 +245,11 @@ fn replay<T: Tracker>(
                 let lat = st
                     .latency_s
                     .context("a `vcu run` step without its latency")?;
-                predict::predict(&model, &measured, lat)
+                if filter.ekf().is_some_and(|k| k.started()) {
+                    filter.state(st.t_s, &measured)
+                } else {
+                    predict::predict(&model, &measured, lat)
+                }
             } else {
                 measurement(&st.measured)
             };
@@ -250,6 +310,7 @@ fn replay<T: Tracker>(
         if d.is_some() {
             return Ok((i, d));
         }
+        filter.on_command(st.t_s, sent.steering, sent.duty_cycle);
         last = sent;
     }
     Ok((steps.len(), None))

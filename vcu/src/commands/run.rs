@@ -188,7 +188,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         cfg.realtime.cpu = Some(c);
     }
     cfg.realtime.mlockall |= args.realtime.mlockall;
-    let setup = super::simulate::Setup::load_with(
+    let mut setup = super::simulate::Setup::load_with(
         &cfg.track,
         &cfg.car,
         &cfg.preset,
@@ -204,6 +204,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             constant_speed: None,
         },
     )?;
+    setup.estimator = cfg.estimator.ekf();
     let key = cfg.key_file.as_deref().map(read_key).transpose()?;
     let mut exposed = vec![("net.listen", cfg.net.listen)];
     if cfg.link.kind == LinkKind::Sim {
@@ -394,6 +395,7 @@ async fn serve<T: Tracker>(
         ctl,
         track: setup.track.clone(),
         car: setup.car.clone(),
+        filter: crate::estimator::StateFilter::new(&setup.car, setup.estimator),
         stale_after: cfg.stale_after_s,
         laps: cfg.laps,
         preset: setup.preset.name.clone(),

@@ -90,6 +90,11 @@ pub struct Args {
     /// config) instead of the true state.
     #[arg(long)]
     pub estimates: bool,
+    /// With --estimates: the VCU's state estimator (`ekf`: the EKF with its default settings,
+    /// fusing the fake VPU's poses with the commands; `vpu`, the default here: the fake VPU's
+    /// estimate as it is, as before the EKF existed, so that earlier results reproduce).
+    #[arg(long, value_enum)]
+    pub estimator: Option<crate::commands::run::config::EstimatorKind>,
     /// Give up after this much simulated time, s (default: 60 s per lap).
     #[arg(long)]
     pub max_time: Option<f64>,
@@ -223,6 +228,9 @@ pub struct Setup {
     /// The simulated car when it differs from the car the controller knows (a sim-to-real
     /// scenario: model mismatch); none: the same car.
     pub plant_car: Option<CarParams>,
+    /// The EKF's settings when the VCU estimates the state with it (`vcu run`'s
+    /// `[estimator]`, `vcu simulate --estimator ekf`); none: the pass-through.
+    pub estimator: Option<racecars_estimation::EkfConfig>,
 }
 
 impl Setup {
@@ -400,6 +408,7 @@ impl Setup {
             avoid,
             files,
             plant_car: None,
+            estimator: None,
         })
     }
 }
@@ -491,7 +500,7 @@ pub struct LoopOptions {
     pub laps: u32,
     /// Give up after this much simulated time, s.
     pub max_time: f64,
-    /// Feed the fake VPU's estimates instead of the truth.
+    /// Feed the fake VPU's estimates instead of the truth (through the setup's estimator).
     pub estimates: bool,
     /// Replan over the horizon every step.
     pub replan: bool,
@@ -632,6 +641,8 @@ pub fn run_loop<T: Tracker>(
     let mut fallbacks = 0u64;
     let mut seq = 0u64;
     let mut last_estimate: Option<(CarMeasurement, racecars_protocol::ObstacleList)> = None;
+    // The fake VPU stamps simulated time: the capture time is on the step clock already.
+    let mut filter = crate::estimator::StateFilter::new(&setup.car, setup.estimator);
     let geom = super::record::BorderGeometry::of(setup);
     // One record a step, filled once, then copied to the recorder and the web view.
     let mut scratch = (recorder.is_some() || web.is_some())
@@ -652,13 +663,14 @@ pub fn run_loop<T: Tracker>(
         let truth = measured(&car);
         let m = if estimates {
             while let Some(e) = world.pop_estimate() {
+                filter.on_estimate(&e, e.capture_time.as_secs_f64());
                 let m = CarMeasurement::from_estimate(&e, truth.steering, truth.duty_cycle);
                 last_estimate = Some((m, e.obstacles));
             }
             match &last_estimate {
                 Some((m, list)) => {
                     racecars_control::obstacles_into(list, &mut obstacles);
-                    *m
+                    filter.state(t, m)
                 }
                 None => {
                     racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
@@ -717,6 +729,7 @@ pub fn run_loop<T: Tracker>(
         }
         let (steering, duty_cycle) = (out.answer.steering, out.answer.duty_cycle);
         last_steering = steering;
+        filter.on_command(t, steering, duty_cycle);
         world.command(&Command {
             seq,
             steering,
@@ -754,6 +767,7 @@ pub fn run_loop<T: Tracker>(
             };
             st.off_track = world.is_off_track();
             st.truth = Some(super::record::state(&measured(&world.car())));
+            filter.take_received(&mut st.received, &mut st.received_dropped);
             super::record::fill_controller(slot, &geom, &setup.track, &ctl, &out);
             let ph = &mut slot.step.phases_ms;
             ph.step = step_s * 1e3;
@@ -777,6 +791,7 @@ pub fn run_loop<T: Tracker>(
                 });
             }
         }
+        filter.clear_received();
         if web.is_some() {
             let due = wall_start + std::time::Duration::from_secs_f64(world.time());
             if let Some(wait) = due.checked_duration_since(std::time::Instant::now()) {
@@ -890,7 +905,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     if args.laps == 0 {
         bail!("--laps must be at least 1");
     }
-    let setup = Setup::load_with(
+    let mut setup = Setup::load_with(
         &args.track,
         &args.car,
         &args.preset,
@@ -906,6 +921,12 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             constant_speed: args.speed,
         },
     )?;
+    if args.estimator == Some(crate::commands::run::config::EstimatorKind::Ekf) {
+        if !args.estimates {
+            bail!("--estimator ekf fuses the fake VPU's poses: it needs --estimates");
+        }
+        setup.estimator = Some(racecars_estimation::EkfConfig::default());
+    }
     let max_time = args.max_time.unwrap_or(60.0 * f64::from(args.laps));
     let mut trace_file = match &args.trace {
         Some(p) => Some(std::io::BufWriter::new(

@@ -179,6 +179,38 @@ pub struct RunConfig {
     /// Obstacle avoidance (thesis Chapter 5) of the obstacles the estimates carry.
     #[serde(default)]
     pub avoidance: AvoidanceConfig,
+    /// The state estimator.
+    #[serde(default)]
+    pub estimator: EstimatorConfig,
+}
+
+/// Which state estimator the VCU runs (`crate::estimator`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorKind {
+    /// The EKF on the dynamic model, fusing the VPU's poses with the commands sent.
+    #[default]
+    Ekf,
+    /// The VPU's estimate as it is, predicted over its latency.
+    Vpu,
+}
+
+/// `[estimator]`: `kind`, and the EKF's settings in `[estimator.ekf]` (every key optional;
+/// `racecars_estimation::EkfConfig` documents them and their defaults).
+#[derive(Debug, Clone, Copy, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// Which one.
+    pub kind: EstimatorKind,
+    /// The EKF's settings (used when `kind = "ekf"`).
+    pub ekf: racecars_estimation::EkfConfig,
+}
+
+impl EstimatorConfig {
+    /// The EKF's settings when it is the EKF.
+    pub fn ekf(&self) -> Option<racecars_estimation::EkfConfig> {
+        (self.kind == EstimatorKind::Ekf).then_some(self.ekf)
+    }
 }
 
 /// `[avoidance]`.
@@ -253,6 +285,9 @@ impl RunConfig {
         }
         if let Err((key, why)) = s.calibration.validate() {
             return bad(&format!("link.serial.calibration.{key}"), &why);
+        }
+        if let Err(e) = c.estimator.ekf.validate() {
+            return bad(&format!("estimator.ekf.{}", e.key), &e.problem);
         }
         Ok(c)
     }
@@ -342,6 +377,22 @@ mod tests {
         let e = RunConfig::from_toml_str(&format!("{MIN}loop = \"often\"\n"), "d.toml")
             .expect_err("loop mode");
         assert!(format!("{e:#}").contains("often"));
+        let e = RunConfig::from_toml_str(
+            &format!("{MIN}[estimator.ekf]\nyaw_std_rad = 0\n"),
+            "e.toml",
+        )
+        .expect_err("zero noise");
+        let msg = format!("{e:#}");
+        assert!(
+            msg.contains("e.toml") && msg.contains("estimator.ekf.yaw_std_rad"),
+            "{msg}"
+        );
+        let e = RunConfig::from_toml_str(&format!("{MIN}[estimator]\nkind = \"ukf\"\n"), "f.toml")
+            .expect_err("unknown kind");
+        assert!(format!("{e:#}").contains("ukf"));
+        let c = RunConfig::from_toml_str(&format!("{MIN}[estimator]\nkind = \"vpu\"\n"), "g.toml")
+            .expect("vpu");
+        assert!(c.estimator.ekf().is_none());
     }
 
     #[test]

@@ -195,6 +195,7 @@ pub struct Service<T: Tracker> {
     alarms: super::alarms::Alarms,
     outputs: Option<Outputs>,
     estop_steps: u64,
+    filter: crate::estimator::StateFilter,
 }
 
 /// `--record` and `--web`: each step is filled once into `scratch` (sized at start), then
@@ -268,6 +269,8 @@ pub struct ServiceParts<T: Tracker> {
     pub stats_every_s: Option<f64>,
     /// Record every step and/or show it in the web view.
     pub outputs: Option<Outputs>,
+    /// The state estimator.
+    pub filter: crate::estimator::StateFilter,
 }
 
 impl<T: Tracker> Service<T> {
@@ -326,6 +329,7 @@ impl<T: Tracker> Service<T> {
             alarms: super::alarms::Alarms::default(),
             outputs: p.outputs,
             estop_steps: 0,
+            filter: p.filter,
         }
     }
 
@@ -465,6 +469,15 @@ impl<T: Tracker> Service<T> {
                         .latest
                         .as_ref()
                         .is_none_or(|l| !self.fresh || e.capture_time >= l.capture_time);
+                    // The estimator takes every one, at its capture time on this clock (the
+                    // EKF puts an out-of-order frame where it belongs).
+                    let (age, comparable) =
+                        predict::latency(e.capture_time, e.send_time, realtime_now(), 0.0);
+                    self.filter.on_estimate_read(
+                        &e,
+                        secs(self.start, at),
+                        comparable.then_some(age),
+                    );
                     if newer {
                         self.watchdog.on_estimate(secs(self.start, at), e.status);
                         self.latest_rx = secs(self.start, at);
@@ -488,7 +501,8 @@ impl<T: Tracker> Service<T> {
         }
     }
 
-    fn issue(&mut self, steering: f64, duty: f64, estimate_seq: u64) -> Command {
+    /// Send a command; `t` is the step's time (the estimator's command time).
+    fn issue(&mut self, t: f64, steering: f64, duty: f64, estimate_seq: u64) -> Command {
         self.seq += 1;
         let cmd = Command {
             seq: self.seq,
@@ -499,13 +513,20 @@ impl<T: Tracker> Service<T> {
         };
         let sent = self.link.send(&cmd);
         self.last = sent;
+        self.filter.on_command(t, sent.steering, sent.duty_cycle);
         sent
     }
 
-    /// Send D = 0 with the steering held (exit, or the watchdog).
+    /// Send D = 0 with the steering held (exit).
     pub fn stop(&mut self) {
+        let now = secs(self.start, Instant::now());
+        self.stop_at(now);
+    }
+
+    /// Send D = 0 with the steering held, at the step time `now`.
+    fn stop_at(&mut self, now: f64) {
         let d0 = self.car.limits.duty_cycle.clamp(0.0);
-        self.issue(self.last.steering, d0, 0);
+        self.issue(now, self.last.steering, d0, 0);
         // Counted now: the stop at exit comes after the last step.
         let at = Instant::now();
         self.check_alarms(at, secs(self.start, at));
@@ -534,7 +555,7 @@ impl<T: Tracker> Service<T> {
             }
             self.driving = false;
             self.stopped_steps += 1;
-            self.stop();
+            self.stop_at(now);
             if estop {
                 self.estop_steps += 1;
                 if let Some(w) = self.web() {
@@ -566,7 +587,13 @@ impl<T: Tracker> Service<T> {
         );
         self.clock_fallbacks += u64::from(!comparable);
         self.latency.record(lat);
-        let m = predict::predict(&self.model, &measured, lat);
+        // The EKF predicts its own posterior to now; the pass-through (or the EKF before its
+        // first pose) predicts the estimate over its latency.
+        let m = if self.filter.ekf().is_some_and(|k| k.started()) {
+            self.filter.state(now, &measured)
+        } else {
+            predict::predict(&self.model, &measured, lat)
+        };
         let t2 = Instant::now();
         self.phases.predict.record(secs(t1, t2));
         racecars_control::obstacles_into(&e.obstacles, &mut self.obstacles);
@@ -586,9 +613,9 @@ impl<T: Tracker> Service<T> {
         let sent = if overrun {
             self.overruns += 1;
             let (s, d) = (self.last.steering, self.last.duty_cycle);
-            self.issue(s, d, self.last.estimate_seq)
+            self.issue(now, s, d, self.last.estimate_seq)
         } else {
-            self.issue(a.steering, a.duty_cycle, frame_seq)
+            self.issue(now, a.steering, a.duty_cycle, frame_seq)
         };
         let t4 = Instant::now();
         self.phases.send.record(secs(t3, t4));
@@ -618,6 +645,8 @@ impl<T: Tracker> Service<T> {
             st.command = command_record(&sent);
             st.off_track = off;
             st.truth = None;
+            self.filter
+                .take_received(&mut st.received, &mut st.received_dropped);
             r::fill_controller(&mut o.scratch, &o.geometry, &self.track, &self.ctl, &out);
             let ph = &mut o.scratch.step.phases_ms;
             ph.receive = secs(t0, t1) * 1e3;
@@ -626,6 +655,7 @@ impl<T: Tracker> Service<T> {
             ph.send = secs(t3, t4) * 1e3;
             ph.step = secs(t0, t4) * 1e3;
         }
+        self.filter.clear_received();
         let contacts = self.contacts(&m);
         let max_laps = self.laps.map_or(64, |l| l as usize + 1);
         let stats = self
@@ -687,10 +717,13 @@ impl<T: Tracker> Service<T> {
             )
         });
         let Some(o) = self.outputs.as_mut() else {
+            self.filter.clear_received();
             return;
         };
         let slot = &mut o.scratch;
         let st = &mut slot.step;
+        self.filter
+            .take_received(&mut st.received, &mut st.received_dropped);
         st.step = step;
         st.t_s = now;
         st.driving = false;
