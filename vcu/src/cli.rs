@@ -40,6 +40,9 @@ pub enum Command {
     Replay(commands::replay::Args),
     /// One CSV per channel of a recording (`--csv DIR`).
     Export(commands::export::Args),
+    /// Parameter identification (thesis section 2.3): drive the experiments, fit the tyres
+    /// and the drivetrain, validate the fitted car.
+    Identify(commands::identify::Args),
     /// The recorded run's estimates (the VPU's, the EKF's) against a simulator's truth: RMS
     /// of position, heading, v_x, v_y and yaw rate.
     Estimates(commands::estimates::Args),

@@ -8,6 +8,7 @@ pub mod bench_soak;
 pub mod estimates;
 pub mod experiment;
 pub mod export;
+pub mod identify;
 pub mod plan;
 pub mod plot;
 pub mod record;
@@ -32,6 +33,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Bench(args) => bench::run(&args, &mut std::io::stdout().lock()),
         Command::Replay(args) => replay::run(&args, &mut std::io::stdout().lock()),
         Command::Export(args) => export::run(&args, &mut std::io::stdout().lock()),
+        Command::Identify(args) => identify::run(&args, &mut std::io::stdout().lock()),
         Command::Estimates(args) => estimates::run(&args, &mut std::io::stdout().lock()),
         Command::Report(args) => report::run(&args, &mut std::io::stdout().lock()),
         Command::Experiment(args) => experiment::run(&args, &mut std::io::stdout().lock()),

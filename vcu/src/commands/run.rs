@@ -79,6 +79,13 @@ pub struct Args {
     /// Real-time flags of the control thread.
     #[command(flatten)]
     pub realtime: RealtimeArgs,
+    /// `vcu identify run`: drive an identification experiment instead of the preset's plan
+    /// (not a flag of `vcu run`).
+    #[arg(skip)]
+    pub identify: Option<racecars_ident::experiment::Kind>,
+    /// `vcu identify run --reverse`: the config's track replaced (not a flag of `vcu run`).
+    #[arg(skip)]
+    pub track_override: Option<PathBuf>,
 }
 
 /// The opt-in real-time flags on the command line (`vcu run`, passed on by `vcu bench loop`).
@@ -163,6 +170,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         )
         .try_init();
     let mut cfg = RunConfig::from_file(&args.config)?;
+    if let Some(t) = &args.track_override {
+        cfg.track = t.clone();
+    }
     if let Some(l) = args.laps {
         anyhow::ensure!(l > 0, "--laps must be at least 1");
         cfg.laps = Some(l);
@@ -242,6 +252,17 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         outputs,
     };
     let (report, outputs) = rt.block_on(async {
+        if let Some(kind) = args.identify {
+            let t = racecars_ident::experiment::ExperimentDriver::new(
+                kind,
+                &setup.car,
+                &setup.track,
+                setup.preset.sample_time_s,
+                setup.preset.horizon,
+                super::identify::SPEED_LEVELS,
+            );
+            return serve(&args.config, &cfg, &setup, key, t, opts).await;
+        }
         match cfg.model {
             ModelChoice::Slip => {
                 let t = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
@@ -298,9 +319,11 @@ fn outputs(
         Some(p) => {
             let how = super::record::SpecArgs {
                 command: "run",
-                model: match cfg.model {
-                    ModelChoice::Slip => "slip",
-                    ModelChoice::Kinematic => "kinematic",
+                // An identification run is not the preset's controller: `vcu replay` refuses it.
+                model: match (args.identify, cfg.model) {
+                    (Some(_), _) => "identify",
+                    (None, ModelChoice::Slip) => "slip",
+                    (None, ModelChoice::Kinematic) => "kinematic",
                 },
                 replan: false,
                 constant_speed: None,
