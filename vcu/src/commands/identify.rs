@@ -906,6 +906,9 @@ pub struct ValidateReport {
     pub speed_rms_mps: f64,
     /// Largest position error at a window's end, m.
     pub position_max_m: f64,
+    /// With --true-car: the same RMS with the true car's model, the floor the pose noise and
+    /// the windows' start states leave, m.
+    pub position_rms_true_m: Option<f64>,
     /// With --true-car: the mean lap (after the first) with the controller knowing the
     /// fitted car, the simulated car the true one, s.
     pub lap_fitted_s: Option<f64>,
@@ -917,15 +920,17 @@ pub struct ValidateReport {
     pub off_track_steps_fitted: Option<u64>,
 }
 
-fn run_validate(a: &ValidateArgs, out: &mut dyn Write) -> Result<()> {
-    let car = CarParams::from_file(&a.car)?;
-    let model = DynamicModel::new(&car);
-    let m = mechanics(&car, 0.0);
+/// The car file's model open loop against logged runs: 1 s windows every 0.5 s from the
+/// logged state with the logged commands; (windows, position RMS at the window's end, speed
+/// RMS over the windows, largest position error), m and m/s.
+fn open_loop(car: &CarParams, logs: &[PathBuf], window_s: f64) -> Result<(usize, f64, f64, f64)> {
+    let model = DynamicModel::new(car);
+    let m = mechanics(car, 0.0);
     let (mut sq_end, mut n_end, mut sq_v, mut n_v, mut max_end) =
         (0.0, 0usize, 0.0, 0usize, 0.0f64);
-    for p in &a.log {
+    for p in logs {
         let log = read_log(p)?;
-        let f = forces(&log, &m, a.window_s);
+        let f = forces(&log, &m, window_s);
         let (mut i, window) = (0usize, 1.0);
         while i < f.len() {
             let s0 = f[i];
@@ -964,11 +969,24 @@ fn run_validate(a: &ValidateArgs, out: &mut dyn Write) -> Result<()> {
     if n_end == 0 {
         bail!("no window of the held-out logs has the car moving");
     }
+    Ok((
+        n_end,
+        (sq_end / n_end as f64).sqrt(),
+        (sq_v / n_v.max(1) as f64).sqrt(),
+        max_end,
+    ))
+}
+
+fn run_validate(a: &ValidateArgs, out: &mut dyn Write) -> Result<()> {
+    let car = CarParams::from_file(&a.car)?;
+    let (windows, position_rms_m, speed_rms_mps, position_max_m) =
+        open_loop(&car, &a.log, a.window_s)?;
     let mut report = ValidateReport {
-        windows: n_end,
-        position_rms_m: (sq_end / n_end as f64).sqrt(),
-        speed_rms_mps: (sq_v / n_v.max(1) as f64).sqrt(),
-        position_max_m: max_end,
+        windows,
+        position_rms_m,
+        speed_rms_mps,
+        position_max_m,
+        position_rms_true_m: None,
         lap_fitted_s: None,
         lap_true_s: None,
         lap_rel_diff: None,
@@ -976,6 +994,7 @@ fn run_validate(a: &ValidateArgs, out: &mut dyn Write) -> Result<()> {
     };
     if let Some(tp) = &a.true_car {
         let truth = CarParams::from_file(tp)?;
+        report.position_rms_true_m = Some(open_loop(&truth, &a.log, a.window_s)?.1);
         let lap = |known: &Path| -> Result<(f64, u64)> {
             let mut setup = Setup::load(&a.track, known, "race", None, None, StartAt::Line)?;
             setup.plant_car = Some(truth.clone());
@@ -1019,10 +1038,16 @@ fn run_validate(a: &ValidateArgs, out: &mut dyn Write) -> Result<()> {
     } else {
         writeln!(
             out,
-            "  open loop, {} windows of 1 s: position at the end {:.1} mm RMS ({:.1} mm max), speed {:.3} m/s RMS",
+            "  open loop, {} windows of 1 s: position at the end {:.1} mm RMS ({:.1} mm max{}), speed {:.3} m/s RMS",
             report.windows,
             report.position_rms_m * 1e3,
             report.position_max_m * 1e3,
+            report
+                .position_rms_true_m
+                .map_or(String::new(), |t| format!(
+                    "; the true car's model: {:.1} mm RMS",
+                    t * 1e3
+                )),
             report.speed_rms_mps
         )?;
         if let (Some(lf), Some(lt), Some(d), Some(off)) = (

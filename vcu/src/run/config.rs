@@ -317,6 +317,18 @@ mod tests {
         assert_eq!(c.realtime, RealtimeConfig::default(), "real time is opt-in");
     }
 
+    /// The shipped configs/vcu/default.toml says what the defaults are: it must load, and its
+    /// estimator settings must be the code's defaults.
+    #[test]
+    fn the_shipped_default_file_is_the_defaults() {
+        let p =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/vcu/default.toml");
+        let c = RunConfig::from_file(&p).expect("the shipped default config");
+        assert_eq!(c.estimator.kind, EstimatorKind::default());
+        assert_eq!(c.estimator.ekf, racecars_estimation::EkfConfig::default());
+        assert_eq!(c.stale_after_s, default_stale());
+    }
+
     #[test]
     fn realtime_section() {
         let c = RunConfig::from_toml_str(
