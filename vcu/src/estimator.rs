@@ -207,4 +207,54 @@ mod tests {
         let m = c.map(0.0, 0.0, 101.5);
         assert!((m - 101.5).abs() < 1e-12);
     }
+
+    /// The VCU's per-step use of the estimator allocates nothing: estimates in (more than a
+    /// record holds), commands, the state, the record's copy.
+    #[test]
+    fn a_step_of_the_estimator_allocates_nothing() {
+        use racecars_protocol::{Pose, StateEstimate, Timestamp, TrackingStatus};
+        let car = racecars_model::CarParams::orca();
+        let mut f = super::StateFilter::new(&car, Some(racecars_estimation::EkfConfig::default()));
+        let mut into = Vec::with_capacity(racecars_telemetry::MAX_RECEIVED);
+        let mut dropped = 0;
+        let est = |k: u64| StateEstimate {
+            frame_seq: k,
+            capture_time: Timestamp::from_secs_f64(k as f64 * 0.01),
+            send_time: Timestamp::from_secs_f64(k as f64 * 0.01 + 0.001),
+            pose: Pose {
+                x: k as f64 * 0.01,
+                y: 0.0,
+                yaw: 0.0,
+            },
+            vx: 1.0,
+            vy: 0.0,
+            yaw_rate: 0.0,
+            variances: [0.0; 6],
+            status: TrackingStatus::Tracking,
+            obstacles: Default::default(),
+        };
+        let passed = racecars_control::CarMeasurement::default();
+        for k in 0..300 {
+            f.on_estimate_read(&est(k), 5.0 + k as f64 * 0.01, None);
+            f.on_command(5.0 + k as f64 * 0.01, 0.0, 0.3);
+            f.take_received(&mut into, &mut dropped);
+        }
+        let (n, ()) = racecars_testkit::allocations(|| {
+            for k in 300..600 {
+                let now = 5.0 + k as f64 * 0.01;
+                f.on_estimate_read(&est(k), now, None);
+                if k % 50 == 0 {
+                    // A burst: more than a step's record holds.
+                    for j in 0..20 {
+                        f.on_estimate_read(&est(k), now, Some(0.001 * j as f64));
+                    }
+                }
+                let m = f.state(now + 0.005, &passed);
+                assert!(m.x.is_finite());
+                f.on_command(now, 0.0, 0.3);
+                f.take_received(&mut into, &mut dropped);
+            }
+        });
+        assert_eq!(n, 0, "the estimator allocated {n} times");
+    }
 }
