@@ -123,7 +123,7 @@ fn a_30_fps_camera_with_20_ms_latency_laps_race_clean_with_the_ekf() {
 
 /// Identification on the simulator: the experiments keep the car on the track, the
 /// drivetrain is recovered (C_m1 within 5 %, issue 14's goal), a noise-free run recovers the
-/// tyres within 5 % (the method is exact; with the VPU's noise the ORCA car's data does not
+/// tyres within the goals (the method is right; with the VPU's noise the ORCA car's data does not
 /// reach the tyres' saturation, and the fit says so), the fitted file loads and validates.
 #[test]
 fn identification_on_the_simulator() {
@@ -201,7 +201,8 @@ fn identification_on_the_simulator() {
     );
     assert!(v["lap_fitted_s"].as_f64().expect("lap") > 0.0, "{v}");
 
-    // Noise free: the tyres within 5 % (measured: 4 % at worst).
+    // Noise free: the tyres within issue 14's goals, D within 5 % and B, C within 10 %
+    // (measured: D 1.1 %, B and C 4.9 % at worst).
     let clean_cfg = dir.join("clean.toml");
     std::fs::write(&clean_cfg, "[fake_vpu]\nrate_hz = 100.0\nlatency_s = 0.0\n").expect("write");
     let clean = dir.join("clean");
@@ -229,12 +230,17 @@ fn identification_on_the_simulator() {
     );
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     let fit = json(&run_ok(&refs, Duration::from_secs(120)));
-    for k in [
-        "tyres.bf", "tyres.cf", "tyres.df", "tyres.br", "tyres.cr", "tyres.dr",
+    for (k, goal) in [
+        ("tyres.bf", 0.10),
+        ("tyres.cf", 0.10),
+        ("tyres.df", 0.05),
+        ("tyres.br", 0.10),
+        ("tyres.cr", 0.10),
+        ("tyres.dr", 0.05),
     ] {
         let v = value(&fit, k);
         assert!(
-            v["rel_error"].as_f64().expect("error").abs() < 0.05,
+            v["rel_error"].as_f64().expect("error").abs() < goal,
             "{k}: {v}"
         );
     }

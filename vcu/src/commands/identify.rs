@@ -238,22 +238,29 @@ fn reversed_track(src: &Path, dst: &Path) -> Result<()> {
 pub fn log_from_recording(path: &Path) -> Result<Vec<LogSample>> {
     let rec = Recording::read_topics(path, |t| t == TOPIC_STEP)?;
     let steps: Vec<VcuStep> = rec.parse(TOPIC_STEP)?;
+    // The commands by the time they were sent (the step's), and each pose with the last one
+    // sent before its capture (a pose arrives a latency after it; both times are the step
+    // clock's). A command sent at the capture's instant (lock-step) came from that frame or
+    // later, so it is not before it: 1 us of tolerance for the clocks' rounding.
+    let commands: Vec<(f64, f64, f64)> = steps
+        .iter()
+        .map(|st| (st.t_s, st.command.steering, st.command.duty_cycle))
+        .collect();
     let mut out = Vec::new();
-    let mut cmd: Option<(f64, f64)> = None;
-    for st in &steps {
-        if let Some((s, d)) = cmd {
-            for r in st.received.iter().filter(|r| r.seen) {
-                out.push(LogSample {
-                    t: r.t_capture_s,
-                    x: r.vpu[0],
-                    y: r.vpu[1],
-                    yaw: r.vpu[2],
-                    steering_cmd: s,
-                    duty_cmd: d,
-                });
-            }
+    for r in steps.iter().flat_map(|st| &st.received).filter(|r| r.seen) {
+        let i = commands.partition_point(|c| c.0 < r.t_capture_s - 1e-6);
+        if i == 0 {
+            continue;
         }
-        cmd = Some((st.command.steering, st.command.duty_cycle));
+        let (_, s, d) = commands[i - 1];
+        out.push(LogSample {
+            t: r.t_capture_s,
+            x: r.vpu[0],
+            y: r.vpu[1],
+            yaw: r.vpu[2],
+            steering_cmd: s,
+            duty_cmd: d,
+        });
     }
     out.sort_by(|a, b| a.t.total_cmp(&b.t));
     out.dedup_by(|a, b| a.t == b.t);
