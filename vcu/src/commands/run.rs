@@ -215,6 +215,20 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         },
     )?;
     setup.estimator = cfg.estimator.ekf();
+    // An identification run ends when its schedule does (the car then coasts to rest).
+    if let Some(kind) = args.identify
+        && cfg.duration_s.is_none()
+    {
+        let driver = racecars_ident::experiment::ExperimentDriver::new(
+            kind,
+            &setup.car,
+            &setup.track,
+            setup.preset.sample_time_s,
+            setup.preset.horizon,
+            super::identify::SPEED_LEVELS,
+        );
+        cfg.duration_s = Some(driver.max_duration_s());
+    }
     let key = cfg.key_file.as_deref().map(read_key).transpose()?;
     let mut exposed = vec![("net.listen", cfg.net.listen)];
     if cfg.link.kind == LinkKind::Sim {
