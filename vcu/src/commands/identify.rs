@@ -842,6 +842,8 @@ fn write_car(path: &Path, nominal: &CarParams, v: &[KeyValue], logs: &[PathBuf])
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
+/// Figure 2.5: the quasi-steady samples, the fitted curve over twice the data's slip range
+/// (so that what is extrapolated shows), and with `--compare` the true curve.
 fn plot_forces(dir: &Path, samples: &[ForceSample], r: &FitReport) -> Result<()> {
     let get = |k: &str| {
         r.values
@@ -849,6 +851,7 @@ fn plot_forces(dir: &Path, samples: &[ForceSample], r: &FitReport) -> Result<()>
             .find(|v| v.key == k)
             .map_or(0.0, |v| v.value)
     };
+    let truth = |k: &str| r.values.iter().find(|v| v.key == k).and_then(|v| v.truth);
     for (axle, keys) in [
         ("front", ["tyres.bf", "tyres.cf", "tyres.df"]),
         ("rear", ["tyres.br", "tyres.cr", "tyres.dr"]),
@@ -858,7 +861,8 @@ fn plot_forces(dir: &Path, samples: &[ForceSample], r: &FitReport) -> Result<()>
             c: get(keys[1]),
             d: get(keys[2]),
         };
-        let step = (samples.len() / 4000).max(1);
+        let steady = samples.iter().filter(|s| s.steady).count();
+        let step = (steady / 4000).max(1);
         let pts: Vec<(f64, f64)> = samples
             .iter()
             .filter(|s| s.steady)
@@ -871,13 +875,31 @@ fn plot_forces(dir: &Path, samples: &[ForceSample], r: &FitReport) -> Result<()>
                 }
             })
             .collect();
-        let amax = pts.iter().map(|p| p.0.abs()).fold(0.05, f64::max);
-        let curve: Vec<(f64, f64)> = (0..=200)
-            .map(|k| {
-                let a = -amax + 2.0 * amax * k as f64 / 200.0;
-                (a, tyre.force(a))
-            })
-            .collect();
+        let amax = 2.0 * pts.iter().map(|p| p.0.abs()).fold(0.05, f64::max);
+        let curve = |t: &racecars_model::Pacejka| -> Vec<(f64, f64)> {
+            (0..=200)
+                .map(|k| {
+                    let a = -amax + 2.0 * amax * k as f64 / 200.0;
+                    (a, t.force(a))
+                })
+                .collect()
+        };
+        let mut series = vec![
+            Series::dots(
+                "quasi-steady samples",
+                pts,
+                plotters::style::RGBColor(120, 120, 200),
+            ),
+            Series::line("fit", curve(&tyre), plotters::style::RGBColor(200, 30, 30)),
+        ];
+        if let (Some(b), Some(c), Some(d)) = (truth(keys[0]), truth(keys[1]), truth(keys[2])) {
+            let t = racecars_model::Pacejka { b, c, d };
+            series.push(Series::line(
+                "true (--compare)",
+                curve(&t),
+                plotters::style::RGBColor(30, 150, 30),
+            ));
+        }
         save(
             dir,
             &format!("identify_{axle}"),
@@ -887,14 +909,7 @@ fn plot_forces(dir: &Path, samples: &[ForceSample], r: &FitReport) -> Result<()>
                 ),
                 x_label: "slip angle [rad]",
                 y_label: "lateral force [N]",
-                series: vec![
-                    Series::dots(
-                        "quasi-steady samples",
-                        pts,
-                        plotters::style::RGBColor(120, 120, 200),
-                    ),
-                    Series::line("fit", curve, plotters::style::RGBColor(200, 30, 30)),
-                ],
+                series,
                 equal: false,
             },
         )?;
