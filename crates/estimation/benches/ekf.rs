@@ -1,6 +1,6 @@
 //! `cargo bench -p racecars-estimation [-- --json]`: what the EKF costs a control step, as a
-//! table (median, p99, max): fusing a pose (in order; two frames late, with the re-fusion of
-//! the ones after it), and a frame fused with the state predicted 10 and 30 ms ahead (a
+//! table (median, p99, max): fusing a pose in order, three frames arriving newest first
+//! (each late one fused in place and the newer ones again), and a frame fused with the state predicted 10 and 30 ms ahead (a
 //! control step's whole cost at 100 and at 30 frames/s). A plain timing loop: warm-up, then 5000 timed calls, sorted.
 
 use racecars_estimation::{Ekf, EkfConfig, Pose};
@@ -56,15 +56,17 @@ fn main() {
         e.on_command(t, 0.12, 0.3);
         black_box(e.on_pose(t, pose(k), None));
     });
-    case("fuse a pose 2 frames late (+ 2 re-fused)", &mut |e, k| {
-        let t = k as f64 * 0.01;
-        e.on_command(t, 0.12, 0.3);
-        // Every frame arrives after the next two: each is fused in place.
-        if k % 3 == 2 {
-            e.on_pose(t, pose(k), None);
-            e.on_pose(t - 0.01, pose(k - 1), None);
-            black_box(e.on_pose(t - 0.02, pose(k - 2), None));
+    case("3 frames arriving newest first", &mut |e, k| {
+        // Frames 3k, 3k+1, 3k+2 arrive in reverse: the second and third are fused in place
+        // and the newer ones again on top (1 + 2 + 3 updates).
+        let j = 3 * k;
+        let t = j as f64 * 0.01;
+        for i in 0..3 {
+            e.on_command(t + 0.01 * i as f64, 0.12, 0.3);
         }
+        e.on_pose(t + 0.02, pose(j + 2), None);
+        e.on_pose(t + 0.01, pose(j + 1), None);
+        black_box(e.on_pose(t, pose(j), None));
     });
     case("a frame fused and the state 10 ms ahead", &mut |e, k| {
         let t = k as f64 * 0.01;
