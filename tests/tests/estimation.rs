@@ -246,6 +246,70 @@ fn identification_on_the_simulator() {
     }
 }
 
+/// `vcu identify run` on "the real car": the service path (`vcu run` with the experiment's
+/// driver, over UDP) against the simulator as a fake VPU in real time, the longitudinal
+/// experiment (its schedule, about 50 s): the run ends with its schedule, the car stays on the
+/// track, and the log it writes fits C_m1 within 5 %.
+#[test]
+fn identification_runs_through_the_service_on_a_live_car() {
+    let dir = temp_dir("live");
+    let cfg = write_vcu_config(
+        &dir,
+        "",
+        "127.0.0.1:0",
+        "\n[link.sim]\nreply_to_sender = true\n",
+    );
+    let out = dir.join("logs");
+    let id = Service::start(
+        "vcu",
+        &[
+            "identify",
+            "run",
+            "--config",
+            &cfg,
+            "--kind",
+            "longitudinal",
+            "--out",
+            &s(&out),
+            "--json",
+        ],
+    );
+    // The service prints where it listens; the simulator sends there.
+    let addr = id.listening_addr().to_string();
+    let sim_cfg = s(&repo_file("configs/sim/vpu_measured.toml"));
+    let sim =
+        racecars_integration::start_fake_vpu(&addr, &["--duration", "120", "--config", &sim_cfg]);
+    let _ = sim.listening_addr();
+    let report = json(&id.finish(Duration::from_secs(150)));
+    sim.terminate();
+    let sim_report = json(&sim.finish(Duration::from_secs(10)));
+    assert_eq!(sim_report["off_track_steps"], 0, "{sim_report}");
+    let runs = report["runs"].as_array().expect("runs");
+    assert_eq!(runs.len(), 1, "{report}");
+    let csv = runs[0]["csv"].as_str().expect("csv").to_string();
+    assert!(runs[0]["samples"].as_u64().unwrap_or(0) > 2000, "{report}");
+    let fit = json(&run_ok(
+        &[
+            "identify",
+            "fit",
+            &csv,
+            "--compare",
+            "configs/cars/orca.toml",
+            "--json",
+        ],
+        Duration::from_secs(60),
+    ));
+    let cm1 = fit["values"]
+        .as_array()
+        .and_then(|v| v.iter().find(|x| x["key"] == "drivetrain.cm1"))
+        .cloned()
+        .expect("cm1");
+    assert!(
+        cm1["rel_error"].as_f64().expect("error").abs() < 0.05,
+        "{cm1}"
+    );
+}
+
 #[test]
 fn identification_inputs_are_checked_by_file_and_line() {
     let dir = temp_dir("bad");
