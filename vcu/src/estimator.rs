@@ -167,6 +167,23 @@ impl StateFilter {
         }
     }
 
+    /// The state `vcu run` gives its controller (and `vcu replay` again): the EKF's at `now`
+    /// once it has a pose, else the estimate `measured` predicted over its latency `lat` with
+    /// `model` (the pass-through's latency compensation).
+    pub fn controller_state(
+        &self,
+        now: f64,
+        measured: &CarMeasurement,
+        model: &racecars_model::DynamicModel,
+        lat: f64,
+    ) -> CarMeasurement {
+        if self.ekf().is_some_and(|k| k.started()) {
+            self.state(now, measured)
+        } else {
+            crate::commands::run::predict::predict(model, measured, lat)
+        }
+    }
+
     /// The estimates received since the last call, into a step record.
     pub fn take_received(&mut self, into: &mut Vec<ReceivedEstimate>, dropped: &mut u32) {
         into.clear();

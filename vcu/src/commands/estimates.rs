@@ -229,9 +229,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         );
     }
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &r)?;
-        writeln!(out)?;
-        return Ok(());
+        return super::print_json(out, &r);
     }
     writeln!(
         out,

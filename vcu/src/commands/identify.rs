@@ -25,6 +25,7 @@
 //! was seen in (capture time, on the clock of the commands), with the last command sent
 //! before it.
 
+use super::print_json;
 use super::report::{Chart, Series, register_font, save};
 use super::simulate::{Extras, LoopOptions, Setup, StartAt, run_loop};
 use anyhow::{Context, Result, bail};
@@ -191,13 +192,6 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         What::Fit(a) => run_fit(a, out),
         What::Validate(a) => run_validate(a, out),
     }
-}
-
-/// `value` as pretty JSON and a newline.
-fn print_json(out: &mut dyn Write, value: &impl serde::Serialize) -> Result<()> {
-    serde_json::to_writer_pretty(&mut *out, value)?;
-    writeln!(out)?;
-    Ok(())
 }
 
 /// A track CSV driven the other way: rows reversed, left and right widths swapped.

@@ -39,3 +39,13 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Experiment(args) => experiment::run(&args, &mut std::io::stdout().lock()),
     }
 }
+
+/// `value` as pretty JSON and a newline: what `--json` prints.
+pub fn print_json(
+    out: &mut dyn std::io::Write,
+    value: &impl serde::Serialize,
+) -> anyhow::Result<()> {
+    serde_json::to_writer_pretty(&mut *out, value)?;
+    writeln!(out)?;
+    Ok(())
+}

@@ -25,7 +25,7 @@
 //! field, and the command fails.
 
 use super::record::{measurement, obstacles_from, state};
-use super::run::{link::sanitize, predict};
+use super::run::link::sanitize;
 use super::simulate::{Extras, Setup, StartAt};
 use anyhow::{Context, Result, bail};
 use racecars_control::{Controller, NmpcTracker, Tracker};
@@ -245,11 +245,7 @@ fn replay<T: Tracker>(
                 let lat = st
                     .latency_s
                     .context("a `vcu run` step without its latency")?;
-                if filter.ekf().is_some_and(|k| k.started()) {
-                    filter.state(st.t_s, &measured)
-                } else {
-                    predict::predict(&model, &measured, lat)
-                }
+                filter.controller_state(st.t_s, &measured, &model, lat)
             } else {
                 measurement(&st.measured)
             };

@@ -215,19 +215,22 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         },
     )?;
     setup.estimator = cfg.estimator.ekf();
-    // An identification run ends when its schedule does (the car then coasts to rest).
-    if let Some(kind) = args.identify
-        && cfg.duration_s.is_none()
-    {
-        let driver = racecars_ident::experiment::ExperimentDriver::new(
+    // An identification run drives the experiment's schedule and ends with it (the car then
+    // coasts to rest).
+    let driver = args.identify.map(|kind| {
+        racecars_ident::experiment::ExperimentDriver::new(
             kind,
             &setup.car,
             &setup.track,
             setup.preset.sample_time_s,
             setup.preset.horizon,
             super::identify::SPEED_LEVELS,
-        );
-        cfg.duration_s = Some(driver.max_duration_s());
+        )
+    });
+    if let Some(d) = &driver
+        && cfg.duration_s.is_none()
+    {
+        cfg.duration_s = Some(d.max_duration_s());
     }
     let key = cfg.key_file.as_deref().map(read_key).transpose()?;
     let mut exposed = vec![("net.listen", cfg.net.listen)];
@@ -266,15 +269,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         outputs,
     };
     let (report, outputs) = rt.block_on(async {
-        if let Some(kind) = args.identify {
-            let t = racecars_ident::experiment::ExperimentDriver::new(
-                kind,
-                &setup.car,
-                &setup.track,
-                setup.preset.sample_time_s,
-                setup.preset.horizon,
-                super::identify::SPEED_LEVELS,
-            );
+        if let Some(t) = driver {
             return serve(&args.config, &cfg, &setup, key, t, opts).await;
         }
         match cfg.model {

@@ -587,13 +587,9 @@ impl<T: Tracker> Service<T> {
         );
         self.clock_fallbacks += u64::from(!comparable);
         self.latency.record(lat);
-        // The EKF predicts its own posterior to now; the pass-through (or the EKF before its
-        // first pose) predicts the estimate over its latency.
-        let m = if self.filter.ekf().is_some_and(|k| k.started()) {
-            self.filter.state(now, &measured)
-        } else {
-            predict::predict(&self.model, &measured, lat)
-        };
+        let m = self
+            .filter
+            .controller_state(now, &measured, &self.model, lat);
         let t2 = Instant::now();
         self.phases.predict.record(secs(t1, t2));
         racecars_control::obstacles_into(&e.obstacles, &mut self.obstacles);
