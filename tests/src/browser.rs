@@ -211,22 +211,36 @@ fn simulate_part(s: &mut Suite, wd: &WebDriver, out: &Path) -> (f64, Option<Stri
     // Follows: what the page drew against the service's latest, a few times. Both carry the
     // snapshot's number (one per 10 ms step), so the page's lag is known: it must be under
     // 150 ms, and the gap no more than the car can travel in that lag at 3.6 m/s (the ORCA
-    // car's top speed at `race`) plus 1 cm.
+    // car's top speed at `race`) plus 1 cm. The service's number is read after the page's, so
+    // the lag measured includes the WebDriver round trip, which on a loaded 2-core machine can
+    // reach 100 ms on its own: a sample counts only when the service moved at most 5 steps
+    // between a read just before the page's and the one just after (the page's lag known to
+    // 50 ms, the strict bound used), retried up to 10 times; a sample never bracketed that
+    // tightly is missing, and a missing sample fails the check.
     let (mut worst_lag, mut worst_excess) = (0i64, f64::NEG_INFINITY);
     let mut first: Option<(f64, f64)> = None;
     let mut moved: f64 = 0.0;
-    let mut samples = 0;
+    let (mut samples, mut widest) = (0, 0i64);
     for _ in 0..10 {
-        let d = page(wd)["drawn"].clone();
-        let st = state(&addr);
-        if let (Some(dx), Some(dy), Some(ds), Some(sx), Some(sy), Some(ss)) = (
-            d["x"].as_f64(),
-            d["y"].as_f64(),
-            d["seq"].as_i64(),
-            st["car"]["x"].as_f64(),
-            st["car"]["y"].as_f64(),
-            st["seq"].as_i64(),
-        ) {
+        for _try in 0..10 {
+            let before = state(&addr)["seq"].as_i64();
+            let d = page(wd)["drawn"].clone();
+            let st = state(&addr);
+            let (Some(b), Some(dx), Some(dy), Some(ds), Some(sx), Some(sy), Some(ss)) = (
+                before,
+                d["x"].as_f64(),
+                d["y"].as_f64(),
+                d["seq"].as_i64(),
+                st["car"]["x"].as_f64(),
+                st["car"]["y"].as_f64(),
+                st["seq"].as_i64(),
+            ) else {
+                continue;
+            };
+            if ss - b > 5 {
+                widest = widest.max(ss - b);
+                continue;
+            }
             let lag = ss - ds;
             let allowed = 3.6 * lag.max(0) as f64 * 0.01 + 0.01;
             worst_lag = worst_lag.max(lag);
@@ -234,6 +248,7 @@ fn simulate_part(s: &mut Suite, wd: &WebDriver, out: &Path) -> (f64, Option<Stri
             let f = *first.get_or_insert((dx, dy));
             moved = moved.max((dx - f.0).hypot(dy - f.1));
             samples += 1;
+            break;
         }
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -242,7 +257,8 @@ fn simulate_part(s: &mut Suite, wd: &WebDriver, out: &Path) -> (f64, Option<Stri
         samples == 10 && worst_lag < 15 && worst_excess <= 0.0 && moved > 0.2,
         format!(
             "{samples} samples; page behind the service by at most {worst_lag} steps; gap \
-             beyond what the lag allows {:.3} m (<= 0 passes); moved {moved:.2} m in 1 s",
+             beyond what the lag allows {:.3} m (<= 0 passes); moved {moved:.2} m in 1 s; \
+             widest bracket retried {widest} steps",
             worst_excess
         ),
     );
