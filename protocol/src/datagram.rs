@@ -12,8 +12,12 @@ use crate::{
 
 /// First four bytes of every datagram: ASCII `RCAR`.
 pub const MAGIC: [u8; 4] = *b"RCAR";
-/// The protocol version this build writes and the only one it reads.
-pub const PROTOCOL_VERSION: u8 = 2;
+/// The protocol version this build writes. It reads this one and
+/// [`OLDEST_READ_VERSION`] to it (see the crate documentation for what changed).
+pub const PROTOCOL_VERSION: u8 = 3;
+/// The oldest protocol version this build still reads: version 2, whose StateEstimate has
+/// no confidences and no `Suspect` status (read with confidence 1).
+pub const OLDEST_READ_VERSION: u8 = 2;
 /// Header length in bytes.
 pub const HEADER_LEN: usize = 36;
 /// Length of the CRC-32 tag.
@@ -68,7 +72,7 @@ impl TagKind {
 /// The fixed header of a datagram.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Header {
-    /// Protocol version, [`PROTOCOL_VERSION`].
+    /// Protocol version: [`PROTOCOL_VERSION`] when written, as read when decoded.
     pub version: u8,
     /// Which message the payload holds.
     pub kind: MessageKind,
@@ -110,7 +114,7 @@ impl Header {
                 found: [m0, m1, m2, m3],
             });
         }
-        if version != PROTOCOL_VERSION {
+        if !(OLDEST_READ_VERSION..=PROTOCOL_VERSION).contains(&version) {
             return Err(DecodeError::UnsupportedVersion(version));
         }
         let kind = MessageKind::from_byte(kind).ok_or(DecodeError::UnknownKind(kind))?;
@@ -361,6 +365,9 @@ pub fn decode(datagram: &[u8], key: Option<&Key>) -> Result<(Header, Message), D
     }
     let payload = &body[HEADER_LEN..];
     let msg = match header.kind {
+        MessageKind::StateEstimate if header.version == 2 => {
+            Message::StateEstimate(decode_payload::<crate::v2::StateEstimateV2>(payload)?.into())
+        }
         MessageKind::StateEstimate => {
             Message::StateEstimate(decode_payload::<StateEstimate>(payload)?)
         }

@@ -1,7 +1,7 @@
 //! Errors of the datagram encoder and decoder: small `Copy` enums that say what was wrong.
 
 use crate::ValidationError;
-use crate::datagram::{MAX_PAYLOAD_LEN, PROTOCOL_VERSION};
+use crate::datagram::{MAX_PAYLOAD_LEN, OLDEST_READ_VERSION, PROTOCOL_VERSION};
 
 /// Why a datagram was rejected. Every variant names one check of the decoder, in the order the
 /// decoder makes them (see the crate documentation).
@@ -38,7 +38,9 @@ pub enum DecodeError {
         found: [u8; 4],
     },
     /// A protocol version this build does not speak.
-    #[error("unsupported protocol version {0} (this build speaks version {PROTOCOL_VERSION})")]
+    #[error(
+        "unsupported protocol version {0} (this build writes version {PROTOCOL_VERSION} and reads {OLDEST_READ_VERSION} to {PROTOCOL_VERSION})"
+    )]
     UnsupportedVersion(u8),
     /// A kind byte that names no [`crate::MessageKind`].
     #[error("unknown message kind {0}")]

@@ -34,14 +34,14 @@
 //! assert_eq!(rx.counters().duplicates, 1);
 //! ```
 //!
-//! # Datagram format, version 2
+//! # Datagram format, version 3
 //!
 //! Everything is little-endian. A datagram is a 36-byte header, the payload, and a tag:
 //!
 //! | offset | size | field | value |
 //! |---:|---:|---|---|
 //! | 0 | 4 | magic | ASCII `RCAR`: `52 43 41 52` ([`MAGIC`]) |
-//! | 4 | 1 | version | `02` ([`PROTOCOL_VERSION`]); any other value is rejected |
+//! | 4 | 1 | version | `03` ([`PROTOCOL_VERSION`]) when written; `02` and `03` are read (below), any other value is rejected |
 //! | 5 | 1 | kind | `01` StateEstimate, `02` Command, `03` Truth, `04` Challenge ([`MessageKind`]) |
 //! | 6 | 1 | flags | bit 0: tag is HMAC-SHA256 (1) or CRC-32 (0); bits 1–7 must be 0 |
 //! | 7 | 1 | reserved | must be `00` |
@@ -55,9 +55,17 @@
 //! The datagram is exactly 36 + *n* + tag length bytes, and at most 1472 bytes
 //! ([`MAX_DATAGRAM_LEN`]: a 1500-byte Ethernet MTU less the IPv4 and UDP headers, so no IP
 //! fragmentation). The largest valid messages are far below it: a [`StateEstimate`] with
-//! [`MAX_OBSTACLES`] obstacles has a payload of at most 1106 bytes, a [`Truth`] with
+//! [`MAX_OBSTACLES`] obstacles has a payload of at most 1242 bytes, a [`Truth`] with
 //! [`MAX_CARS`] cars at most 1183 bytes (1251 bytes with header and HMAC tag). Version 1
-//! had no session field (a 28-byte header); a version-2 receiver rejects it.
+//! had no session field (a 28-byte header); it is rejected.
+//!
+//! **Versions.** Version 3 differs from version 2 in the StateEstimate payload only: the
+//! [`Obstacle`] gains `confidence` (f64, after `width`), the [`StateEstimate`] gains
+//! `confidence` (f64, after `obstacles`), and [`TrackingStatus`] gains `03` Suspect. Command,
+//! Truth and Challenge payloads are the same in both. A decoder reads a version-2
+//! StateEstimate in the version-2 layout (status `03` is malformed there) and gives it
+//! confidence 1 (0 when Lost), and its obstacles confidence 1. Encoders write version 3
+//! only, so a version-2 receiver rejects what this build sends: update the VCU with the VPU.
 //!
 //! **Tag.** Without a key: CRC-32 (IEEE 802.3, the zlib/PNG one: reflected polynomial
 //! `0xEDB88320`, initial value and final xor `0xFFFFFFFF`; check value of `"123456789"` is
@@ -172,15 +180,16 @@
 //!
 //! | message | fields, in order |
 //! |---|---|
-//! | [`StateEstimate`] | `frame_seq` u64, `capture_time` u64 ns, `send_time` u64 ns, `pose` (x, y, yaw: 3 × f64), `vx` f64, `vy` f64, `yaw_rate` f64, `variances` 6 × f64, `status` ([`TrackingStatus`]: `00` Tracking, `01` + u32 Coasting(frames), `02` Lost), `obstacles` list of ≤ 16 [`Obstacle`] |
-//! | [`Obstacle`] | `id` u32, `pose` 3 × f64, `vx` f64, `vy` f64, `length` f64, `width` f64 |
+//! | [`StateEstimate`] | `frame_seq` u64, `capture_time` u64 ns, `send_time` u64 ns, `pose` (x, y, yaw: 3 × f64), `vx` f64, `vy` f64, `yaw_rate` f64, `variances` 6 × f64, `status` ([`TrackingStatus`]: `00` Tracking, `01` + u32 Coasting(frames), `02` Lost, `03` Suspect), `obstacles` list of ≤ 16 [`Obstacle`], `confidence` f64 in [0, 1] |
+//! | [`Obstacle`] | `id` u32, `pose` 3 × f64, `vx` f64, `vy` f64, `length` f64, `width` f64, `confidence` f64 in [0, 1] |
 //! | [`Command`] | `seq` u64, `steering` f64, `duty_cycle` f64, `estimate_seq` u64, `issue_time` u64 ns |
 //! | [`Truth`] | `sim_time` u64 ns, `cars` list of ≤ 17 [`CarTruth`] |
 //! | [`Challenge`] | `sender_id` u64, `answers_seq` u64, `session` u64 (non-zero) |
 //! | [`CarTruth`] | `id` u32, `pose` 3 × f64, `vx` f64, `vy` f64, `yaw_rate` f64, `length` f64, `width` f64 |
 //!
-//! A decoded message must also be valid: every float finite, variances ≥ 0, obstacle and car
-//! length and width > 0, a challenge's session non-zero ([`Message::validate`]).
+//! A decoded message must also be valid: every float finite, variances ≥ 0, confidences in
+//! [0, 1], obstacle and car length and width > 0, a challenge's session non-zero
+//! ([`Message::validate`]).
 //!
 //! ## Example
 //!
@@ -190,7 +199,7 @@
 //! checks it):
 //!
 //! ```text
-//! 52 43 41 52 02 02 00 00                          magic, version 2, kind 2, flags 0, reserved
+//! 52 43 41 52 03 02 00 00                          magic, version 3, kind 2, flags 0, reserved
 //! ef cd ab 89 67 45 23 01                          sender id
 //! 05 00 00 00 00 00 00 00                          sequence 5
 //! 19 00 00 00                                      payload length 25
@@ -200,7 +209,7 @@
 //! 00 00 00 00 00 00 e0 3f                          duty_cycle 0.5
 //! fb 2c 01                                         estimate_seq 300
 //! fc 00 ca 9a 3b                                   issue_time 1 000 000 000
-//! 4e 77 7a 8d                                      CRC-32
+//! 2a a5 d0 95                                      CRC-32
 //! ```
 #![warn(missing_docs)]
 
@@ -212,12 +221,14 @@ mod exposure;
 mod key;
 pub mod messages;
 mod receive;
+mod v2;
 mod validate;
 
 pub use bounded::{BoundedVec, CapacityError, OVER_CAPACITY};
 pub use datagram::{
     CRC_TAG_LEN, Encoder, FLAG_HMAC, HEADER_LEN, HMAC_TAG_LEN, Header, MAGIC, MAX_DATAGRAM_LEN,
-    MAX_PAYLOAD_LEN, PAYLOAD_CONFIG, PAYLOAD_DECODE_LIMIT, PROTOCOL_VERSION, TagKind, decode,
+    MAX_PAYLOAD_LEN, OLDEST_READ_VERSION, PAYLOAD_CONFIG, PAYLOAD_DECODE_LIMIT, PROTOCOL_VERSION,
+    TagKind, decode,
 };
 pub use error::{DecodeError, EncodeError};
 pub use exposure::{Exposure, ExposureError, check_all_exposures, check_exposure};

@@ -71,6 +71,11 @@ pub enum TrackingStatus {
     Coasting(u32),
     /// Not seen for too long: the state means nothing and the car must be stopped.
     Lost,
+    /// Seen, but doubted (since protocol version 3): the target's confidence is low and it
+    /// has not moved for a while, so it may be a still object of the car's colour and size
+    /// rather than the car. The state is what was seen; the VCU does not drive on it (it
+    /// stops the car as for `Lost`, and says why).
+    Suspect,
 }
 
 /// Another car (an obstacle) seen by the VPU.
@@ -90,6 +95,9 @@ pub struct Obstacle {
     pub length: f64,
     /// Body width, m.
     pub width: f64,
+    /// How sure the VPU is that this is the obstacle, in [0, 1] (since protocol version 3;
+    /// a version-2 datagram is read with 1).
+    pub confidence: f64,
 }
 
 /// Largest number of obstacles one [`StateEstimate`] may carry.
@@ -127,6 +135,12 @@ pub struct StateEstimate {
     pub status: TrackingStatus,
     /// The other cars, at most [`MAX_OBSTACLES`].
     pub obstacles: ObstacleList,
+    /// How sure the VPU is that what it reports is the car, in [0, 1] (since protocol
+    /// version 3; a version-2 datagram is read with 1): the match of the found blob's colour
+    /// coverage, size and shape, its place on the track, whether rival candidates exist and
+    /// whether it has moved as a driven car does. 0 when `Lost`. The vision crate's tracker
+    /// documents how it is made.
+    pub confidence: f64,
 }
 
 /// VCU -> car link: what the car must do now.

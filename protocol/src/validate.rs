@@ -17,6 +17,15 @@ fn finite(v: f64, err: &'static str) -> Result<(), ValidationError> {
     }
 }
 
+fn unit(v: f64, err: &'static str) -> Result<(), ValidationError> {
+    // False for NaN.
+    if (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(ValidationError(err))
+    }
+}
+
 fn positive(v: f64, err: &'static str) -> Result<(), ValidationError> {
     // `> 0` is false for NaN; the finite check drops +inf.
     if v.is_finite() && v > 0.0 {
@@ -35,19 +44,20 @@ impl Pose {
 }
 
 impl Obstacle {
-    /// Pose and velocity finite, length and width finite and positive.
+    /// Pose and velocity finite, length and width finite and positive, confidence in [0, 1].
     pub fn validate(&self) -> Result<(), ValidationError> {
         self.pose.check("obstacle pose is not finite")?;
         finite(self.vx, "obstacle vx is not finite")?;
         finite(self.vy, "obstacle vy is not finite")?;
         positive(self.length, "obstacle length is not finite and positive")?;
-        positive(self.width, "obstacle width is not finite and positive")
+        positive(self.width, "obstacle width is not finite and positive")?;
+        unit(self.confidence, "obstacle confidence is not in [0, 1]")
     }
 }
 
 impl StateEstimate {
-    /// Pose, velocities and yaw rate finite, variances finite and not negative, every obstacle
-    /// valid.
+    /// Pose, velocities and yaw rate finite, variances finite and not negative, confidence in
+    /// [0, 1], every obstacle valid.
     pub fn validate(&self) -> Result<(), ValidationError> {
         self.pose.check("state estimate pose is not finite")?;
         finite(self.vx, "state estimate vx is not finite")?;
@@ -61,6 +71,10 @@ impl StateEstimate {
                 ));
             }
         }
+        unit(
+            self.confidence,
+            "state estimate confidence is not in [0, 1]",
+        )?;
         self.obstacles.iter().try_for_each(Obstacle::validate)
     }
 }
@@ -132,6 +146,7 @@ mod tests {
             vy: -0.1,
             length: 0.1,
             width: 0.05,
+            confidence: 1.0,
         }
     }
 
@@ -147,6 +162,7 @@ mod tests {
             variances: [0.0, -0.0, 1e-6, 1.0, 2.0, 3.0],
             status: TrackingStatus::Tracking,
             obstacles: ObstacleList::try_from_slice(&[obstacle(); 2]).unwrap(),
+            confidence: 1.0,
         }
     }
 

@@ -35,8 +35,10 @@ fn estimate() -> StateEstimate {
             vy: 0.0,
             length: 0.1,
             width: 0.05,
+            confidence: 1.0,
         }])
         .unwrap(),
+        confidence: 1.0,
     }
 }
 
@@ -114,7 +116,7 @@ fn bad_magic() {
 
 #[test]
 fn unsupported_version() {
-    for v in [0u8, 1, 3, 255] {
+    for v in [0u8, 1, 4, 255] {
         let mut h = RawHeader::new(2, 0);
         h.version = v;
         assert_eq!(
@@ -273,13 +275,13 @@ fn malformed_payloads() {
             ))
         );
     }
-    // Unknown TrackingStatus variant (3): the status byte sits after 3 u64 varints of one
+    // Unknown TrackingStatus variant (4; 3 is Suspect since version 3): the status byte sits after 3 u64 varints of one
     // byte each, 6 + 6 floats.
     let e = Message::StateEstimate(estimate());
     let mut bad = payload(&e);
     let status_at = 3 + 12 * 8;
     assert_eq!(bad[status_at], 0, "Tracking is variant 0");
-    bad[status_at] = 3;
+    bad[status_at] = 4;
     assert_eq!(
         malformed(1, &bad),
         Err(DecodeError::Malformed("unknown enum variant"))
@@ -303,6 +305,10 @@ fn invalid_messages_are_malformed() {
     flat.obstacles[0].width = 0.0;
     let mut inf = estimate();
     inf.pose.x = f64::INFINITY;
+    let mut sure = estimate();
+    sure.confidence = 1.5;
+    let mut unsure = estimate();
+    unsure.obstacles[0].confidence = f64::NAN;
     let steer = Message::Command(Command {
         seq: 1,
         steering: f64::NAN,
@@ -310,7 +316,7 @@ fn invalid_messages_are_malformed() {
         estimate_seq: 0,
         issue_time: Timestamp(0),
     });
-    for m in [nan, negative, flat, inf]
+    for m in [nan, negative, flat, inf, sure, unsure]
         .map(Message::StateEstimate)
         .into_iter()
         .chain([steer])

@@ -25,7 +25,7 @@ fn doc_command() -> Message {
 fn golden_command_datagram() {
     #[rustfmt::skip]
     let body: Vec<u8> = vec![
-        0x52, 0x43, 0x41, 0x52, 0x02, 0x02, 0x00, 0x00,
+        0x52, 0x43, 0x41, 0x52, 0x03, 0x02, 0x00, 0x00,
         0xef, 0xcd, 0xab, 0x89, 0x67, 0x45, 0x23, 0x01,
         0x05, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
         0x19, 0x00, 0x00, 0x00,
@@ -161,6 +161,7 @@ fn max_estimate() -> StateEstimate {
         vy: 1.0,
         length: 1.0,
         width: 1.0,
+        confidence: 1.0,
     };
     StateEstimate {
         frame_seq: u64::MAX,
@@ -173,6 +174,7 @@ fn max_estimate() -> StateEstimate {
         variances: [1.0; 6],
         status: TrackingStatus::Coasting(u32::MAX),
         obstacles: ObstacleList::try_from_slice(&[o; MAX_OBSTACLES]).unwrap(),
+        confidence: 1.0,
     }
 }
 
@@ -198,9 +200,9 @@ fn max_truth() -> Truth {
 fn largest_messages_fit_one_datagram() {
     // Sizes from the documented layout: varint u64 max 9 bytes, u32 max 5, f64 8.
     let estimate_payload =
-        3 * 9 + 3 * 8 + 3 * 8 + 6 * 8 + (1 + 5) + 1 + MAX_OBSTACLES * (5 + 7 * 8);
+        3 * 9 + 3 * 8 + 3 * 8 + 6 * 8 + (1 + 5) + 1 + MAX_OBSTACLES * (5 + 8 * 8) + 8;
     let truth_payload = 9 + 1 + MAX_CARS * (5 + 8 * 8);
-    assert_eq!(estimate_payload, 1106);
+    assert_eq!(estimate_payload, 1242);
     assert_eq!(truth_payload, 1183);
     let key = Key::from_bytes(&KEY_A).unwrap();
     let mut enc = Encoder::new(1, Some(key.clone()));
@@ -230,4 +232,77 @@ fn json_round_trip() {
     assert!(json.contains("\"cars\":[{"), "{json}");
     let back: Message = serde_json::from_str(&json).unwrap();
     assert_eq!(back, m);
+}
+
+/// A version-2 StateEstimate (no confidences, no Suspect) still decodes, read with
+/// confidence 1; status 3 (Suspect) is malformed in version 2 and valid in version 3.
+#[test]
+fn version_2_estimates_are_read_with_confidence_1() {
+    let obstacle = Obstacle {
+        id: 4,
+        pose: Pose {
+            x: 0.5,
+            y: -0.25,
+            yaw: 1.0,
+        },
+        vx: 0.5,
+        vy: 0.0,
+        length: 0.1,
+        width: 0.05,
+        confidence: 0.25,
+    };
+    let v3 = StateEstimate {
+        frame_seq: 12,
+        capture_time: Timestamp(1_000),
+        send_time: Timestamp(2_000),
+        pose: Pose {
+            x: 1.0,
+            y: 2.0,
+            yaw: 0.5,
+        },
+        vx: 1.5,
+        vy: 0.1,
+        yaw_rate: -0.5,
+        variances: [1e-6; 6],
+        status: TrackingStatus::Coasting(2),
+        obstacles: ObstacleList::try_from_slice(&[obstacle]).unwrap(),
+        confidence: 0.75,
+    };
+    let p3 = payload(&Message::StateEstimate(v3.clone()));
+    // The documented layouts: v3 = v2 with 8 bytes after the (last) obstacle's width and 8
+    // at the end. With one obstacle both sit at the end.
+    let p2 = &p3[..p3.len() - 16];
+    let mut h = RawHeader::new(1, 0);
+    h.version = 2;
+    let (_, m) = decode(&frame(h, p2, None), None).unwrap();
+    let Message::StateEstimate(e) = m else {
+        panic!("not an estimate: {m:?}")
+    };
+    assert_eq!(e.confidence, 1.0);
+    assert_eq!(e.obstacles[0].confidence, 1.0);
+    assert_eq!(
+        StateEstimate {
+            confidence: 0.75,
+            obstacles: v3.obstacles,
+            ..e
+        },
+        v3
+    );
+    // The same bytes as version 3 are short by the two confidences.
+    let h3 = RawHeader::new(1, 0);
+    assert!(decode(&frame(h3, p2, None), None).is_err());
+    // Suspect: 03 after the variances. Valid in version 3, malformed in version 2.
+    let suspect = StateEstimate {
+        status: TrackingStatus::Suspect,
+        obstacles: ObstacleList::new(),
+        ..v3
+    };
+    let p3 = payload(&Message::StateEstimate(suspect.clone()));
+    let (_, m) = decode(&frame(h3, &p3, None), None).unwrap();
+    assert_eq!(m, Message::StateEstimate(suspect));
+    let p2 = &p3[..p3.len() - 8];
+    assert!(matches!(
+        decode(&frame(h, p2, None), None),
+        Err(racecars_protocol::DecodeError::Malformed(_))
+    ));
 }

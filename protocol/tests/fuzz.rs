@@ -108,7 +108,7 @@ fn mutate_header(rng: &mut StdRng, buf: &mut [u8]) {
         0 => buf[5] = rng.random_range(0..=5), // kind, mostly another valid one
         1 => buf[6] = rng.random_range(0..=2), // flags
         2 => buf[7] = rng.random_range(0..=1), // reserved
-        3 => buf[4] = rng.random_range(0..=3), // version
+        3 => buf[4] = rng.random_range(0..=4), // version
         4 => {
             let len = u32::from_le_bytes(buf[24..28].try_into().unwrap());
             let delta: i64 = rng.random_range(-3..=3);

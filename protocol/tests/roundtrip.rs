@@ -44,6 +44,7 @@ fn obstacle() -> impl Strategy<Value = Obstacle> {
             vy,
             length,
             width,
+            confidence: 1.0,
         })
 }
 
@@ -96,6 +97,7 @@ fn estimate() -> impl Strategy<Value = Message> {
                     variances,
                     status,
                     obstacles: ObstacleList::try_from_slice(&obs).unwrap(),
+                    confidence: 1.0,
                 })
             },
         )

@@ -137,6 +137,7 @@ fn keyed_estimates_at_a_vcu_without_the_key_are_warned_about_while_it_runs() {
             variances: [0.0; 6],
             status: TrackingStatus::Tracking,
             obstacles: ObstacleList::new(),
+            confidence: 1.0,
         });
         let n = tx.encode(&e, &mut buf).unwrap();
         sock.send_to(&buf[..n], addr).unwrap();

@@ -395,52 +395,46 @@ fn unreadable_sources_and_bad_files_give_clear_errors() {
 }
 
 /// Frames from a directory of images: the car is found in each, the summary counts them.
-#[test]
-fn a_directory_of_frames_is_processed() {
-    use racecars_protocol::{CarList, CarTruth, Pose, Truth};
+/// Renders `n` frames of the synthetic camera's default scene on the default track, `dt` s
+/// apart, the cars of frame `k` given by `cars(k, track)`, as PNGs into `dir`.
+fn render_frames(
+    dir: &std::path::Path,
+    n: usize,
+    dt: f64,
+    cars: impl Fn(usize, &racecars_track::Track) -> Vec<racecars_protocol::CarTruth>,
+) {
+    use racecars_protocol::{CarList, Truth};
     use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
-    let dir = temp_dir("dir");
-    let frames = dir.join("frames");
-    std::fs::create_dir_all(&frames).expect("dir");
+    std::fs::create_dir_all(dir).expect("dir");
     let text = std::fs::read_to_string(repo_file("configs/tracks/default.csv")).expect("track");
     let track = racecars_track::Track::from_tum_csv(&text, "default.csv")
         .expect("track")
         .track;
     let mut camera = SyntheticCamera::new(&SceneConfig::default(), &track).expect("scene");
     let mut img = opencv::core::Mat::default();
-    for k in 0..4 {
-        let s = 0.5 + 0.02 * k as f64;
-        let p = track.position(s);
-        let t = track.tangent(s);
-        let mut cars = CarList::new();
-        cars.push(CarTruth {
-            id: 0,
-            pose: Pose {
-                x: p[0],
-                y: p[1],
-                yaw: t[1].atan2(t[0]),
-            },
-            vx: 2.0 * t[0],
-            vy: 2.0 * t[1],
-            yaw_rate: 0.0,
-            length: 0.06,
-            width: 0.03,
-        })
-        .expect("one car");
-        camera
-            .render(
-                &Truth {
-                    sim_time: Timestamp::from_secs_f64(0.01 * k as f64),
-                    cars,
-                },
-                &mut img,
-            )
-            .expect("render");
-        let f = frames.join(format!("frame{k:03}.png"));
+    for k in 0..n {
+        let truth = Truth {
+            sim_time: Timestamp::from_secs_f64(dt * k as f64),
+            cars: CarList::try_from_slice(&cars(k, &track)).expect("room"),
+        };
+        camera.render(&truth, &mut img).expect("render");
+        let f = dir.join(format!("frame{k:03}.png"));
         opencv::imgcodecs::imwrite(f.as_os_str(), &img, &opencv::core::Vector::new()).expect("png");
     }
+}
+
+/// A VPU config reading the directory `frames` (the default config with a dir source and
+/// the synthetic camera's calibration), edited by `edit`, written to `dir/name`.
+fn dir_source_config(
+    dir: &std::path::Path,
+    frames: &std::path::Path,
+    name: &str,
+    edit: impl Fn(String) -> String,
+) -> std::path::PathBuf {
     let cal = dir.join("cal.toml");
-    synthetic_calibration(&cal);
+    if !cal.exists() {
+        synthetic_calibration(&cal);
+    }
     let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
     let text = format!(
         "calibration = \"{}\"\n{}",
@@ -455,8 +449,113 @@ fn a_directory_of_frames_is_processed() {
             ""
         )
     );
-    let path = dir.join("dir.toml");
-    std::fs::write(&path, text).expect("write");
+    let path = dir.join(name);
+    std::fs::write(&path, edit(text)).expect("write");
+    path
+}
+
+/// Issue 15's honest health through the service: 25 frames at 20 frames/s (1.2 s) of a still
+/// body of the car's colour and size just beyond the border (in the track mask's margin).
+/// With the car's colour: never taken (every estimate Lost), and the log and the summary name
+/// the reason within 1 s; with a colour that matches nothing, that reason. The summary's
+/// table names both too.
+#[test]
+fn a_target_never_found_is_named_in_the_log_and_the_summary() {
+    use racecars_protocol::{CarTruth, Pose};
+    let dir = temp_dir("never_found");
+    let frames = dir.join("frames");
+    // The bottom straight's right border is at y = -0.19: the body's centre 2.5 cm beyond.
+    let body = CarTruth {
+        id: 0,
+        pose: Pose {
+            x: 1.0,
+            y: -0.215,
+            yaw: 0.0,
+        },
+        vx: 0.0,
+        vy: 0.0,
+        yaw_rate: 0.0,
+        length: 0.06,
+        width: 0.03,
+    };
+    render_frames(&frames, 25, 0.05, |_, _| vec![body]);
+    let interval = |c: String| {
+        c.replacen(
+            "kind = \"dir\"\n",
+            "kind = \"dir\"\nframe_interval_s = 0.05\n",
+            1,
+        )
+    };
+    for (name, edit, code, text) in [
+        (
+            "margin.toml",
+            Box::new(interval) as Box<dyn Fn(String) -> String>,
+            "only_beyond_border",
+            "beyond the track's border",
+        ),
+        (
+            "green.toml",
+            Box::new(move |c: String| {
+                interval(c)
+                    .replacen("hsv_min = [98, 120, 30]", "hsv_min = [50, 120, 30]", 1)
+                    .replacen("hsv_max = [118, 255, 255]", "hsv_max = [70, 255, 255]", 1)
+            }),
+            "no_colour",
+            "no pixel of its colour in the track mask",
+        ),
+    ] {
+        let path = dir_source_config(&dir, &frames, name, edit);
+        let p = path.display().to_string();
+        let json = ["run", "--config", &p, "--send-to", "127.0.0.1:9", "--json"];
+        let (ok, stdout, err) = outcome(Service::start("vpu", &json), Duration::from_secs(60));
+        assert!(ok, "{err}");
+        let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+        assert_eq!(v["frames"].as_u64(), Some(25), "{stdout}");
+        assert_eq!(v["car_found"].as_u64(), Some(0), "{name}: {stdout}");
+        assert_eq!(v["lost"].as_u64(), Some(25), "{name}: {stdout}");
+        let car = &v["targets"][0];
+        assert_eq!(
+            car["not_found_code"].as_str(),
+            Some(code),
+            "{name}: {stdout}"
+        );
+        assert!(
+            car["not_found"].as_str().is_some_and(|t| t.contains(text)),
+            "{name}: {stdout}"
+        );
+        // In the log by the frame 1 s after the first (frame 21 of 25, numbered from 1).
+        let line = err
+            .lines()
+            .find(|l| l.contains("WARN") && l.contains("not found for"))
+            .unwrap_or_else(|| panic!("{name}: no warning in the log: {err}"));
+        assert!(
+            line.contains("frame 21:") && line.contains(text),
+            "{name}: {line}"
+        );
+        // The readable summary names it.
+        let table = ["run", "--config", &p, "--send-to", "127.0.0.1:9"];
+        let (ok, stdout, err) = outcome(Service::start("vpu", &table), Duration::from_secs(60));
+        assert!(ok, "{err}");
+        assert!(
+            stdout.contains("NOT FOUND at the end:") && stdout.contains(text),
+            "{name}: {stdout}"
+        );
+    }
+}
+
+#[test]
+fn a_directory_of_frames_is_processed() {
+    let dir = temp_dir("dir");
+    let frames = dir.join("frames");
+    render_frames(&frames, 4, 0.01, |k, track| {
+        let s = 0.5 + 0.02 * k as f64;
+        let car = racecars_vision::synthetic::car_on_centre_line(track, s, 2.0, [0.06, 0.03]);
+        vec![racecars_protocol::CarTruth {
+            yaw_rate: 0.0,
+            ..car
+        }]
+    });
+    let path = dir_source_config(&dir, &frames, "dir.toml", |c| c);
     let p = path.display().to_string();
     let video = dir.join("annotated.avi");
     let csv = dir.join("frames.csv");
@@ -547,7 +646,12 @@ fn eval_and_bench_report_their_keys() {
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
     let rows = v["rows"].as_array().expect("rows");
-    assert_eq!(rows.len(), 4);
+    let modes: Vec<&str> = rows.iter().filter_map(|r| r["mode"].as_str()).collect();
+    assert_eq!(
+        modes,
+        ["full", "roi", "full", "roi", "tracker", "tracker-no-recheck"],
+        "{stdout}"
+    );
     for r in rows {
         assert!(r["mode"].is_string() && r["targets"].is_u64(), "{r}");
         assert!(

@@ -249,6 +249,7 @@ mod tests {
             variances: [0.0; 6],
             status: TrackingStatus::Tracking,
             obstacles: Default::default(),
+            confidence: 1.0,
         };
         let passed = racecars_control::CarMeasurement::default();
         for k in 0..300 {

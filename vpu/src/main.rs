@@ -11,6 +11,7 @@
 
 mod commands;
 mod config;
+mod health;
 mod setup;
 mod source;
 mod stats;

@@ -1,9 +1,10 @@
 //! The watchdog: the car is stopped when its state is stale or lost.
 //!
 //! An estimate is fresh for `stale_after` seconds after it was *received* (on the VCU's own
-//! clock: the VPU's clock may be another machine's). A `Lost` status from the VPU stops the car
-//! at once, whatever its age. While stopped, the command is D = 0 with the steering held; control
-//! resumes with the next fresh estimate that is not `Lost`.
+//! clock: the VPU's clock may be another machine's). A `Lost` or `Suspect` status from the VPU
+//! stops the car at once, whatever its age (`Suspect`: the VPU doubts that what it sees is the
+//! car, so driving on it could drive the real car blind). While stopped, the command is D = 0
+//! with the steering held; control resumes with the next fresh estimate that is neither.
 
 use racecars_protocol::TrackingStatus;
 
@@ -18,6 +19,8 @@ pub enum Health {
     Stale(f64),
     /// The VPU says the car is lost.
     Lost,
+    /// The VPU doubts that what it reports is the car (a still target of low confidence).
+    Suspect,
 }
 
 impl Health {
@@ -33,6 +36,7 @@ impl Health {
             Health::NoEstimate => "no-estimate",
             Health::Stale(_) => "stale",
             Health::Lost => "lost",
+            Health::Suspect => "suspect",
         }
     }
 }
@@ -43,6 +47,7 @@ pub struct Watchdog {
     stale_after: f64,
     last_rx: Option<f64>,
     lost: bool,
+    suspect: bool,
     stops: u64,
     stopped: bool,
 }
@@ -54,6 +59,7 @@ impl Watchdog {
             stale_after,
             last_rx: None,
             lost: false,
+            suspect: false,
             stops: 0,
             stopped: true,
         }
@@ -63,6 +69,7 @@ impl Watchdog {
     pub fn on_estimate(&mut self, rx_time: f64, status: TrackingStatus) {
         self.last_rx = Some(rx_time);
         self.lost = matches!(status, TrackingStatus::Lost);
+        self.suspect = matches!(status, TrackingStatus::Suspect);
     }
 
     /// The health at `now`; counts the transitions from driving to stopped.
@@ -70,6 +77,7 @@ impl Watchdog {
         let h = match self.last_rx {
             None => Health::NoEstimate,
             Some(_) if self.lost => Health::Lost,
+            Some(_) if self.suspect => Health::Suspect,
             Some(t) if now - t > self.stale_after => Health::Stale(now - t),
             Some(_) => Health::Ok,
         };
@@ -111,5 +119,10 @@ mod tests {
         assert_eq!(w.stops(), 2);
         w.on_estimate(0.3, TrackingStatus::Tracking);
         assert!(w.check(0.3).may_drive());
+        w.on_estimate(0.31, TrackingStatus::Suspect);
+        assert_eq!(w.check(0.31), Health::Suspect, "suspect stops at once");
+        assert_eq!(w.stops(), 3);
+        w.on_estimate(0.32, TrackingStatus::Tracking);
+        assert!(w.check(0.32).may_drive(), "and drives again when trusted");
     }
 }

@@ -184,6 +184,7 @@ fn write_seed_corpus() {
             vy: 0.0,
             length: 0.1,
             width: 0.05,
+            confidence: 1.0,
         })
         .expect("capacity");
     let msgs = [
@@ -202,6 +203,7 @@ fn write_seed_corpus() {
             variances: [1e-6; 6],
             status: TrackingStatus::Coasting(3),
             obstacles,
+            confidence: 1.0,
         }),
         Message::Command(Command {
             seq: 7,

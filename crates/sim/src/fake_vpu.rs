@@ -84,6 +84,7 @@ impl FakeVpu {
                 variances: [pv, pv, yv, vv, vv, rv],
                 status: TrackingStatus::Tracking,
                 obstacles: *obstacles,
+                confidence: 1.0,
             };
             if self.queue.push(t + c.latency_s, est).is_some() {
                 // More than QUEUE_CAPACITY estimates in flight: the oldest is lost.
@@ -111,6 +112,7 @@ fn empty_estimate() -> StateEstimate {
         variances: [0.0; 6],
         status: TrackingStatus::Lost,
         obstacles: ObstacleList::new(),
+        confidence: 0.0,
     }
 }
 

@@ -409,6 +409,7 @@ impl World {
                 vy: v.y,
                 length: o.length,
                 width: o.width,
+                confidence: 1.0,
             });
         }
     }

@@ -308,6 +308,13 @@ pub struct TargetRecord {
     pub size_m: Option<[f64; 2]>,
     /// Filtered state: x, y (m), yaw (rad), v_x, v_y (m/s, body frame), yaw rate (rad/s).
     pub filtered: [f64; 6],
+    /// The tracker's confidence in [0, 1] (the estimate's `confidence` for the car); 0 in
+    /// recordings made before it existed.
+    #[serde(default)]
+    pub confidence: f64,
+    /// Tracked but doubted (sent as Suspect for the car).
+    #[serde(default)]
+    pub suspect: bool,
 }
 
 /// The VPU's phase times for one frame, ms (thesis Figure 1.8's split).
@@ -338,7 +345,7 @@ pub struct VpuFrame {
     pub t_s: f64,
     /// The frame needed a full-frame search.
     pub full_frame: bool,
-    /// The estimate's status as sent: 0 tracking, 1 coasting, 2 lost.
+    /// The estimate's status as sent: 0 tracking, 1 coasting, 2 lost, 3 suspect.
     pub sent_status: u8,
     /// Every target.
     pub targets: Vec<TargetRecord>,

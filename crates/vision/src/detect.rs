@@ -25,6 +25,18 @@
 //!    height; the axis is mapped too, and the half-turn is resolved by the caller
 //!    ([`crate::tracker`], section 1.2.3).
 //!
+//! **Acquisition** (a search of the full frame). Every blob of the target's colour whose
+//! size matches is a candidate, with its [`Quality`]. A candidate *cut by the track mask* (pixels
+//! of its colour continue outside the mask next to it: a larger object that only the mask's
+//! edge trimmed to car size, such as a disc of the car's colour beside the border) is never
+//! taken: a car on the track, or up to `track_margin_m` off it, lies wholly inside the mask.
+//! Candidates at a spot the tracker has ruled out ([`Pipeline::set_excluded`]) are skipped.
+//! Of the rest the best is taken, a candidate whose centre is on the track always before one
+//! beyond the borders (in the mask's margin); the tracker decides what to do with the latter
+//! ([`crate::tracker`]). Every candidate is kept ([`Pipeline::candidates`]) with the scan's
+//! tallies ([`Pipeline::scan`]), so the tracker can keep rival hypotheses and say why a
+//! target is not found.
+//!
 //! **Search regions.** A target with a prediction is searched only in a square region of
 //! interest around it, at full resolution. Without one (first frame, lost, or not found in
 //! its region) the whole frame is searched at `full_frame_scale` (half resolution by
@@ -119,6 +131,14 @@ pub struct PipelineConfig {
     /// table does not cost a full-frame search per frame. The controlled car is looked
     /// for in every frame.
     pub obstacle_search_every: u32,
+    /// While the car is tracked, its whole frame is scanned again for rival candidates every
+    /// this many frames (a locked target is re-checked: [`crate::tracker`]); 0 never.
+    pub recheck_every: u32,
+    /// ... and every this many frames during the first `recheck_fast_frames` after a lock,
+    /// when a wrong lock is likeliest (a still object taken before the car moved).
+    pub recheck_fast_every: u32,
+    /// The frames after a lock with the faster re-check.
+    pub recheck_fast_frames: u32,
 }
 
 impl Default for PipelineConfig {
@@ -132,6 +152,9 @@ impl Default for PipelineConfig {
             track_margin_m: 0.05,
             use_track_mask: true,
             obstacle_search_every: 10,
+            recheck_every: 100,
+            recheck_fast_every: 4,
+            recheck_fast_frames: 200,
         }
     }
 }
@@ -155,6 +178,50 @@ pub enum DetectError {
     OpenCv(#[from] opencv::Error),
 }
 
+/// How well a found blob matches its target, beyond passing the size filter.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Quality {
+    /// Relative size error: `sqrt(dl^2 + dw^2)`, `dl` and `dw` the length's and width's
+    /// deviations relative to the target's (the size filter passes each up to
+    /// `size_tolerance`).
+    pub size_error: f64,
+    /// The blob's area over its minimum-area rectangle's: a car's body seen from above is
+    /// near 1 (0.85-0.95 with rounded corners; its windows are holes inside the outer
+    /// contour, which does not count them out), a disc's segment or a ragged patch less.
+    pub fill: f64,
+    /// Pixels of the target's colour continue outside the track mask next to the blob: an
+    /// object larger than the blob, trimmed by the mask's edge.
+    pub truncated: bool,
+    /// The blob's centre lies beyond the track's borders (more than 1 cm into the margin).
+    pub beyond_border: bool,
+}
+
+/// The tallies of the last full-frame scan for one target: what there was of its colour
+/// and size, for the reasons a target is not found.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Scan {
+    /// Pixels of the target's colour inside the track mask (at the scan's scale).
+    pub colour_px: u64,
+    /// Blobs of its colour (of at least 4 scan pixels) inside the mask.
+    pub blobs: u32,
+    /// The blob whose size came closest to the target's, length and width in m (`None`: no
+    /// blob).
+    pub closest_size_m: Option<[f64; 2]>,
+    /// Blobs of the right size cut by the track mask's edge (never taken).
+    pub truncated: u32,
+    /// Blobs of the right size at a spot the tracker ruled out.
+    pub excluded: u32,
+    /// Candidates kept (right size, not truncated, not excluded).
+    pub candidates: u32,
+}
+
+/// How many candidates a scan keeps per target (the best ones).
+pub const MAX_CANDIDATES: usize = 8;
+/// How many ruled-out spots the tracker may set per target.
+pub const MAX_EXCLUDED: usize = 4;
+/// A candidate within this distance of a ruled-out spot is skipped, m.
+pub const EXCLUDED_RADIUS_M: f64 = 0.03;
+
 /// A found target, in full-resolution pixels and track metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
@@ -170,6 +237,8 @@ pub struct Detection {
     pub size_m: [f64; 2],
     /// Contour area, px^2.
     pub area_px: f64,
+    /// How well it matches (see [`Quality`]).
+    pub quality: Quality,
 }
 
 /// Where to look for one target this frame.
@@ -181,6 +250,9 @@ pub enum Search {
     Everywhere,
     /// Not at all (the target is disabled).
     Skip,
+    /// Around this track point, and also a scan of the full frame for rival candidates
+    /// ([`Pipeline::candidates`]); the measurement comes from the region alone.
+    NearAndScan([f64; 2]),
 }
 
 /// Phase times of one frame's detection, s (Figure 1.8's split).
@@ -215,6 +287,11 @@ pub struct Pipeline {
     region: Mat,
     chroma: Mat,
     contours: Vector<Vector<Point>>,
+    work: Mat,
+    track: Track,
+    candidates: Vec<Vec<Detection>>,
+    scans: Vec<Scan>,
+    excluded: Vec<[Option<[f64; 2]>; MAX_EXCLUDED]>,
     results: Vec<Option<Detection>>,
     coarse: Vec<Option<[f64; 2]>>,
     searched: Vec<bool>,
@@ -254,7 +331,9 @@ impl Pipeline {
             .fold(f64::INFINITY, f64::min);
         let track_mask = draw_track_mask(track, &calibration, size, cfg.track_margin_m, roof)?;
         // The full-frame search covers the track mask's bounding box (nothing outside it
-        // can be found): on a wide, flat track that is half the picture.
+        // can be found): on a wide, flat track that is half the picture. Grown by 3 pixels
+        // of the search's scale, so that an object of a target's colour that the mask's edge
+        // cuts is seen to continue beyond it (`Quality::truncated`).
         let window = if cfg.use_track_mask {
             let r = imgproc::bounding_rect(&track_mask)?;
             if r.width < 8 || r.height < 8 {
@@ -263,7 +342,11 @@ impl Pipeline {
                     "the track is not in the picture (its mask is empty)",
                 ));
             }
-            r
+            let pad = (3.0 / cfg.full_frame_scale).ceil() as i32;
+            let (x0, y0) = ((r.x - pad).max(0), (r.y - pad).max(0));
+            let x1 = (r.x + r.width + pad).min(size.width);
+            let y1 = (r.y + r.height + pad).min(size.height);
+            Rect::new(x0, y0, x1 - x0, y1 - y0)
         } else {
             Rect::new(0, 0, size.width, size.height)
         };
@@ -317,6 +400,11 @@ impl Pipeline {
             region: Mat::default(),
             chroma: Mat::default(),
             contours: Vector::new(),
+            work: Mat::default(),
+            track: track.clone(),
+            candidates: (0..n).map(|_| Vec::with_capacity(MAX_CANDIDATES)).collect(),
+            scans: vec![Scan::default(); n],
+            excluded: vec![[None; MAX_EXCLUDED]; n],
             results: vec![None; n],
             coarse: vec![None; n],
             searched: vec![false; n],
@@ -328,6 +416,29 @@ impl Pipeline {
     /// The targets, in the order of [`Self::detect`]'s results.
     pub fn targets(&self) -> &[TargetConfig] {
         &self.targets
+    }
+
+    /// The candidates of target `i`'s last full-frame scan, best first (empty when it was
+    /// not scanned; see the module docs).
+    pub fn candidates(&self, i: usize) -> &[Detection] {
+        self.candidates.get(i).map_or(&[], |c| c.as_slice())
+    }
+
+    /// The tallies of target `i`'s last full-frame scan.
+    pub fn scan(&self, i: usize) -> Scan {
+        self.scans.get(i).copied().unwrap_or_default()
+    }
+
+    /// Spots where target `i` is not to be taken (the tracker's ruled-out still objects):
+    /// a scan skips a candidate within [`EXCLUDED_RADIUS_M`] of one. At most
+    /// [`MAX_EXCLUDED`]; more are ignored.
+    pub fn set_excluded(&mut self, i: usize, spots: &[[f64; 2]]) {
+        if let Some(e) = self.excluded.get_mut(i) {
+            *e = [None; MAX_EXCLUDED];
+            for (slot, p) in e.iter_mut().zip(spots) {
+                *slot = Some(*p);
+            }
+        }
     }
 
     /// The calibration in use.
@@ -410,10 +521,11 @@ impl Pipeline {
         for i in 0..n {
             let s = search.get(i).copied().unwrap_or(Search::Everywhere);
             self.rois[i] = match s {
-                Search::Near(p) => self.roi_for(i, p).map(|r| (r, p)),
+                Search::Near(p) | Search::NearAndScan(p) => self.roi_for(i, p).map(|r| (r, p)),
                 _ => None,
             };
-            self.needs_full[i] = self.rois[i].is_none() && s != Search::Skip;
+            self.needs_full[i] = (self.rois[i].is_none() && s != Search::Skip)
+                || matches!(s, Search::NearAndScan(_));
             need_full |= self.needs_full[i];
         }
         if need_full {
@@ -421,13 +533,15 @@ impl Pipeline {
             self.full_frame_pass(frame, None, phases)?;
         }
         for i in 0..n {
-            // A coarse find is searched around; otherwise the prediction's region.
-            let region = match self.coarse[i] {
-                Some(q) => self.roi_for(i, q).map(|r| (r, q)),
-                None => self.rois[i],
+            // A coarse find is searched around (an acquisition: a candidate cut by the mask
+            // is not taken there either); otherwise the prediction's region.
+            let scanned = matches!(search.get(i), Some(Search::NearAndScan(_)));
+            let (region, acquire) = match self.coarse[i] {
+                Some(q) if !scanned => (self.roi_for(i, q).map(|r| (r, q)), true),
+                _ => (self.rois[i], false),
             };
             let Some((rect, p)) = region else { continue };
-            self.results[i] = self.roi_pass(frame, i, rect, p, phases)?;
+            self.results[i] = self.roi_pass(frame, i, rect, p, acquire, phases)?;
             // Not in its region: the full frame once more (found coarse if it is anywhere),
             // unless this target was already searched there this frame. The region passes
             // have overwritten the converted frame, so it is converted again.
@@ -437,7 +551,7 @@ impl Pipeline {
                 if let Some(q) = self.coarse[i]
                     && let Some(rect) = self.roi_for(i, q)
                 {
-                    self.results[i] = self.roi_pass(frame, i, rect, q, phases)?;
+                    self.results[i] = self.roi_pass(frame, i, rect, q, true, phases)?;
                 }
             }
         }
@@ -492,36 +606,60 @@ impl Pipeline {
             mask,
             &self.kernel,
             &self.cfg,
-            [&mut self.mask, &mut self.mask2, &mut self.masked],
+            [
+                &mut self.mask,
+                &mut self.mask2,
+                &mut self.work,
+                &mut self.masked,
+            ],
             &mut self.contours,
             (Point::new(0, 0), imgproc::CHAIN_APPROX_SIMPLE),
         )?;
+        let colour_px = core::count_non_zero(&self.mask2)? as u64;
         phases.threshold_s += (t2 - t1).as_secs_f64();
         // Scaled-frame pixel (i) covers full pixels [i/s, (i+1)/s): centre (i + 0.5)/s - 0.5.
         let sx = self.window.width as f64 / self.small_size.width as f64;
         let sy = self.window.height as f64 / self.small_size.height as f64;
         let (ox, oy) = (self.window.x as f64, self.window.y as f64);
         let to_full = |p: [f64; 2]| [ox + (p[0] + 0.5) * sx - 0.5, oy + (p[1] + 0.5) * sy - 0.5];
+        let mut scan = Scan {
+            colour_px,
+            ..Scan::default()
+        };
         let best = best_candidate(
-            &self.contours,
-            &self.targets[i],
-            &self.calibration,
+            &Blobs {
+                contours: &self.contours,
+                colour: &self.mask,
+                track_mask: self.cfg.use_track_mask.then_some(&self.track_mask_small),
+                offset: Point::new(0, 0),
+            },
+            &Judge {
+                target: &self.targets[i],
+                cal: &self.calibration,
+                track: &self.track,
+                excluded: &self.excluded[i],
+            },
             None,
+            true,
             to_full,
             (sx * sy).sqrt(),
+            Some((&mut self.candidates[i], &mut scan)),
         )?;
+        self.scans[i] = scan;
         self.coarse[i] = best.map(|(_, d)| d.track);
         self.searched[i] = true;
         phases.contours_s += t2.elapsed().as_secs_f64();
         Ok(())
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn roi_pass(
         &mut self,
         frame: &Mat,
         i: usize,
         rect: Rect,
         near: [f64; 2],
+        acquire: bool,
         phases: &mut DetectPhases,
     ) -> Result<Option<Detection>, DetectError> {
         let t0 = Instant::now();
@@ -536,18 +674,34 @@ impl Pipeline {
             self.cfg.use_track_mask.then_some(&mask_roi),
             &self.kernel,
             &self.cfg,
-            [&mut self.mask, &mut self.mask2, &mut self.masked],
+            [
+                &mut self.mask,
+                &mut self.mask2,
+                &mut self.work,
+                &mut self.masked,
+            ],
             &mut self.contours,
             (Point::new(rect.x, rect.y), imgproc::CHAIN_APPROX_NONE),
         )?;
         phases.threshold_s += (t2 - t1).as_secs_f64();
         let found = best_candidate(
-            &self.contours,
-            &self.targets[i],
-            &self.calibration,
+            &Blobs {
+                contours: &self.contours,
+                colour: &self.mask,
+                track_mask: self.cfg.use_track_mask.then_some(&mask_roi),
+                offset: Point::new(rect.x, rect.y),
+            },
+            &Judge {
+                target: &self.targets[i],
+                cal: &self.calibration,
+                track: &self.track,
+                excluded: &self.excluded[i],
+            },
             Some(near),
+            acquire,
             |p| p,
             1.0,
+            None,
         )?;
         let refined = match found {
             Some((index, d)) => Some(self.refine(rect, index, i, d)?),
@@ -767,9 +921,11 @@ pub fn validate(cfg: &PipelineConfig, targets: &[TargetConfig]) -> Result<(), De
     Ok(())
 }
 
-/// inRange (with hue wrap), track mask, erode and dilate in the configured order (into
-/// `bufs[2]`), then the outer contours of the result into `contours` (offset and chain
-/// approximation as given). Returns the instant between the two, for the phase times.
+/// inRange (with hue wrap) into `bufs[0]`, AND the track mask into `bufs[1]`, erode and
+/// dilate in the configured order (through `bufs[2]`) into `bufs[3]`, then the outer contours
+/// of the result into `contours` (offset and chain approximation as given). Returns the
+/// instant between the two, for the phase times. `bufs[0]` keeps the colour before the mask
+/// (for [`Quality::truncated`]), `bufs[1]` the colour inside it (for [`Scan::colour_px`]).
 #[allow(clippy::too_many_arguments)]
 fn segment<M: core::ToInputArray>(
     hsv: &Mat,
@@ -777,20 +933,19 @@ fn segment<M: core::ToInputArray>(
     track_mask: Option<&M>,
     kernel: &Mat,
     cfg: &PipelineConfig,
-    bufs: [&mut Mat; 3],
+    bufs: [&mut Mat; 4],
     contours: &mut Vector<Vector<Point>>,
     (offset, approx): (Point, i32),
 ) -> Result<Instant, DetectError> {
-    let [mask, mask2, out] = bufs;
+    let [mask, mask2, work, out] = bufs;
     let lo = |h: u8| Scalar::new(h as f64, t.hsv_min[1] as f64, t.hsv_min[2] as f64, 0.0);
     let hi = |h: u8| Scalar::new(h as f64, t.hsv_max[1] as f64, t.hsv_max[2] as f64, 0.0);
     if t.hsv_min[0] <= t.hsv_max[0] {
         core::in_range(hsv, &lo(t.hsv_min[0]), &hi(t.hsv_max[0]), mask)?;
     } else {
-        core::in_range(hsv, &lo(t.hsv_min[0]), &hi(179), mask)?;
+        core::in_range(hsv, &lo(t.hsv_min[0]), &hi(179), work)?;
         core::in_range(hsv, &lo(0), &hi(t.hsv_max[0]), mask2)?;
-        let a = mask.try_clone()?;
-        core::bitwise_or(&a, &*mask2, mask, &core::no_array())?;
+        core::bitwise_or(&*work, &*mask2, mask, &core::no_array())?;
     }
     if let Some(m) = track_mask {
         core::bitwise_and(&*mask, m, mask2, &core::no_array())?;
@@ -800,7 +955,7 @@ fn segment<M: core::ToInputArray>(
     let border = imgproc::morphology_default_border_value()?;
     let anchor = Point::new(-1, -1);
     let (e, d) = (cfg.erode_iterations as i32, cfg.dilate_iterations as i32);
-    // mask2 -> mask -> out, the two operations in the configured order (0 iterations: copy).
+    // mask2 -> work -> out, the two operations in the configured order (0 iterations: copy).
     let op = |src: &Mat, dst: &mut Mat, erode: bool| -> opencv::Result<()> {
         let n = if erode { e } else { d };
         if n == 0 {
@@ -812,28 +967,91 @@ fn segment<M: core::ToInputArray>(
         }
     };
     let erode_first = cfg.morphology == Morphology::Open;
-    op(mask2, mask, erode_first)?;
-    op(mask, out, !erode_first)?;
+    op(mask2, work, erode_first)?;
+    op(work, out, !erode_first)?;
     let mid = Instant::now();
     contours.clear();
     imgproc::find_contours(&*out, contours, imgproc::RETR_EXTERNAL, approx, offset)?;
     Ok(mid)
 }
 
-/// The contour that best matches the target's size (and is nearest `near`), measured.
-/// `to_full` maps contour pixels to full-resolution pixels; `px_scale` is the full pixels
-/// per contour pixel.
-fn best_candidate(
-    contours: &Vector<Vector<Point>>,
-    t: &TargetConfig,
-    cal: &Calibration,
+/// The segmented blobs of one pass and the images they came from.
+struct Blobs<'a, M> {
+    contours: &'a Vector<Vector<Point>>,
+    /// The target's colour before the track mask, in the pass's pixels.
+    colour: &'a Mat,
+    /// The track mask over the same pixels (`None`: no mask in use).
+    track_mask: Option<&'a M>,
+    /// Contour coordinates minus this are the images' pixels.
+    offset: Point,
+}
+
+/// What a blob is judged against.
+struct Judge<'a> {
+    target: &'a TargetConfig,
+    cal: &'a Calibration,
+    track: &'a Track,
+    excluded: &'a [Option<[f64; 2]>; MAX_EXCLUDED],
+}
+
+/// Whether pixels of the colour lie outside the track mask next to the blob (within 2
+/// pixels of its bounding box): at least 3 of them and a tenth of the blob's area.
+fn truncated_by_mask<M: MatTraitConst>(
+    blobs: &Blobs<'_, M>,
+    contour: &Vector<Point>,
+    area: f64,
+) -> Result<bool, DetectError> {
+    let Some(track) = blobs.track_mask else {
+        return Ok(false);
+    };
+    let r = imgproc::bounding_rect(contour)?;
+    let (cols, rows) = (blobs.colour.cols(), blobs.colour.rows());
+    let x0 = (r.x - blobs.offset.x - 2).max(0);
+    let y0 = (r.y - blobs.offset.y - 2).max(0);
+    let x1 = (r.x - blobs.offset.x + r.width + 2).min(cols);
+    let y1 = (r.y - blobs.offset.y + r.height + 2).min(rows);
+    let mut outside = 0u32;
+    for y in y0..y1 {
+        for x in x0..x1 {
+            if *blobs.colour.at_2d::<u8>(y, x)? != 0 && *track.at_2d::<u8>(y, x)? == 0 {
+                outside += 1;
+            }
+        }
+    }
+    Ok(outside >= 3 && f64::from(outside) >= 0.1 * area)
+}
+
+/// Whether a track point lies beyond the borders by more than 1 cm.
+fn beyond_border(track: &Track, p: [f64; 2]) -> bool {
+    let q = track.project_global(racecars_track::Vec2::new(p[0], p[1]));
+    q.offset > track.width_right(q.s) + 0.01 || q.offset < -(track.width_left(q.s) + 0.01)
+}
+
+/// The contour that best matches the target (size, fill, place, and nearness to `near`),
+/// measured. `to_full` maps contour pixels to full-resolution pixels; `px_scale` is the
+/// full pixels per contour pixel. `acquire`: a new find, where a blob cut by the track mask
+/// or at a ruled-out spot is not taken. With `keep`, every candidate is kept there (best
+/// first, at most [`MAX_CANDIDATES`]) and the scan's tallies counted.
+#[allow(clippy::too_many_arguments)]
+fn best_candidate<M: MatTraitConst>(
+    blobs: &Blobs<'_, M>,
+    judge: &Judge<'_>,
     near: Option<[f64; 2]>,
+    acquire: bool,
     to_full: impl Fn([f64; 2]) -> [f64; 2],
     px_scale: f64,
+    mut keep: Option<(&mut Vec<Detection>, &mut Scan)>,
 ) -> Result<Option<(usize, Detection)>, DetectError> {
+    let (t, cal) = (judge.target, judge.cal);
     let h = t.roof_height_m;
     let mut best: Option<(f64, usize, Detection)> = None;
-    for (index, c) in contours.iter().enumerate() {
+    let mut closest = f64::INFINITY;
+    if let Some((list, _)) = keep.as_mut() {
+        list.clear();
+    }
+    // The kept list's scores, parallel to it (a fixed array: nothing allocated).
+    let mut scores = [0.0f64; MAX_CANDIDATES];
+    for (index, c) in blobs.contours.iter().enumerate() {
         if c.len() < 4 {
             continue;
         }
@@ -868,13 +1086,40 @@ fn best_candidate(
         let tol = t.size_tolerance;
         let dl = (len - t.length_m) / t.length_m;
         let dw = (wid - t.width_m) / t.width_m;
+        if let Some((_, scan)) = keep.as_mut() {
+            scan.blobs += 1;
+            let e = dl * dl + dw * dw;
+            if e < closest {
+                closest = e;
+                scan.closest_size_m = Some([len, wid]);
+            }
+        }
         if dl.abs() > tol || dw.abs() > tol {
+            continue;
+        }
+        let truncated = truncated_by_mask(blobs, &c, m.m00)?;
+        if truncated && acquire {
+            if let Some((_, scan)) = keep.as_mut() {
+                scan.truncated += 1;
+            }
             continue;
         }
         let centroid = to_full([m.m10 / m.m00, m.m01 / m.m00]);
         let Some(track) = cal.pixel_to_track(centroid, h) else {
             continue;
         };
+        if acquire
+            && judge
+                .excluded
+                .iter()
+                .flatten()
+                .any(|e| dist(*e, track) < EXCLUDED_RADIUS_M)
+        {
+            if let Some((_, scan)) = keep.as_mut() {
+                scan.excluded += 1;
+            }
+            continue;
+        }
         // Long-axis angle of the area (second central moments), in pixel space.
         let ang = 0.5 * (2.0 * m.mu11).atan2(m.mu20 - m.mu02);
         let step = 5.0 * px_scale;
@@ -891,7 +1136,27 @@ fn best_candidate(
         } else if axis <= -std::f64::consts::FRAC_PI_2 {
             axis += std::f64::consts::PI;
         }
-        let mut score = dl * dl + dw * dw;
+        let rect_area = f64::from(rect.size.width) * f64::from(rect.size.height);
+        let quality = Quality {
+            size_error: (dl * dl + dw * dw).sqrt(),
+            fill: if rect_area > 0.0 {
+                (m.m00 / rect_area).min(1.0)
+            } else {
+                0.0
+            },
+            truncated,
+            beyond_border: beyond_border(judge.track, track),
+        };
+        // Size first; a poor fill (a ragged patch, a disc's segment) costs up to a 50 %
+        // size error; a centre beyond the borders costs more than any size error passes, so
+        // a candidate on the track always wins.
+        let mut score = dl * dl + dw * dw + 0.25 * (0.9 - quality.fill).max(0.0) / 0.3;
+        if quality.beyond_border {
+            score += 2.0;
+        }
+        if truncated {
+            score += 2.0;
+        }
         if let Some(p) = near {
             // A car length away costs as much as a 100 % size error.
             score += (dist(track, p) / t.length_m).powi(2);
@@ -914,7 +1179,24 @@ fn best_candidate(
             axis,
             size_m: [len, wid],
             area_px: m.m00 * px_scale * px_scale,
+            quality,
         };
+        if let Some((list, scan)) = keep.as_mut() {
+            scan.candidates += 1;
+            // Insert by score into the kept list, dropping the worst when it is full.
+            let at = scores[..list.len()]
+                .iter()
+                .position(|&s| score < s)
+                .unwrap_or(list.len());
+            if at < MAX_CANDIDATES {
+                if list.len() == MAX_CANDIDATES {
+                    list.pop();
+                }
+                list.insert(at, d);
+                scores.copy_within(at..MAX_CANDIDATES - 1, at + 1);
+                scores[at] = score;
+            }
+        }
         if best.as_ref().is_none_or(|(s, _, _)| score < *s) {
             best = Some((score, index, d));
         }

@@ -46,7 +46,7 @@ use std::path::Path;
 use opencv::core::{self, Mat, Point, Scalar, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
-use racecars_protocol::{CarTruth, Truth};
+use racecars_protocol::{CarTruth, Pose, Truth};
 use racecars_track::Track;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -1166,4 +1166,25 @@ fn draw_car(
         img,
     )?;
     Ok(())
+}
+
+/// A car (`id` 0, the controlled car's colour) on the centre line at arc length `s`, driving
+/// at `v` m/s along it (world-frame velocity, yaw rate `v` times the curvature), of `size`
+/// (length, width) in m: the test scenes' and benchmarks' moving car.
+pub fn car_on_centre_line(track: &Track, s: f64, v: f64, size: [f64; 2]) -> CarTruth {
+    let s = track.wrap(s);
+    let (p, tan) = (track.position(s), track.tangent(s));
+    CarTruth {
+        id: 0,
+        pose: Pose {
+            x: p[0],
+            y: p[1],
+            yaw: tan[1].atan2(tan[0]),
+        },
+        vx: v * tan[0],
+        vy: v * tan[1],
+        yaw_rate: v * track.curvature(s),
+        length: size[0],
+        width: size[1],
+    }
 }

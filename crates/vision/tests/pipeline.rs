@@ -5,96 +5,16 @@ use opencv::core::{Mat, Rect, Scalar};
 use opencv::imgproc;
 use opencv::prelude::*;
 use racecars_protocol::{CarList, CarTruth, Pose, Timestamp, Truth};
-use racecars_track::Track;
-use racecars_vision::detect::{PipelineConfig, Role, TargetConfig};
+use racecars_vision::detect::PipelineConfig;
 use racecars_vision::heading::wrap_angle;
 use racecars_vision::kalman::{KalmanConfig, TrackStatus};
 use racecars_vision::markers::calibrate_synthetic;
 use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
 use racecars_vision::tracker::{Tracker, TrackerPhases};
 
-const LENGTH: f64 = 0.10;
-const WIDTH: f64 = 0.05;
+mod common;
 
-fn track() -> Track {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/tracks/default.csv"
-    );
-    let text = std::fs::read_to_string(path).expect("default track");
-    Track::from_tum_csv(&text, "default.csv")
-        .expect("valid track")
-        .track
-}
-
-fn car_target(roof: f64) -> TargetConfig {
-    TargetConfig {
-        name: "car".into(),
-        role: Role::Car,
-        id: 0,
-        // The scene's default car colour BGR (200, 90, 20) is H 108, S 230 in OpenCV's scale.
-        hsv_min: [98, 120, 30],
-        hsv_max: [118, 255, 255],
-        length_m: LENGTH,
-        width_m: WIDTH,
-        size_tolerance: 0.4,
-        roof_height_m: roof,
-    }
-}
-
-struct Rig {
-    track: Track,
-    camera: SyntheticCamera,
-    tracker: Tracker,
-}
-
-fn rig(scene: SceneConfig) -> Rig {
-    let track = track();
-    let camera = SyntheticCamera::new(&scene, &track).expect("scene");
-    let cal = calibrate_synthetic(&camera, &track, 3.0).expect("calibration");
-    let (w, h) = (camera.camera().width(), camera.camera().height());
-    let tracker = Tracker::new(
-        PipelineConfig::default(),
-        KalmanConfig::default(),
-        vec![car_target(scene.roof_height_m)],
-        cal.calibration,
-        track.clone(),
-        w,
-        h,
-    )
-    .expect("tracker");
-    Rig {
-        track,
-        camera,
-        tracker,
-    }
-}
-
-/// The car on the centre line at `v` m/s, `t` s after passing s = 0.
-fn truth_at(track: &Track, t: f64, v: f64) -> Truth {
-    let s = track.wrap(v * t);
-    let p = track.position(s);
-    let tan = track.tangent(s);
-    let mut cars = CarList::new();
-    cars.push(CarTruth {
-        id: 0,
-        pose: Pose {
-            x: p[0],
-            y: p[1],
-            yaw: tan[1].atan2(tan[0]),
-        },
-        vx: v * tan[0],
-        vy: v * tan[1],
-        yaw_rate: v * track.curvature(s),
-        length: LENGTH,
-        width: WIDTH,
-    })
-    .expect("room for one car");
-    Truth {
-        sim_time: Timestamp::from_secs_f64(t),
-        cars,
-    }
-}
+use common::{LENGTH, WIDTH, car_target, rig, track, truth_at};
 
 #[test]
 fn calibration_from_the_rendered_marker_image_is_sub_millimetre() {
@@ -220,8 +140,9 @@ fn occlusion_coasts_then_recovers() {
 
 /// Car-coloured objects off the track are never taken for the car: the scene's distractors
 /// (half of them in the car's exact colour), and a car-sized, car-coloured body parked on the
-/// table 0.21 m outside the border. Without the track mask the parked one is found: the mask
-/// is what rejects it (the test would pass vacuously otherwise).
+/// table 0.21 m outside the border. Without the track mask the parked one is found (and not
+/// taken, being beyond the border and still): the mask is what rejects it first (the test
+/// would pass vacuously otherwise).
 #[test]
 fn distractors_off_the_track_are_ignored() {
     let mut r = rig(SceneConfig {
@@ -275,9 +196,12 @@ fn distractors_off_the_track_are_ignored() {
     )
     .expect("tracker");
     let res = bare.process(&frame, 0.0, &mut phases).expect("process")[0];
+    // Found, but beyond the border and still: not taken (the tracker's acquisition rule).
+    assert!(res.detection.is_none(), "{:?}", res.detection);
     let d = res
-        .detection
+        .pending
         .expect("without the mask the parked body is found");
+    assert!(d.quality.beyond_border);
     // It is that body (within 3 mm), not a distractor.
     assert!(
         (d.track[0] - 1.0).hypot(d.track[1] + 0.40) < 3e-3,

@@ -34,7 +34,7 @@ impl RawHeader {
     pub fn new(kind: u8, flags: u8) -> Self {
         Self {
             magic: *b"RCAR",
-            version: 2,
+            version: 3,
             kind,
             flags,
             reserved: 0,
@@ -145,6 +145,7 @@ pub fn random_obstacle(rng: &mut impl Rng) -> Obstacle {
         vy: float(rng),
         length: positive(rng),
         width: positive(rng),
+        confidence: 1.0,
     }
 }
 
@@ -187,6 +188,7 @@ pub fn random_message(rng: &mut impl Rng) -> Message {
                     _ => TrackingStatus::Lost,
                 },
                 obstacles,
+                confidence: 1.0,
             })
         }
         1 => Message::Command(Command {

@@ -9,6 +9,13 @@
 //! prediction, as in every other frame. Only `Pipeline::detect` is timed (conversion,
 //! threshold and morphology, contours and refinement); the Kalman filter adds about a
 //! microsecond per target (see the run's phase table).
+//!
+//! Two more rows time the whole tracker (`Tracker::process`: detection, the acquisition and
+//! re-check rules, the filters) on 1 target over consecutive frames of the car driving at 2
+//! m/s, frames 10 ms apart (rendered between the timed calls): `tracker` with the default
+//! re-checks (a full-frame scan every 4th frame for the first 200 frames after the lock,
+//! then every 100th), `tracker-no-recheck` without them; their ratio is what the re-checks
+//! cost (the mean shows it; the median and p99 of a frame without a scan should not move).
 
 use anyhow::Result;
 use clap::Parser;
@@ -16,8 +23,10 @@ use opencv::core::Mat;
 use racecars_control::{Histogram, Percentiles};
 use racecars_protocol::{CarList, CarTruth, Pose, Timestamp, Truth};
 use racecars_vision::detect::{DetectPhases, Pipeline, PipelineConfig, Role, Search, TargetConfig};
+use racecars_vision::kalman::KalmanConfig;
 use racecars_vision::markers::calibrate_synthetic;
-use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
+use racecars_vision::synthetic::{SceneConfig, SyntheticCamera, car_on_centre_line};
+use racecars_vision::tracker::{Tracker, TrackerPhases};
 use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
@@ -42,7 +51,7 @@ pub struct Args {
 /// One row of the table.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
-    /// `full` or `roi`.
+    /// `full`, `roi`, `tracker` or `tracker-no-recheck`.
     pub mode: &'static str,
     /// Targets searched.
     pub targets: usize,
@@ -50,6 +59,8 @@ pub struct Row {
     pub median_ms: f64,
     /// 99th percentile, ms.
     pub p99_ms: f64,
+    /// Mean, ms.
+    pub mean_ms: f64,
     /// Median of the conversion phase, ms.
     pub convert_median_ms: f64,
     /// Median of threshold and morphology, ms.
@@ -187,6 +198,7 @@ pub fn run(args: &Args) -> Result<()> {
                 targets: n,
                 median_ms: p.median,
                 p99_ms: p.p99,
+                mean_ms: total.mean() * 1e3,
                 convert_median_ms: Percentiles::from(&conv).median,
                 threshold_median_ms: Percentiles::from(&thr).median,
                 contours_median_ms: Percentiles::from(&cont).median,
@@ -194,6 +206,27 @@ pub fn run(args: &Args) -> Result<()> {
                 frames: args.frames,
             });
         }
+    }
+    for (mode, cfg) in [
+        ("tracker", PipelineConfig::default()),
+        (
+            "tracker-no-recheck",
+            PipelineConfig {
+                recheck_every: 0,
+                recheck_fast_every: 0,
+                ..PipelineConfig::default()
+            },
+        ),
+    ] {
+        rows.push(tracker_row(
+            mode,
+            cfg,
+            &all[0],
+            &calibration,
+            &track,
+            &mut camera,
+            args.frames,
+        )?);
     }
     let report = BenchReport {
         width: w,
@@ -212,16 +245,17 @@ pub fn run(args: &Args) -> Result<()> {
         )?;
         writeln!(
             out,
-            "  mode  targets  median ms   p99 ms   convert  threshold  contours  found all"
+            "  mode                targets  median ms   p99 ms  mean ms   convert  threshold  contours  found all"
         )?;
         for r in &report.rows {
             writeln!(
                 out,
-                "  {:<5} {:>7} {:>10.3} {:>8.3} {:>9.3} {:>10.3} {:>9.3} {:>6}/{}",
+                "  {:<19} {:>7} {:>10.3} {:>8.3} {:>8.3} {:>9.3} {:>10.3} {:>9.3} {:>6}/{}",
                 r.mode,
                 r.targets,
                 r.median_ms,
                 r.p99_ms,
+                r.mean_ms,
                 r.convert_median_ms,
                 r.threshold_median_ms,
                 r.contours_median_ms,
@@ -231,4 +265,79 @@ pub fn run(args: &Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The whole tracker on consecutive frames (see the module docs).
+fn tracker_row(
+    mode: &'static str,
+    cfg: PipelineConfig,
+    target: &TargetConfig,
+    calibration: &racecars_vision::calibration::Calibration,
+    track: &racecars_track::Track,
+    camera: &mut SyntheticCamera,
+    frames: usize,
+) -> Result<Row> {
+    let (w, h) = (camera.camera().width(), camera.camera().height());
+    let mut tracker = Tracker::new(
+        cfg,
+        KalmanConfig::default(),
+        vec![target.clone()],
+        calibration.clone(),
+        track.clone(),
+        w,
+        h,
+    )?;
+    let (mut total, mut conv, mut thr, mut cont) = (
+        Histogram::new(),
+        Histogram::new(),
+        Histogram::new(),
+        Histogram::new(),
+    );
+    let mut phases = TrackerPhases::default();
+    let mut frame = Mat::default();
+    let mut found_all = 0;
+    for k in 0..frames + 32 {
+        let t = k as f64 * 0.01;
+        let mut cars = CarList::new();
+        let _ = cars.push(car_on_centre_line(
+            track,
+            0.5 + 2.0 * t,
+            2.0,
+            [target.length_m, target.width_m],
+        ));
+        camera.render(
+            &Truth {
+                sim_time: Timestamp::from_secs_f64(t),
+                cars,
+            },
+            &mut frame,
+        )?;
+        let t0 = Instant::now();
+        let r = tracker.process(&frame, t, &mut phases)?;
+        let dt = t0.elapsed().as_secs_f64();
+        // The first 32 frames warm up (OpenCV sizes its buffers; the lock).
+        if k < 32 {
+            continue;
+        }
+        total.record(dt);
+        if r[0].detection.is_some() {
+            found_all += 1;
+        }
+        conv.record(phases.detect.convert_s);
+        thr.record(phases.detect.threshold_s);
+        cont.record(phases.detect.contours_s);
+    }
+    let p = Percentiles::from(&total);
+    Ok(Row {
+        mode,
+        targets: 1,
+        median_ms: p.median,
+        p99_ms: p.p99,
+        mean_ms: total.mean() * 1e3,
+        convert_median_ms: Percentiles::from(&conv).median,
+        threshold_median_ms: Percentiles::from(&thr).median,
+        contours_median_ms: Percentiles::from(&cont).median,
+        found_all,
+        frames,
+    })
 }

@@ -111,6 +111,8 @@ pub struct RunSummary {
     pub coasting: u64,
     /// Frames sent as Lost (including before the first find).
     pub lost: u64,
+    /// Frames sent as Suspect (tracked, but doubted: the VCU does not drive on them).
+    pub suspect: u64,
     /// Frames that needed a full-frame search.
     pub full_frame: u64,
     /// Synthetic source: Truths overtaken before they were rendered.
@@ -127,6 +129,9 @@ pub struct RunSummary {
     pub recorded_frames: Option<u64>,
     /// `--record`: frames the writer could not take (none when all were written).
     pub dropped_records: Option<u64>,
+    /// Per target: frames found, confidence, suspect frames, switches, why it is not found,
+    /// and the warnings logged (`crate::health`).
+    pub targets: Vec<crate::health::TargetSummary>,
 }
 
 /// One frame into its pooled record (nothing allocated: the targets' vector has its room).
@@ -144,6 +149,7 @@ fn fill_frame(
         TrackingStatus::Tracking => 0,
         TrackingStatus::Coasting(_) => 1,
         TrackingStatus::Lost => 2,
+        TrackingStatus::Suspect => 3,
     };
     r.targets.clear();
     let room = r.targets.capacity();
@@ -163,6 +169,8 @@ fn fill_frame(
             measured_yaw: t.measured_heading,
             size_m: t.detection.as_ref().map(|d| d.size_m),
             filtered: [e.x, e.y, e.theta, e.v_x_body, e.v_y_body, e.yaw_rate],
+            confidence: tr.health(i).confidence,
+            suspect: tr.health(i).suspect,
         });
     }
     r.phases_ms = racecars_telemetry::records::VpuPhases {
@@ -287,6 +295,7 @@ pub fn run(args: &Args) -> Result<()> {
     let mut overlay = Mat::default();
     let mut stats = PhaseStats::default();
     let mut summary = RunSummary::default();
+    let mut health = crate::health::HealthWatch::new(&cfg.targets);
     let mut phases = TrackerPhases::default();
     let mut recorder = match &args.record {
         Some(p) => {
@@ -402,6 +411,7 @@ pub fn run(args: &Args) -> Result<()> {
         let send_s = t_send.elapsed().as_secs_f64();
         let fp = FramePhases::new(acquire_s, &phases, send_s);
         stats.record(&fp);
+        health.on_frame(tr, seq);
         let car = tr.results()[tr.car_index()];
         if car.detection.is_some() {
             summary.car_found += 1;
@@ -409,6 +419,7 @@ pub fn run(args: &Args) -> Result<()> {
         match est.status {
             TrackingStatus::Coasting(_) => summary.coasting += 1,
             TrackingStatus::Lost => summary.lost += 1,
+            TrackingStatus::Suspect => summary.suspect += 1,
             TrackingStatus::Tracking => {}
         }
         if phases.detect.full_frame {
@@ -511,6 +522,7 @@ pub fn run(args: &Args) -> Result<()> {
     summary.wall_s = start.elapsed().as_secs_f64();
     summary.fps = summary.frames as f64 / summary.wall_s.max(1e-9);
     summary.phases = Some(stats.report());
+    summary.targets = health.summary();
     print_summary(&summary, args.json)?;
     if let Some(d) = summary.dropped_records.filter(|&d| d > 0) {
         bail!(
@@ -540,6 +552,7 @@ fn status_name(s: TrackingStatus) -> &'static str {
         TrackingStatus::Tracking => "tracking",
         TrackingStatus::Coasting(_) => "coasting",
         TrackingStatus::Lost => "lost",
+        TrackingStatus::Suspect => "suspect",
     }
 }
 
@@ -562,17 +575,37 @@ fn print_summary(s: &RunSummary, json: bool) -> Result<()> {
     )?;
     writeln!(
         out,
-        "  sent {} (errors {}), car found in {} frames, coasting {}, lost {}, full-frame searches {}, bad frames {}, truths skipped {}, challenges taken {}",
+        "  sent {} (errors {}), car found in {} frames, coasting {}, lost {}, suspect {}, full-frame searches {}, bad frames {}, truths skipped {}, challenges taken {}",
         s.sent,
         s.send_errors,
         s.car_found,
         s.coasting,
         s.lost,
+        s.suspect,
         s.full_frame,
         s.bad_frames,
         s.truths_skipped,
         s.challenges_taken
     )?;
+    for t in &s.targets {
+        writeln!(
+            out,
+            "  target `{}` ({}): found in {} frames, confidence median {}, suspect {} frames, switches {}",
+            t.name,
+            t.role,
+            t.found_frames,
+            t.confidence_median
+                .map_or("-".to_string(), |c| format!("{c:.2}")),
+            t.suspect_frames,
+            t.switches
+        )?;
+        for w in &t.warnings {
+            writeln!(out, "    WARNING {w}")?;
+        }
+        if let Some(n) = &t.not_found {
+            writeln!(out, "    NOT FOUND at the end: {n}")?;
+        }
+    }
     if let Some(p) = &s.phases {
         write!(out, "{}", p.table())?;
     }
