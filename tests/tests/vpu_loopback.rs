@@ -649,7 +649,14 @@ fn eval_and_bench_report_their_keys() {
     let modes: Vec<&str> = rows.iter().filter_map(|r| r["mode"].as_str()).collect();
     assert_eq!(
         modes,
-        ["full", "roi", "full", "roi", "tracker", "tracker-no-recheck"],
+        [
+            "full",
+            "roi",
+            "full",
+            "roi",
+            "tracker",
+            "tracker-no-recheck"
+        ],
         "{stdout}"
     );
     for r in rows {
@@ -761,4 +768,128 @@ fn a_keyed_vpu_takes_the_vcu_challenge_and_is_accepted() {
     assert_eq!(c.decode_errors() + c.wrong_session, 0, "{c:?}");
     let _ = std::fs::remove_dir_all(&dir);
     drop(vpu);
+}
+
+/// `vpu teach` (issue 15) on 30 frames of the synthetic car driving, from a config whose
+/// colour (green) and size (0.12 x 0.08 m) are wrong: the taught range holds the scene's car
+/// colour (HSV 108, 230, 200) and not the asphalt, the taught size is the car's apparent
+/// size (what the pipeline measures with the right colour, within 5 %), the
+/// file keeps its comments and a backup, and `vpu run` on the taught file finds the car in
+/// every frame where the untaught one found it in none.
+#[test]
+fn teach_measures_colour_and_size_into_the_config() {
+    let dir = temp_dir("teach");
+    let frames = dir.join("frames");
+    render_frames(&frames, 30, 0.01, |k, track| {
+        vec![racecars_vision::synthetic::car_on_centre_line(
+            track,
+            0.5 + 0.02 * k as f64,
+            2.0,
+            [0.06, 0.03],
+        )]
+    });
+    let path = dir_source_config(&dir, &frames, "teach.toml", |c| {
+        c.replacen("hsv_min = [98, 120, 30]", "hsv_min = [50, 120, 30]", 1)
+            .replacen("hsv_max = [118, 255, 255]", "hsv_max = [70, 255, 255]", 1)
+            .replacen("length_m = 0.06", "length_m = 0.12", 1)
+            .replacen("width_m = 0.03", "width_m = 0.08", 1)
+    });
+    let p = path.display().to_string();
+    let found = |p: &str| -> u64 {
+        let args = ["run", "--config", p, "--send-to", "127.0.0.1:9", "--json"];
+        let (ok, stdout, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+        assert!(ok, "{err}");
+        let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+        v["car_found"].as_u64().expect("car_found")
+    };
+    assert_eq!(found(&p), 0, "the untaught config finds nothing");
+    let args = ["teach", "--config", &p, "--frames", "30", "--json"];
+    let (ok, stdout, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+    let after = &v["after"];
+    let lo: Vec<u64> = serde_json::from_value(after["hsv_min"].clone()).expect("hsv_min");
+    let hi: Vec<u64> = serde_json::from_value(after["hsv_max"].clone()).expect("hsv_max");
+    assert!(
+        lo[0] <= 108 && 108 <= hi[0] && hi[0] - lo[0] <= 30,
+        "{stdout}"
+    );
+    // The asphalt and the table are grey (saturation well under 60): outside the range.
+    assert!(lo[1] >= 60 && lo[1] <= 230, "{stdout}");
+    let (l, w) = (
+        after["length_m"].as_f64().expect("length"),
+        after["width_m"].as_f64().expect("width"),
+    );
+    // The apparent size: what the pipeline measures of this car with the right colour (the
+    // shipped config), recorded frame by frame; blur and the closing make it larger than the
+    // 0.06 x 0.03 m body box.
+    let good = dir_source_config(&dir, &frames, "good.toml", |c| c);
+    let mcap = dir.join("good.mcap");
+    let (g, m) = (good.display().to_string(), mcap.display().to_string());
+    let args = [
+        "run",
+        "--config",
+        &g,
+        "--send-to",
+        "127.0.0.1:9",
+        "--record",
+        &m,
+    ];
+    let (ok, _, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+    assert!(ok, "{err}");
+    let rec = racecars_telemetry::Recording::read(&mcap).expect("recording");
+    let sizes: Vec<[f64; 2]> = rec
+        .parse::<racecars_telemetry::VpuFrame>(racecars_telemetry::TOPIC_VPU_FRAME)
+        .expect("frames")
+        .iter()
+        .filter_map(|f| f.targets[0].size_m)
+        .collect();
+    assert!(sizes.len() >= 25, "{} sizes", sizes.len());
+    let mid = |k: usize| {
+        let mut v: Vec<f64> = sizes.iter().map(|s| s[k]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (ml, mw) = (mid(0), mid(1));
+    // Within 5 % (the same measurement on the same frames, rounded to a millimetre; the
+    // recording's is the filter's input at full resolution).
+    assert!(
+        (l - ml).abs() <= 0.05 * ml && (w - mw).abs() <= 0.05 * mw,
+        "taught {l} x {w}, measured {ml:.4} x {mw:.4}: {stdout}"
+    );
+    // The tolerance takes the half-resolution scan's larger blob too.
+    let tol = after["size_tolerance"].as_f64().expect("tolerance");
+    let scan = &v["scan_size_m"];
+    for (k, x) in [(0, l), (1, w)] {
+        let s = scan[k].as_f64().expect("scan size");
+        assert!(
+            (s - x).abs() / x < tol,
+            "scan {s} vs {x}, tolerance {tol}: {stdout}"
+        );
+    }
+    assert!(
+        v["frames_with_target"].as_u64().expect("frames") >= 25,
+        "{stdout}"
+    );
+    let text = std::fs::read_to_string(&path).expect("taught file");
+    assert!(
+        text.contains("# The controlled car"),
+        "comments kept:\n{text}"
+    );
+    assert!(dir.join("teach.toml.bak").exists());
+    assert_eq!(
+        found(&p),
+        30,
+        "the taught config finds the car in every frame"
+    );
+    // The readable table, and --dry-run writes nothing.
+    let before = std::fs::read_to_string(&path).expect("file");
+    let args = ["teach", "--config", &p, "--frames", "30", "--dry-run"];
+    let (ok, stdout, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+    assert!(ok, "{err}");
+    assert!(
+        stdout.contains("hsv_min") && stdout.contains("--dry-run"),
+        "{stdout}"
+    );
+    assert_eq!(std::fs::read_to_string(&path).expect("file"), before);
 }

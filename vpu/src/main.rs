@@ -36,6 +36,8 @@ enum Command {
     Eval(commands::eval::Args),
     /// Per-frame time at 1280x1024 (full frame and region of interest, 1 and 3 targets).
     Bench(commands::bench::Args),
+    /// Measure a target's colour range and apparent size from pictures of it, into its config.
+    Teach(commands::teach::Args),
 }
 
 fn main() {
@@ -52,6 +54,7 @@ fn main() {
         Command::Calibrate(a) => commands::calibrate::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Bench(a) => commands::bench::run(a),
+        Command::Teach(a) => commands::teach::run(a),
     };
     if let Err(e) = result {
         eprintln!("vpu: error: {e:#}");

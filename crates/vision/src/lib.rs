@@ -10,6 +10,7 @@
 //!   DLT), radial distortion, roof-height parallax, its reprojection report and TOML file.
 //! - [`markers`]: calibration markers found in an image; the synthetic camera's calibration.
 //! - [`heading`]: the 180-degree disambiguation against the previous heading (section 1.2.3).
+//! - [`teach`]: a target's colour range and apparent size measured from frames of it.
 //! - [`camera`] and [`synthetic`]: a pinhole camera with tilt and distortion, and frames
 //!   rendered from the simulator's Truth.
 //!
@@ -24,5 +25,6 @@ pub mod heading;
 pub mod kalman;
 pub mod markers;
 pub mod synthetic;
+pub mod teach;
 pub mod toml_error;
 pub mod tracker;

@@ -4,3 +4,4 @@ pub mod bench;
 pub mod calibrate;
 pub mod eval;
 pub mod run;
+pub mod teach;
