@@ -8,7 +8,8 @@
 //!   of docs/ERRATA.md), its track status (coasting, lost) and the body-frame velocities.
 //! - [`calibration`]: the pixel -> track homography from marker correspondences (normalised
 //!   DLT), radial distortion, roof-height parallax, its reprojection report and TOML file.
-//! - [`markers`]: calibration markers found in an image; the synthetic camera's calibration.
+//! - [`markers`]: calibration markers (discs, crosses, checkerboard corners) found in an image;
+//!   the synthetic camera's calibration. [`marker_file`]: the markers file of `vpu calibrate`.
 //! - [`heading`]: the 180-degree disambiguation against the previous heading (section 1.2.3).
 //! - [`camera`] and [`synthetic`]: a pinhole camera with tilt and distortion, and frames
 //!   rendered from the simulator's Truth.
@@ -22,6 +23,7 @@ pub mod camera;
 pub mod detect;
 pub mod heading;
 pub mod kalman;
+pub mod marker_file;
 pub mod markers;
 pub mod synthetic;
 pub mod toml_error;
