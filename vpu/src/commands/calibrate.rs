@@ -1,41 +1,112 @@
 //! `vpu calibrate`: the pixel -> track calibration from at least 4 markers, stored as TOML
 //! (the file `vpu run`'s `calibration` key names).
 //!
-//! The markers file lists each marker's track position and its pixel:
-//! ```toml
-//! # optional: the lens (principal point and focal length from the camera's data sheet);
-//! # with 6 or more markers the radial distortion k1 is then estimated too
-//! focal_px = 1480.0
-//! principal = [639.5, 511.5]
-//! # optional: the camera's centre in track metres, for the roof-height parallax correction
-//! camera_position_m = [1.0, 0.4, 2.0]
-//! [[markers]]
-//! track = [0.0, 0.0]
-//! pixel = [412.3, 655.0]   # exact, or with --image a hint (a click) within --search-px
-//! ```
-//! With `--image FILE` each marker (a bright disc on a darker ground) is looked for near its
-//! pixel and refined to the disc's centroid; a marker not found is named. `--synthetic`
-//! instead renders the synthetic camera's own marker image and calibrates from it (what
-//! `vpu run` does at start-up without a calibration file). The report gives the
-//! reprojection error per marker; bad or degenerate markers are named in the error.
+//! The markers file (see [`MARKERS_HELP`], printed by `vpu calibrate --help`) lists each
+//! marker's track position and its pixel, exact or with `--image FILE` a hint near which the
+//! marker is looked for: a disc (the default kind), a cross or a checkerboard corner,
+//! chosen per file (`kind`) and per marker. A marker not found is an error naming it
+//! (`--skip-missing`: a warning, and the calibration from the rest). `--synthetic` instead
+//! renders the synthetic camera's own marker image and calibrates from it (what `vpu run`
+//! does at start-up without a calibration file). The report gives the reprojection error per
+//! marker; bad or degenerate markers are named in the error.
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use opencv::imgcodecs;
 use opencv::prelude::*;
-use racecars_vision::calibration::{Calibration, CalibrationError, Correspondence, Distortion};
-use racecars_vision::markers::{MarkerSpec, calibrate_synthetic, find_markers};
+use racecars_vision::calibration::{Calibration, CalibrationError, Correspondence};
+use racecars_vision::marker_file::MarkersFile;
+use racecars_vision::markers::{calibrate_synthetic, find_targets};
 use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
 
 use crate::setup;
 
+/// The markers file, as `vpu calibrate --help` describes it.
+pub const MARKERS_HELP: &str = r#"MARKERS FILE (TOML)
+  Top-level keys, all optional except [[markers]]:
+    kind = "disc"            every marker's kind: "disc" (default; a bright disc on a darker
+                             ground, centre = area centroid), "cross" (two crossing strokes,
+                             e.g. tape; centre = intersection of two fitted lines) or "checker"
+                             (an inner corner of a checkerboard; centre = cornerSubPix)
+    polarity = "auto"        crosses: "dark" strokes on a light ground, "bright" on a dark one,
+                             or "auto" (default: the rarer grey class in the window)
+    corner_window_px = 5     checker corners: half window of cornerSubPix, 2..50 px; keep it
+                             below one square's side in the image
+    focal_px = 1480.0        the lens, both or neither: with 6 or more markers the radial
+    principal = [639.5, 511.5]   distortion k1 is estimated too
+    camera_position_m = [1.0, 0.4, 2.0]   the camera's centre in track metres, z > 0:
+                             the roof-height parallax correction
+  Each [[markers]] entry:
+    track = [x, y]           track metres
+    pixel = [u, v]           exact, or with --image a hint within --search-px of the marker
+    name = "A1"              optional: how errors name the marker (else markers[i])
+    kind = "cross"           optional: this marker's kind, overriding the file's
+  With --image, a marker not found near its pixel is an error naming it (--skip-missing:
+  a warning). --search-px is also the radius a cross's lines are fitted in: give the arms'
+  reach at least. Every bad key or value is an error naming the file, line and key.
+
+EXAMPLE: discs (the default kind)
+  [[markers]]
+  track = [0.0, 0.0]
+  pixel = [412.3, 655.0]
+  [[markers]]
+  track = [1.0, 0.0]
+  pixel = [980.1, 650.2]
+  [[markers]]
+  track = [1.0, 0.8]
+  pixel = [975.4, 198.7]
+  [[markers]]
+  track = [0.0, 0.8]
+  pixel = [420.0, 205.5]
+
+EXAMPLE: dark tape crosses, with the lens and the camera position
+  kind = "cross"
+  polarity = "dark"
+  focal_px = 1480.0
+  principal = [639.5, 511.5]
+  camera_position_m = [0.5, 0.4, 1.8]
+  [[markers]]
+  name = "front left"
+  track = [0.0, 0.0]
+  pixel = [412.3, 655.0]
+  [[markers]]
+  name = "front right"
+  track = [1.0, 0.0]
+  pixel = [980.1, 650.2]
+  [[markers]]
+  name = "back right"
+  track = [1.0, 0.8]
+  pixel = [975.4, 198.7]
+  [[markers]]
+  name = "back left"
+  track = [0.0, 0.8]
+  pixel = [420.0, 205.5]
+
+EXAMPLE: four inner corners of a checkerboard of 30 mm squares laid on the track
+  kind = "checker"
+  corner_window_px = 5
+  [[markers]]
+  track = [0.03, 0.03]
+  pixel = [300.2, 400.9]
+  [[markers]]
+  track = [0.21, 0.03]
+  pixel = [402.8, 398.1]
+  [[markers]]
+  track = [0.21, 0.15]
+  pixel = [405.0, 330.6]
+  [[markers]]
+  track = [0.03, 0.15]
+  pixel = [301.7, 333.0]
+"#;
+
 /// `vpu calibrate` options.
 #[derive(Debug, Parser)]
+#[command(after_long_help = MARKERS_HELP)]
 pub struct Args {
-    /// Markers file (see the module docs).
+    /// Markers file (TOML; its keys and examples under --help).
     #[arg(long, required_unless_present = "synthetic")]
     pub markers: Option<PathBuf>,
     /// Calibration image: find each marker near its pixel.
@@ -44,6 +115,9 @@ pub struct Args {
     /// Half side of the search window around each marker's pixel, pixels (with --image).
     #[arg(long, default_value_t = 15)]
     pub search_px: i32,
+    /// With --image: leave out (and warn about) markers not found, instead of failing.
+    #[arg(long, requires = "image")]
+    pub skip_missing: bool,
     /// Calibrate the synthetic camera of this scene file instead ("default" for the defaults).
     #[arg(long, conflicts_with = "markers")]
     pub synthetic: Option<String>,
@@ -56,22 +130,6 @@ pub struct Args {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Marker {
-    track: [f64; 2],
-    pixel: [f64; 2],
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct MarkersFile {
-    focal_px: Option<f64>,
-    principal: Option<[f64; 2]>,
-    camera_position_m: Option<[f64; 3]>,
-    markers: Vec<Marker>,
 }
 
 /// What the command reports.
@@ -112,9 +170,8 @@ pub fn run(args: &Args) -> Result<()> {
         let path = args.markers.as_ref().context("--markers is required")?;
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {name}"))?;
-        let file: MarkersFile =
-            toml::from_str(&text).with_context(|| format!("markers file {name}"))?;
-        from_markers(args, &name, file)?
+        let file = MarkersFile::from_toml_str(&text, &name)?;
+        from_markers(args, &file)?
     };
     calibration.to_file(&args.out)?;
     let r = calibration.report();
@@ -188,73 +245,168 @@ fn name_error(e: CalibrationError, index: &[usize], file: &str) -> anyhow::Error
     }
 }
 
-fn from_markers(
-    args: &Args,
-    name: &str,
-    file: MarkersFile,
-) -> Result<(Calibration, usize, Vec<usize>)> {
+fn from_markers(args: &Args, file: &MarkersFile) -> Result<(Calibration, usize, Vec<usize>)> {
     let n = file.markers.len();
-    let lens = match (file.focal_px, file.principal) {
-        (Some(f), Some(c)) => {
-            if !(f.is_finite() && f > 0.0 && c.iter().all(|v| v.is_finite())) {
-                bail!("{name}: `focal_px` must be finite and > 0 and `principal` finite");
-            }
-            Some(Distortion::lens(c, f))
-        }
-        (None, None) => None,
-        _ => bail!("{name}: give both `focal_px` and `principal`, or neither"),
-    };
-    if let Some(c) = file.camera_position_m
-        && !(c.iter().all(|v| v.is_finite()) && c[2] > 0.0)
-    {
-        bail!("{name}: `camera_position_m` must be finite with z > 0");
-    }
-    let mut points = Vec::with_capacity(n);
-    let mut index = Vec::with_capacity(n);
-    if let Some(img_path) = &args.image {
+    let (points, index) = if let Some(img_path) = &args.image {
         let img = imgcodecs::imread(img_path.as_os_str(), imgcodecs::IMREAD_COLOR)?;
         if img.empty() {
             bail!("--image {}: not a readable image", img_path.display());
         }
-        let hints: Vec<[f64; 2]> = file.markers.iter().map(|m| m.pixel).collect();
-        let spec = MarkerSpec {
-            search_half_px: args.search_px.max(3),
-            min_area_px: 6.0,
-            max_area_px: 4.0 * (args.search_px as f64).powi(2),
-        };
-        let found = find_markers(&img, &hints, &spec)?;
-        let missing: Vec<usize> = found
-            .iter()
-            .enumerate()
-            .filter_map(|(i, f)| f.is_none().then_some(i))
-            .collect();
+        let found = find_targets(&img, &file.targets(), &file.find_options(args.search_px))?;
+        let racecars_vision::marker_file::Found {
+            points,
+            index,
+            missing,
+        } = file.correspondences(&found, args.search_px, args.skip_missing)?;
         if !missing.is_empty() {
+            let names: Vec<String> = missing.iter().map(|&i| file.marker_name(i)).collect();
             tracing::warn!(
-                "{}: no marker found near markers{:?} (within {} px of the given pixel)",
+                "{}: left out, not found within {} px of their pixels: {}",
                 img_path.display(),
-                missing,
-                args.search_px
+                args.search_px,
+                names.join(", ")
             );
         }
-        for (i, (m, f)) in file.markers.iter().zip(found).enumerate() {
-            if let Some(pixel) = f {
-                points.push(Correspondence {
-                    pixel,
-                    track: m.track,
-                });
-                index.push(i);
-            }
-        }
+        (points, index)
     } else {
-        for (i, m) in file.markers.iter().enumerate() {
-            points.push(Correspondence {
+        let points: Vec<Correspondence> = file
+            .markers
+            .iter()
+            .map(|m| Correspondence {
                 pixel: m.pixel,
                 track: m.track,
-            });
-            index.push(i);
+            })
+            .collect();
+        (points, (0..n).collect())
+    };
+    let c = Calibration::estimate(points, file.lens(), file.camera_position_m)
+        .map_err(|e| name_error(e, &index, &file.file))?;
+    Ok((c, n, index))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The examples of the long help, each as a file's text.
+    fn examples() -> Vec<String> {
+        MARKERS_HELP
+            .split("EXAMPLE:")
+            .skip(1)
+            .map(|block| {
+                block
+                    .lines()
+                    .skip(1)
+                    .map(|l| l.strip_prefix("  ").unwrap_or(l))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            })
+            .collect()
+    }
+
+    fn args(image: Option<PathBuf>, skip_missing: bool) -> Args {
+        Args {
+            markers: Some(PathBuf::from("m.toml")),
+            image,
+            search_px: 15,
+            skip_missing,
+            synthetic: None,
+            track: PathBuf::from("unused.csv"),
+            out: PathBuf::from("unused.toml"),
+            json: false,
         }
     }
-    let c = Calibration::estimate(points, lens, file.camera_position_m)
-        .map_err(|e| name_error(e, &index, name))?;
-    Ok((c, n, index))
+
+    #[test]
+    fn the_help_s_examples_parse_and_calibrate() {
+        let ex = examples();
+        assert_eq!(ex.len(), 3);
+        for (text, kind) in ex.iter().zip(["disc", "cross", "checker"]) {
+            let file = MarkersFile::from_toml_str(text, "example.toml")
+                .unwrap_or_else(|e| panic!("{e}\n{text}"));
+            assert_eq!(file.kind_of(0).to_string().split(' ').next(), Some(kind));
+            let (cal, n, used) = from_markers(&args(None, false), &file).expect("calibrates");
+            assert_eq!((n, used.len()), (4, 4));
+            // Four exact points fix a homography: no residual.
+            assert!(cal.report().max < 1e-9);
+        }
+        // The help names every top-level and marker key the parser accepts.
+        for key in [
+            "kind",
+            "polarity",
+            "corner_window_px",
+            "focal_px",
+            "principal",
+            "camera_position_m",
+            "track",
+            "pixel",
+            "name",
+        ] {
+            assert!(MARKERS_HELP.contains(&format!("{key} =")), "{key}");
+        }
+        use clap::CommandFactory;
+        #[derive(Debug, Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: Args,
+        }
+        let help = Cli::command().render_long_help().to_string();
+        assert!(help.contains("EXAMPLE: dark tape crosses"), "{help}");
+    }
+
+    #[test]
+    fn the_readme_s_examples_parse_and_calibrate() {
+        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md"))
+            .expect("README");
+        let section = readme
+            .split("### The markers file of `vpu calibrate`")
+            .nth(1)
+            .expect("section")
+            .split("\n## ")
+            .next()
+            .expect("section end");
+        let blocks: Vec<&str> = section
+            .split("```toml\n")
+            .skip(1)
+            .map(|b| b.split("```").next().expect("closed"))
+            .collect();
+        assert_eq!(blocks.len(), 3);
+        for text in blocks {
+            let file = MarkersFile::from_toml_str(text, "README.md")
+                .unwrap_or_else(|e| panic!("{e}\n{text}"));
+            let (cal, n, _) = from_markers(&args(None, false), &file).expect("calibrates");
+            // Made-up pixels: the five-marker example need not fit exactly.
+            assert!(n >= 4 && cal.report().rms.is_finite(), "{text}");
+        }
+    }
+
+    #[test]
+    fn a_marker_missing_from_the_image_is_named() {
+        let dir = std::env::temp_dir().join(format!("vpu-calibrate-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let img_path = dir.join("blank.png");
+        let blank = opencv::core::Mat::new_rows_cols_with_default(
+            480,
+            640,
+            opencv::core::CV_8UC3,
+            opencv::core::Scalar::all(128.0),
+        )
+        .expect("mat");
+        imgcodecs::imwrite(img_path.as_os_str(), &blank, &opencv::core::Vector::new())
+            .expect("png");
+        let file = MarkersFile::from_toml_str(&examples()[1], "crosses.toml").expect("parses");
+        let err = from_markers(&args(Some(img_path.clone()), false), &file)
+            .expect_err("nothing to find")
+            .to_string();
+        assert!(
+            err.starts_with("crosses.toml: markers[0] (\"front left\"): no cross found"),
+            "{err}"
+        );
+        // Skipping the missing ones leaves none: too few for a calibration, said so.
+        let err = from_markers(&args(Some(img_path), true), &file)
+            .expect_err("none left")
+            .to_string();
+        assert!(err.contains("at least 4 markers, 0 usable"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
