@@ -339,3 +339,16 @@ fn distractors_have_the_car_colour_where_they_are_said_to_be() {
     let gap = (still.centre[0] - p0.x).hypot(still.centre[1] - p0.y);
     assert!(gap > scene.car.width_m && gap < 0.4, "{gap}");
 }
+
+#[test]
+fn the_shipped_scene_files_parse() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes");
+    let default = SceneConfig::from_file(&PathBuf::from(dir).join("default.toml")).unwrap();
+    assert_eq!(
+        default,
+        SceneConfig::default(),
+        "scenes/default.toml is the defaults"
+    );
+    let hard = SceneConfig::from_file(&PathBuf::from(dir).join("hard.toml")).unwrap();
+    assert!(hard.distractors.still_object && hard.jpeg_quality < default.jpeg_quality);
+}
