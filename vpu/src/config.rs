@@ -1,12 +1,18 @@
 //! The settings of `vpu run` and `vpu eval`: one TOML file (`configs/vpu/default.toml`
 //! shows every key). Unknown keys are errors; errors name the file and the key (the TOML
 //! parser's message carries the line and column).
+//!
+//! **Paths.** A relative path in the file (`track`, `calibration`, `source.path`,
+//! `source.scene`, `net.key_file`) is relative to the directory of the file itself, not to
+//! the working directory, so a config works from anywhere: `configs/vpu/default.toml` says
+//! `track = "../tracks/default.csv"`. Absolute paths are taken as they are. A camera's
+//! `device` and a GStreamer `pipeline` are not file paths and are passed on unchanged.
 
 use anyhow::{Context, Result, bail};
 use racecars_vision::detect::{PipelineConfig, TargetConfig};
 use racecars_vision::kalman::KalmanConfig;
 use serde::Deserialize;
-use std::net::SocketAddr;
+use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::{Path, PathBuf};
 
 /// Which camera backend OpenCV should use.
@@ -65,7 +71,10 @@ pub enum SourceConfig {
     File {
         /// Path.
         path: PathBuf,
-        /// Capture interval between frames, s (default: the file's frame rate).
+        /// Capture interval between frames, s. Unset: each frame is stamped with the file's
+        /// own timestamp (OpenCV's CAP_PROP_POS_MSEC), or where the backend gives none with
+        /// its index over the file's frame rate. Set: frame k is stamped k times this,
+        /// whatever the file says.
         frame_interval_s: Option<f64>,
     },
     /// A directory of images (PNG, JPEG, BMP, TIFF), in name order.
@@ -98,8 +107,10 @@ fn default_truth_listen() -> SocketAddr {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetConfig {
-    /// The VCU's estimate socket.
-    pub send_to: SocketAddr,
+    /// The VCU's estimate socket: `IP:PORT` or `HOST:PORT` (`localhost:7702`,
+    /// `carpc.lab:7702`; `[v6]:PORT` for IPv6), resolved once at start-up by
+    /// [`resolve_addr`].
+    pub send_to: String,
     /// Pre-shared key file (hex) for HMAC-SHA256 datagrams; CRC-32 without.
     pub key_file: Option<PathBuf>,
 }
@@ -107,7 +118,7 @@ pub struct NetConfig {
 impl Default for NetConfig {
     fn default() -> Self {
         Self {
-            send_to: SocketAddr::from(([127, 0, 0, 1], 7702)),
+            send_to: "127.0.0.1:7702".to_string(),
             key_file: None,
         }
     }
@@ -138,11 +149,12 @@ pub struct VpuConfig {
 }
 
 impl VpuConfig {
-    /// Parses `text`; `source` names the file in errors. Relative paths in the file are
-    /// taken as they are (relative to the working directory, as the scripts run from the
-    /// repository root).
+    /// Parses `text`; `source` names the file in errors. Relative paths are left as they
+    /// are here: [`VpuConfig::from_file`] makes them relative to the file's directory.
     pub fn from_toml_str(text: &str, source: &str) -> Result<Self> {
         let c: VpuConfig = toml::from_str(text).with_context(|| format!("config {source}"))?;
+        check_host_port(&c.net.send_to)
+            .with_context(|| format!("config {source}: key `net.send_to`"))?;
         if let SourceConfig::Dir {
             frame_interval_s, ..
         } = &c.source
@@ -170,12 +182,85 @@ impl VpuConfig {
         Ok(c)
     }
 
-    /// Reads and parses a file.
+    /// Reads and parses a file; its relative paths are then relative to its directory.
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading config {}", path.display()))?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        let mut c = Self::from_toml_str(&text, &path.display().to_string())?;
+        c.resolve_paths(config_dir(path));
+        Ok(c)
     }
+
+    /// Every relative path of the file made relative to `dir` (absolute ones stay).
+    pub fn resolve_paths(&mut self, dir: &Path) {
+        let fix = |p: &mut PathBuf| *p = relative_to(dir, p);
+        fix(&mut self.track);
+        if let Some(p) = self.calibration.as_mut() {
+            fix(p);
+        }
+        if let Some(p) = self.net.key_file.as_mut() {
+            fix(p);
+        }
+        match &mut self.source {
+            SourceConfig::File { path, .. } | SourceConfig::Dir { path, .. } => fix(path),
+            SourceConfig::Synthetic { scene: Some(p), .. } => fix(p),
+            SourceConfig::Synthetic { scene: None, .. }
+            | SourceConfig::Camera { .. }
+            | SourceConfig::Gstreamer { .. } => {}
+        }
+    }
+}
+
+/// The directory a config file's relative paths are relative to (`.` for a bare name).
+pub fn config_dir(file: &Path) -> &Path {
+    match file.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    }
+}
+
+/// `path` as seen from the working directory when it was written relative to `dir`.
+pub fn relative_to(dir: &Path, path: &Path) -> PathBuf {
+    if path.is_absolute() || dir == Path::new(".") {
+        path.to_path_buf()
+    } else {
+        dir.join(path)
+    }
+}
+
+/// `HOST:PORT` with a port number and a host (or an IP address with its port).
+fn check_host_port(text: &str) -> Result<()> {
+    if text.parse::<SocketAddr>().is_ok() {
+        return Ok(());
+    }
+    let Some((host, port)) = text.rsplit_once(':') else {
+        bail!("`{text}` is not HOST:PORT (e.g. \"127.0.0.1:7702\" or \"localhost:7702\")");
+    };
+    if host.is_empty() || port.parse::<u16>().is_err() {
+        bail!("`{text}` is not HOST:PORT (e.g. \"127.0.0.1:7702\" or \"localhost:7702\")");
+    }
+    Ok(())
+}
+
+/// Resolves `HOST:PORT` (or `IP:PORT`) once; `key` (the flag or the config key the text
+/// came from) is named in the error. Of a name's addresses the first IPv4 one is taken
+/// (the VCU listens on an IPv4 address by default, and `localhost` often lists `::1`
+/// first), else the first.
+pub fn resolve_addr(text: &str, key: &str) -> Result<SocketAddr> {
+    check_host_port(text).with_context(|| key.to_string())?;
+    if let Ok(a) = text.parse::<SocketAddr>() {
+        return Ok(a);
+    }
+    let addrs: Vec<SocketAddr> = text
+        .to_socket_addrs()
+        .with_context(|| format!("{key} = {text}: cannot resolve the host name"))?
+        .collect();
+    addrs
+        .iter()
+        .find(|a| a.is_ipv4())
+        .or(addrs.first())
+        .copied()
+        .with_context(|| format!("{key} = {text}: the host name has no address"))
 }
 
 #[cfg(test)]
@@ -231,5 +316,101 @@ width_m = 0.05
                 ..
             }
         ));
+    }
+
+    #[test]
+    fn relative_paths_are_relative_to_the_config_file() {
+        let text = format!(
+            "calibration = \"cal/c.toml\"\n{}",
+            MINIMAL.replace("configs/tracks/default.csv", "/abs/track.csv")
+        )
+        .replace(
+            "kind = \"synthetic\"",
+            "kind = \"synthetic\"\nscene = \"../vision/scene.toml\"",
+        )
+        .replace("[source]", "[net]\nkey_file = \"key.hex\"\n[source]");
+        let mut c = VpuConfig::from_toml_str(&text, "t.toml").expect("valid");
+        c.resolve_paths(Path::new("/srv/cfg"));
+        assert_eq!(c.track, Path::new("/abs/track.csv"), "absolute stays");
+        assert_eq!(
+            c.calibration.as_deref(),
+            Some(Path::new("/srv/cfg/cal/c.toml"))
+        );
+        assert_eq!(
+            c.net.key_file.as_deref(),
+            Some(Path::new("/srv/cfg/key.hex"))
+        );
+        let SourceConfig::Synthetic { scene, .. } = &c.source else {
+            panic!("synthetic");
+        };
+        assert_eq!(
+            scene.as_deref(),
+            Some(Path::new("/srv/cfg/../vision/scene.toml"))
+        );
+        for kind in ["file", "dir"] {
+            let t = text.replace(
+                "kind = \"synthetic\"\nscene = \"../vision/scene.toml\"",
+                &format!("kind = \"{kind}\"\npath = \"rec/run\""),
+            );
+            let mut c = VpuConfig::from_toml_str(&t, "t.toml").expect("valid");
+            c.resolve_paths(Path::new("/srv/cfg"));
+            let (SourceConfig::File { path, .. } | SourceConfig::Dir { path, .. }) = &c.source
+            else {
+                panic!("{kind}");
+            };
+            assert_eq!(path, Path::new("/srv/cfg/rec/run"), "{kind}");
+        }
+        assert_eq!(config_dir(Path::new("vpu.toml")), Path::new("."));
+        assert_eq!(
+            relative_to(Path::new("."), Path::new("a.csv")),
+            Path::new("a.csv")
+        );
+    }
+
+    /// The shipped configs name their files from their own directory: they load, and the
+    /// files they name exist, whatever the working directory (cargo test runs in vpu/).
+    #[test]
+    fn shipped_configs_name_existing_files_from_any_working_directory() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/vpu");
+        for name in ["default.toml", "obstacles.toml"] {
+            let c = VpuConfig::from_file(&dir.join(name)).expect(name);
+            assert!(c.track.is_file(), "{name}: {}", c.track.display());
+            if let SourceConfig::Synthetic { scene: Some(s), .. } = &c.source {
+                assert!(s.is_file(), "{name}: {}", s.display());
+            }
+        }
+    }
+
+    #[test]
+    fn send_to_takes_host_names_and_names_its_key() {
+        let a = resolve_addr("localhost:7702", "--send-to").expect("localhost");
+        assert_eq!(a, SocketAddr::from(([127, 0, 0, 1], 7702)), "IPv4 first");
+        let a = resolve_addr("127.0.0.1:9", "net.send_to").expect("ip");
+        assert_eq!(a, SocketAddr::from(([127, 0, 0, 1], 9)));
+        let a = resolve_addr("[::1]:9", "net.send_to").expect("ipv6");
+        assert!(a.is_ipv6());
+        for bad in ["localhost", "localhost:port", ":7702", "localhost:70000"] {
+            let e = format!("{:#}", resolve_addr(bad, "--send-to").unwrap_err());
+            assert!(
+                e.contains("--send-to") && e.contains("HOST:PORT"),
+                "{bad}: {e}"
+            );
+        }
+        // RFC 2606: .invalid never resolves.
+        let e = format!(
+            "{:#}",
+            resolve_addr("no-such-host.invalid:7702", "--send-to").unwrap_err()
+        );
+        assert!(e.contains("--send-to = no-such-host.invalid:7702"), "{e}");
+        // In the file: a malformed value is named with its key when the file is read.
+        let text = format!("{MINIMAL}[net]\nsend_to = \"carpc.lab\"\n");
+        let e = format!(
+            "{:#}",
+            VpuConfig::from_toml_str(&text, "t.toml").unwrap_err()
+        );
+        assert!(e.contains("net.send_to"), "{e}");
+        let text = format!("{MINIMAL}[net]\nsend_to = \"carpc.lab:7702\"\n");
+        let c = VpuConfig::from_toml_str(&text, "t.toml").expect("a host name is valid");
+        assert_eq!(c.net.send_to, "carpc.lab:7702");
     }
 }

@@ -44,9 +44,10 @@ pub struct Args {
     /// Configuration file (configs/vpu/*.toml).
     #[arg(long, default_value = "configs/vpu/default.toml")]
     pub config: PathBuf,
-    /// Where the estimates go (overrides `net.send_to`).
-    #[arg(long)]
-    pub send_to: Option<SocketAddr>,
+    /// Where the estimates go, IP:PORT or HOST:PORT (overrides `net.send_to`); a host name
+    /// is resolved once at start-up.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub send_to: Option<String>,
     /// Synthetic source: where Truth arrives (overrides `source.listen`; port 0: any).
     #[arg(long)]
     pub listen: Option<SocketAddr>,
@@ -180,9 +181,17 @@ fn fill_frame(
 pub fn run(args: &Args) -> Result<()> {
     install_signal_handlers();
     let mut cfg = VpuConfig::from_file(&args.config)?;
-    if let Some(a) = args.send_to {
-        cfg.net.send_to = a;
+    let send_key = if args.send_to.is_some() {
+        "--send-to"
+    } else {
+        "net.send_to"
+    };
+    if let Some(a) = &args.send_to {
+        cfg.net.send_to = a.clone();
     }
+    // Resolved once: a host name that moves later is not followed.
+    let send_to = crate::config::resolve_addr(&cfg.net.send_to, send_key)
+        .with_context(|| format!("{}", args.config.display()))?;
     let track = setup::load_track(&cfg.track)?;
     let key = match &cfg.net.key_file {
         Some(p) => {
@@ -206,12 +215,7 @@ pub fn run(args: &Args) -> Result<()> {
              until stopped)"
         );
     }
-    let send_key = if args.send_to.is_some() {
-        "--send-to"
-    } else {
-        "net.send_to"
-    };
-    let mut exposed = vec![(send_key, cfg.net.send_to)];
+    let mut exposed = vec![(send_key, send_to)];
     if let SourceConfig::Synthetic { listen, .. } = &cfg.source {
         let key = if args.listen.is_some() {
             "--listen"
@@ -251,7 +255,7 @@ pub fn run(args: &Args) -> Result<()> {
         }
     };
     tracing::info!("source: {}", src.describe());
-    let socket = UdpSocket::bind(if cfg.net.send_to.is_ipv4() {
+    let socket = UdpSocket::bind(if send_to.is_ipv4() {
         "0.0.0.0:0"
     } else {
         "[::]:0"
@@ -261,7 +265,11 @@ pub fn run(args: &Args) -> Result<()> {
     socket
         .set_nonblocking(true)
         .context("the estimate socket")?;
-    eprintln!("vpu: sending to {}", cfg.net.send_to);
+    if cfg.net.send_to == send_to.to_string() {
+        eprintln!("vpu: sending to {send_to}");
+    } else {
+        eprintln!("vpu: sending to {send_to} ({})", cfg.net.send_to);
+    }
     let mut encoder = Encoder::with_random_sender(key);
     let mut buf = vec![0u8; MAX_DATAGRAM_LEN];
     let mut log = match &args.log {
@@ -385,12 +393,12 @@ pub fn run(args: &Args) -> Result<()> {
             }
         };
         match encoded {
-            Ok(n) => match socket.send_to(&buf[..n], cfg.net.send_to) {
+            Ok(n) => match socket.send_to(&buf[..n], send_to) {
                 Ok(_) => summary.sent += 1,
                 Err(e) => {
                     summary.send_errors += 1;
                     if summary.send_errors == 1 {
-                        tracing::warn!("sending to {}: {e}", cfg.net.send_to);
+                        tracing::warn!("sending to {send_to}: {e}");
                     }
                 }
             },
