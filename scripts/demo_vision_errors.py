@@ -32,7 +32,7 @@ def main():
         with open(a.vpu) as f:
             for r in csv.DictReader(f):
                 tr = truth.get(round(float(r["capture_s"]) * 1000))
-                if tr is None or r["status"] != "tracking" or int(r["frame"]) <= 10:
+                if tr is None or r["status"] != "tracking" or int(r["seq"]) <= 10:
                     continue
                 errors["position_m"].append(
                     math.hypot(float(r["x"]) - float(tr["x_m"]), float(r["y"]) - float(tr["y_m"])))

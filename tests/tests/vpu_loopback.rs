@@ -13,6 +13,13 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
     racecars_integration::temp_dir("vpu", name)
 }
 
+/// configs/vpu/default.toml's text with its paths (relative to configs/vpu/) made absolute,
+/// for a copy written elsewhere.
+fn default_config_text() -> String {
+    let text = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
+    text.replace("\"../", &format!("\"{}/", repo_file("configs").display()))
+}
+
 /// `racecars-sim` in real time publishing Truth to `truth_addr` for `duration` s.
 fn truth_sim(truth_addr: &str, duration: &str, extra: &[&str]) -> Service {
     let mut args = vec![
@@ -310,7 +317,7 @@ fn calibrate_finds_markers_in_an_image_and_names_bad_ones() {
 #[test]
 fn unreadable_sources_and_bad_files_give_clear_errors() {
     let dir = temp_dir("errors");
-    let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
+    let base = default_config_text();
     let cal = dir.join("cal.toml");
     synthetic_calibration(&cal);
     let with_source = |source: &str| {
@@ -379,10 +386,7 @@ fn unreadable_sources_and_bad_files_give_clear_errors() {
         "matrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\ncamera_position_m = [0, 0, -1]\n",
     )
     .expect("write");
-    let text = base.replace(
-        "# calibration = \"configs/vision/calibration.toml\"",
-        &format!("calibration = \"{}\"", badcal.display()),
-    );
+    let text = format!("calibration = \"{}\"\n{base}", badcal.display());
     let path = dir.join("badcal_config.toml");
     std::fs::write(&path, text).expect("write");
     let p = path.display().to_string();
@@ -394,21 +398,18 @@ fn unreadable_sources_and_bad_files_give_clear_errors() {
     );
 }
 
-/// Frames from a directory of images: the car is found in each, the summary counts them.
-#[test]
-fn a_directory_of_frames_is_processed() {
+/// `n` synthetic frames of the car moving along the default track's start, 10 ms apart.
+fn rendered_frames(n: usize) -> Vec<opencv::core::Mat> {
     use racecars_protocol::{CarList, CarTruth, Pose, Truth};
     use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
-    let dir = temp_dir("dir");
-    let frames = dir.join("frames");
-    std::fs::create_dir_all(&frames).expect("dir");
     let text = std::fs::read_to_string(repo_file("configs/tracks/default.csv")).expect("track");
     let track = racecars_track::Track::from_tum_csv(&text, "default.csv")
         .expect("track")
         .track;
     let mut camera = SyntheticCamera::new(&SceneConfig::default(), &track).expect("scene");
-    let mut img = opencv::core::Mat::default();
-    for k in 0..4 {
+    let mut out = Vec::new();
+    for k in 0..n {
+        let mut img = opencv::core::Mat::default();
         let s = 0.5 + 0.02 * k as f64;
         let p = track.position(s);
         let t = track.tangent(s);
@@ -436,26 +437,79 @@ fn a_directory_of_frames_is_processed() {
                 &mut img,
             )
             .expect("render");
+        out.push(img);
+    }
+    out
+}
+
+/// configs/vpu/default.toml with `source` for its `[source]` and `top` before it; the paths
+/// of the rest as they are.
+fn with_source(top: &str, source: &str) -> String {
+    let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
+    let mut text = format!("{top}\n");
+    let mut in_source = false;
+    for line in base.lines() {
+        if line.starts_with("[source]") {
+            in_source = true;
+            text.push_str("[source]\n");
+            text.push_str(source);
+            text.push('\n');
+            continue;
+        }
+        if in_source && line.starts_with('[') {
+            in_source = false;
+        }
+        if !in_source {
+            text.push_str(line);
+            text.push('\n');
+        }
+    }
+    text
+}
+
+/// (fps, frame count) of a video file as OpenCV reads it.
+fn video_rate_and_frames(path: &std::path::Path) -> (f64, f64) {
+    use opencv::prelude::*;
+    use opencv::videoio;
+    let cap = videoio::VideoCapture::from_file(path.as_os_str(), videoio::CAP_ANY).expect("open");
+    (
+        cap.get(videoio::CAP_PROP_FPS).expect("fps"),
+        cap.get(videoio::CAP_PROP_FRAME_COUNT).expect("count"),
+    )
+}
+
+/// Frames from a directory of images: the car is found in each, the summary counts them.
+/// The config lives in its own directory and names every file relative to it, while the
+/// VPU runs in the repository root: relative paths are the config file's.
+#[test]
+fn a_directory_of_frames_is_processed() {
+    let dir = temp_dir("dir");
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).expect("dir");
+    for (k, img) in rendered_frames(4).iter().enumerate() {
         let f = frames.join(format!("frame{k:03}.png"));
-        opencv::imgcodecs::imwrite(f.as_os_str(), &img, &opencv::core::Vector::new()).expect("png");
+        opencv::imgcodecs::imwrite(f.as_os_str(), img, &opencv::core::Vector::new()).expect("png");
     }
     let cal = dir.join("cal.toml");
     synthetic_calibration(&cal);
-    let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
-    let text = format!(
-        "calibration = \"{}\"\n{}",
-        cal.display(),
-        base.replace(
-            "kind = \"synthetic\"",
-            &format!("kind = \"dir\"\npath = \"{}\"", frames.display())
-        )
-        .replace("scene = \"configs/vision/scene.toml\"\n", "")
-        .replace(
-            "listen = \"127.0.0.1:7704\"           # where racecars-sim sends Truth\n",
-            ""
-        )
+    std::fs::copy(
+        repo_file("configs/tracks/default.csv"),
+        dir.join("track.csv"),
+    )
+    .expect("copy");
+    let cfg_dir = dir.join("cfg");
+    std::fs::create_dir_all(&cfg_dir).expect("dir");
+    // 25 frames/s: the annotated video's rate.
+    let text = with_source(
+        "calibration = \"../cal.toml\"",
+        "kind = \"dir\"\npath = \"../frames\"\nframe_interval_s = 0.04",
+    )
+    .replace(
+        "track = \"../tracks/default.csv\"",
+        "track = \"../track.csv\"",
     );
-    let path = dir.join("dir.toml");
+    assert!(text.contains("track = \"../track.csv\""), "{text}");
+    let path = cfg_dir.join("dir.toml");
     std::fs::write(&path, text).expect("write");
     let p = path.display().to_string();
     let video = dir.join("annotated.avi");
@@ -487,9 +541,15 @@ fn a_directory_of_frames_is_processed() {
         v["phases"]["processing"]["median"].as_f64().is_some(),
         "{stdout}"
     );
-    // The annotated video has the four frames (MJPEG: tens of kB each, not an empty file).
+    // The annotated video has the four frames (MJPEG: tens of kB each, not an empty file), at
+    // the source's 25 frames/s.
     let size = std::fs::metadata(&video).expect("video written").len();
     assert!(size > 4 * 10_000, "video of {size} bytes");
+    let (fps, n) = video_rate_and_frames(&video);
+    assert!(
+        (fps - 25.0).abs() < 1e-6 && n == 4.0,
+        "{fps} frames/s, {n} frames"
+    );
     // The telemetry: one /vpu/frame per frame, the car measured and tracked in each, with its
     // phase times.
     let rec = racecars_telemetry::Recording::read(&mcap).expect("recording");
@@ -505,17 +565,188 @@ fn a_directory_of_frames_is_processed() {
         assert!(f.phases_ms.processing > 0.0, "frame {k}: {f:?}");
     }
     assert_eq!(frames[3].targets[0].status, 0, "tracking by the last frame");
-    // The per-frame log: a header and one line per frame, with every phase time.
+    // The per-frame log: a header and one line per frame, with every phase time; `frame` is
+    // the image's 0-based index, `seq` the estimate's frame_seq (from 1), `capture_s` the
+    // recording's clock (index * 0.04 s).
     let log = std::fs::read_to_string(&csv).expect("log written");
     let lines: Vec<&str> = log.lines().collect();
     assert_eq!(lines.len(), 5, "{log}");
+    assert!(lines[0].starts_with("frame,seq,capture_s,status,"), "{log}");
     assert!(lines[0].ends_with("acquire_ms,convert_ms,threshold_ms,contours_ms,filter_ms,send_ms"));
-    assert!(
-        lines[1..]
-            .iter()
-            .all(|l| l.contains(",tracking,") || l.starts_with("1,")),
-        "{log}"
+    for (k, l) in lines[1..].iter().enumerate() {
+        let cols: Vec<&str> = l.split(',').collect();
+        assert_eq!(cols[0], k.to_string(), "{log}");
+        assert_eq!(cols[1], (k + 1).to_string(), "{log}");
+        let t: f64 = cols[2].parse().expect("capture_s");
+        assert!((t - 0.04 * k as f64).abs() < 1e-6, "{log}");
+        assert!(k == 0 || cols[3] == "tracking", "{log}");
+    }
+}
+
+/// A recorded video played with `--realtime` to a host name: the frames come at the file's
+/// 20 frames/s, stamped on the real-time clock (what a live VCU's watchdog takes), the log's
+/// `frame` is the video's frame index, and the annotated video has the file's rate.
+#[test]
+fn a_video_file_played_in_real_time_to_a_host_name() {
+    use opencv::prelude::*;
+    use opencv::videoio;
+    let dir = temp_dir("realtime");
+    let avi = dir.join("run.avi");
+    let frames = rendered_frames(6);
+    {
+        let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').expect("fourcc");
+        let size = opencv::core::Size::new(frames[0].cols(), frames[0].rows());
+        let mut w =
+            videoio::VideoWriter::new(avi.as_os_str(), fourcc, 20.0, size, true).expect("writer");
+        for f in &frames {
+            w.write(f).expect("write");
+        }
+        w.release().expect("release");
+    }
+    let cal = dir.join("cal.toml");
+    synthetic_calibration(&cal);
+    let text = with_source(
+        "calibration = \"cal.toml\"",
+        "kind = \"file\"\npath = \"run.avi\"",
+    )
+    .replace("\"../", &format!("\"{}/", repo_file("configs").display()));
+    let cfg = dir.join("file.toml");
+    std::fs::write(&cfg, text).expect("write");
+    let me = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    me.set_read_timeout(Some(Duration::from_millis(200)))
+        .expect("timeout");
+    let port = me.local_addr().expect("addr").port();
+    let (cfg_s, csv, video) = (
+        cfg.display().to_string(),
+        dir.join("log.csv"),
+        dir.join("annotated.avi"),
     );
+    let (csv_s, video_s) = (csv.display().to_string(), video.display().to_string());
+    let to = format!("localhost:{port}");
+    let started = realtime_now();
+    let args = [
+        "run",
+        "--config",
+        &cfg_s,
+        "--realtime",
+        "--send-to",
+        &to,
+        "--log",
+        &csv_s,
+        "--record-video",
+        &video_s,
+        "--json",
+    ];
+    let vpu = Service::start("vpu", &args);
+    let mut estimates = Vec::new();
+    let mut rx = Receiver::new(None, 4);
+    let mut buf = vec![0u8; racecars_protocol::MAX_DATAGRAM_LEN];
+    let until = Instant::now() + Duration::from_secs(60);
+    while estimates.len() < 6 && Instant::now() < until {
+        if let Ok(n) = me.recv(&mut buf)
+            && let Some((_, Message::StateEstimate(e))) = rx.receive(&buf[..n])
+        {
+            estimates.push((e, realtime_now()));
+        }
+    }
+    let (ok, stdout, err) = outcome(vpu, Duration::from_secs(60));
+    assert!(ok, "{err}");
+    assert!(
+        err.contains(&format!("({to})")),
+        "the name beside its address: {err}"
+    );
+    let v: serde_json::Value = serde_json::from_str(&stdout).expect("json");
+    assert_eq!(v["frames"].as_u64(), Some(6), "{stdout}");
+    assert_eq!(estimates.len(), 6, "{err}");
+    // Real-time stamps, 50 ms apart as in the file, none in the future when received and
+    // none before the start.
+    for (k, (e, got)) in estimates.iter().enumerate() {
+        assert_eq!(e.frame_seq, k as u64 + 1);
+        assert!(
+            e.capture_time.0 >= started.0,
+            "frame {k}: {:?}",
+            e.capture_time
+        );
+        assert!(e.capture_time.0 <= got.0, "frame {k}");
+    }
+    let span = estimates[5]
+        .0
+        .capture_time
+        .seconds_since(estimates[0].0.capture_time);
+    assert!((span - 0.25).abs() < 1e-3, "5 intervals of 50 ms: {span} s");
+    let log = std::fs::read_to_string(&csv).expect("log");
+    let frames_col: Vec<&str> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().expect("frame"))
+        .collect();
+    assert_eq!(frames_col, ["0", "1", "2", "3", "4", "5"], "{log}");
+    let (fps, n) = video_rate_and_frames(&video);
+    assert!(
+        (fps - 20.0).abs() < 1e-6 && n == 6.0,
+        "{fps} frames/s, {n} frames"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// CLOCK_REALTIME now.
+fn realtime_now() -> Timestamp {
+    let d = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("after 1970");
+    Timestamp(d.as_nanos() as u64)
+}
+
+/// A host name that does not resolve is an error naming the flag (and the key, from a file);
+/// `--realtime` on a live source is refused.
+#[test]
+fn unresolvable_send_to_and_misplaced_realtime_are_named() {
+    let args = [
+        "run",
+        "--config",
+        "configs/vpu/default.toml",
+        "--send-to",
+        "no-such-host.invalid:7702",
+        "--frames",
+        "1",
+    ];
+    let (ok, _, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+    assert!(!ok);
+    assert!(
+        err.contains("--send-to = no-such-host.invalid:7702"),
+        "{err}"
+    );
+    let dir = temp_dir("names");
+    let cfg = dir.join("v.toml");
+    let text = default_config_text().replace(
+        "send_to = \"127.0.0.1:7702\"",
+        "send_to = \"no-such-host.invalid:7702\"",
+    );
+    std::fs::write(&cfg, text).expect("write");
+    let p = cfg.display().to_string();
+    let (ok, _, err) = outcome(
+        Service::start("vpu", &["run", "--config", &p, "--frames", "1"]),
+        Duration::from_secs(60),
+    );
+    assert!(!ok);
+    assert!(
+        err.contains("net.send_to = no-such-host.invalid:7702"),
+        "{err}"
+    );
+    let args = [
+        "run",
+        "--config",
+        "configs/vpu/default.toml",
+        "--realtime",
+        "--listen",
+        "127.0.0.1:0",
+        "--frames",
+        "1",
+    ];
+    let (ok, _, err) = outcome(Service::start("vpu", &args), Duration::from_secs(60));
+    assert!(!ok);
+    assert!(err.contains("--realtime"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -593,7 +824,7 @@ fn a_keyed_vpu_takes_the_vcu_challenge_and_is_accepted() {
     let key_hex = "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff";
     let key_file = dir.join("key.hex");
     std::fs::write(&key_file, key_hex).expect("key file");
-    let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
+    let base = default_config_text();
     let cfg = dir.join("vpu.toml");
     std::fs::write(
         &cfg,

@@ -14,6 +14,7 @@ mod config;
 mod setup;
 mod source;
 mod stats;
+mod video;
 
 use clap::{Parser, Subcommand};
 

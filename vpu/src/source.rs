@@ -3,9 +3,21 @@
 //!
 //! **Capture times.** A camera frame is stamped with CLOCK_REALTIME right after `grab()`
 //! returns (the exposure ended a transfer time earlier, which the VCU's latency
-//! compensation cannot see; with the thesis's USB3 camera about 2 ms). A file or directory
-//! frame is stamped `index * frame interval`. A synthetic frame carries the Truth's
-//! simulation time, the same clock the simulator runs on.
+//! compensation cannot see; with the thesis's USB3 camera about 2 ms). A video file's frame
+//! is stamped with the file's own timestamp (OpenCV's `CAP_PROP_POS_MSEC`, from 0 at the
+//! first frame) when the backend gives one, else `index * frame interval` (the file's frame
+//! rate, or the config's `frame_interval_s`, which when set overrides the file's stamps); a
+//! directory's image `index * frame_interval_s`. Those are times on the recording's clock,
+//! starting at zero. [`Paced`] (`vpu run --realtime`) plays a file or directory at that
+//! clock and restamps its frames on CLOCK_REALTIME, as a camera's, so that a live VCU takes
+//! them. A synthetic frame carries the Truth's simulation time, the same clock the
+//! simulator runs on.
+//!
+//! **Frame numbers.** [`FrameMeta::frame`] is the source's own 0-based frame index: for a
+//! file the frame's position in the video (what a video tool shows, counting from 0), for a
+//! directory the image's position in name order; for a camera or a GStreamer pipeline the
+//! frames this run received, from 0 (frames the driver dropped are not counted); for the
+//! synthetic source the frames rendered, from 0.
 
 use anyhow::{Context, Result, bail};
 use opencv::core::Mat;
@@ -23,6 +35,8 @@ use crate::config::{Backend, Device, SourceConfig};
 /// What came with a frame.
 #[derive(Debug, Clone)]
 pub struct FrameMeta {
+    /// The source's 0-based frame index (see the module docs).
+    pub frame: u64,
     /// Capture time on the source's clock (see the module docs), as sent.
     pub capture: Timestamp,
     /// The same instant on a clock that never steps back, s, for the filter's intervals: a
@@ -50,6 +64,17 @@ pub trait FrameSource {
     fn skipped(&self) -> u64 {
         0
     }
+    /// The source's frame rate, frames/s, where it states one (a camera's or a file's
+    /// `CAP_PROP_FPS`, a configured frame interval); `None`: unknown (synthetic: the
+    /// simulator's rate), to be measured from the frames' times.
+    fn fps(&self) -> Option<f64> {
+        None
+    }
+}
+
+/// A frame rate that means something: finite and positive.
+fn valid_fps(fps: f64) -> Option<f64> {
+    (fps.is_finite() && fps > 0.0).then_some(fps)
 }
 
 /// Nanoseconds since the Unix epoch.
@@ -136,12 +161,10 @@ pub fn open(cfg: &SourceConfig, track: &Track) -> Result<Box<dyn FrameSource>> {
             }
             let cap = videoio::VideoCapture::from_file(path.as_os_str(), videoio::CAP_ANY)?;
             let mut s = CaptureSource::opened(cap, format!("file {}", path.display()), None)?;
-            let fps = s.cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
-            s.interval = Some(frame_interval_s.unwrap_or(if fps.is_finite() && fps > 0.0 {
-                1.0 / fps
-            } else {
-                0.01
-            }));
+            let fps = valid_fps(s.cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0));
+            s.nominal_fps = frame_interval_s.map(|dt| 1.0 / dt).or(fps);
+            s.interval = Some(frame_interval_s.unwrap_or(fps.map_or(0.01, |f| 1.0 / f)));
+            s.own_stamps = frame_interval_s.is_none();
             Box::new(s)
         }
         SourceConfig::Dir {
@@ -163,8 +186,14 @@ pub fn open(cfg: &SourceConfig, track: &Track) -> Result<Box<dyn FrameSource>> {
 pub struct CaptureSource {
     cap: videoio::VideoCapture,
     name: String,
-    /// File sources: the capture interval.
+    /// File sources: the capture interval (the fallback where the file has no timestamps).
     interval: Option<f64>,
+    /// File sources: stamp with the file's own timestamps (`CAP_PROP_POS_MSEC`) when given.
+    own_stamps: bool,
+    /// File sources: the previous frame's time, s.
+    last_t: Option<f64>,
+    /// File sources: the stated frame rate (config or file).
+    nominal_fps: Option<f64>,
     index: u64,
     realtime: bool,
     failures: u32,
@@ -182,6 +211,9 @@ impl CaptureSource {
             cap,
             name,
             interval,
+            own_stamps: false,
+            last_t: None,
+            nominal_fps: None,
             index: 0,
             realtime: false,
             failures: 0,
@@ -221,13 +253,15 @@ impl FrameSource for CaptureSource {
                 self.failures = 0;
                 let (capture, filter_time) = match self.interval {
                     Some(dt) if !self.realtime => {
-                        let t = self.index as f64 * dt;
+                        let t = self.file_time(dt);
                         (Timestamp::from_secs_f64(t), t)
                     }
                     _ => (capture, mono),
                 };
+                let index = self.index;
                 self.index += 1;
                 return Ok(Some(FrameMeta {
+                    frame: index,
                     capture,
                     filter_time,
                     restart: false,
@@ -251,6 +285,42 @@ impl FrameSource for CaptureSource {
 
     fn describe(&self) -> String {
         self.name.clone()
+    }
+
+    fn fps(&self) -> Option<f64> {
+        if self.realtime {
+            valid_fps(self.cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0))
+        } else {
+            self.nominal_fps
+        }
+    }
+}
+
+impl CaptureSource {
+    /// A file frame's time on the recording's clock, s: the file's own stamp where it has
+    /// one that moves forward, else the previous frame's plus the interval (index times
+    /// with a configured interval).
+    fn file_time(&mut self, dt: f64) -> f64 {
+        let t = if self.own_stamps {
+            let ms = self.cap.get(videoio::CAP_PROP_POS_MSEC).unwrap_or(f64::NAN);
+            let own = (ms.is_finite() && ms >= 0.0).then_some(ms / 1e3);
+            stamp_or_interval(own, self.last_t, dt)
+        } else {
+            self.index as f64 * dt
+        };
+        self.last_t = Some(t);
+        t
+    }
+}
+
+/// The file's stamp `own` when it is later than the previous frame's `last` (or it is the
+/// first frame), else `last + dt` (0 for a first frame without one).
+fn stamp_or_interval(own: Option<f64>, last: Option<f64>, dt: f64) -> f64 {
+    match (own, last) {
+        (Some(t), None) => t,
+        (Some(t), Some(l)) if t > l => t,
+        (_, Some(l)) => l + dt,
+        (None, None) => 0.0,
     }
 }
 
@@ -313,8 +383,10 @@ impl FrameSource for DirSource {
         }
         *frame = img;
         let t = self.next as f64 * self.interval;
+        let index = self.next as u64;
         self.next += 1;
         Ok(Some(FrameMeta {
+            frame: index,
             capture: Timestamp::from_secs_f64(t),
             filter_time: t,
             restart: false,
@@ -330,6 +402,10 @@ impl FrameSource for DirSource {
             self.files.len()
         )
     }
+
+    fn fps(&self) -> Option<f64> {
+        valid_fps(1.0 / self.interval)
+    }
 }
 
 /// A Truth this far (s) behind the last one means the simulator restarted.
@@ -343,6 +419,8 @@ pub struct SyntheticSource {
     buf: Vec<u8>,
     addr: SocketAddr,
     last_sim_time: Option<Timestamp>,
+    /// Frames rendered.
+    rendered: u64,
     /// Truths that arrived but were overtaken by a newer one before a frame was rendered.
     pub skipped: u64,
 }
@@ -361,6 +439,7 @@ impl SyntheticSource {
             buf: vec![0; MAX_DATAGRAM_LEN],
             addr,
             last_sim_time: None,
+            rendered: 0,
             skipped: 0,
         })
     }
@@ -432,7 +511,10 @@ impl FrameSource for SyntheticSource {
             }
             self.last_sim_time = Some(truth.sim_time);
             self.camera.render(&truth, frame)?;
+            let index = self.rendered;
+            self.rendered += 1;
             return Ok(Some(FrameMeta {
+                frame: index,
                 capture: truth.sim_time,
                 filter_time: truth.sim_time.as_secs_f64(),
                 restart,
@@ -448,5 +530,234 @@ impl FrameSource for SyntheticSource {
 
     fn describe(&self) -> String {
         format!("synthetic camera, Truth on {}", self.addr)
+    }
+}
+
+/// `vpu run --realtime`: a file or directory source played at its own clock. Frame k is
+/// handed on when the time since the first frame reaches its recording time since the
+/// first (a source slower than that is not waited for), and is restamped on CLOCK_REALTIME
+/// at that instant (the first frame's real time plus its recording offset), as a camera's
+/// frame would be, so that a live VCU's staleness watchdog takes it. The filter keeps the
+/// recording's times (`filter_time`), whose intervals are the recorded ones.
+pub struct Paced {
+    inner: Box<dyn FrameSource>,
+    /// The first frame: when it was handed on, its real time, its recording time.
+    anchor: Option<(Instant, Timestamp, f64)>,
+}
+
+impl Paced {
+    /// Paces `inner` (whose `filter_time`s are the recording's clock).
+    pub fn new(inner: Box<dyn FrameSource>) -> Self {
+        Self {
+            inner,
+            anchor: None,
+        }
+    }
+}
+
+/// Nanoseconds `offset_s` after `t0`.
+fn after(t0: Timestamp, offset_s: f64) -> Timestamp {
+    Timestamp(t0.0.saturating_add((offset_s.max(0.0) * 1e9).round() as u64))
+}
+
+impl FrameSource for Paced {
+    fn next_frame(
+        &mut self,
+        frame: &mut Mat,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<FrameMeta>> {
+        let Some(mut meta) = self.inner.next_frame(frame, stop)? else {
+            return Ok(None);
+        };
+        let (i0, r0, s0) = *self
+            .anchor
+            .get_or_insert_with(|| (Instant::now(), realtime_now(), meta.filter_time));
+        let offset = (meta.filter_time - s0).max(0.0);
+        let due = Duration::try_from_secs_f64(offset)
+            .ok()
+            .and_then(|d| i0.checked_add(d))
+            .unwrap_or(i0);
+        loop {
+            if stop() {
+                return Ok(None);
+            }
+            let now = Instant::now();
+            if now >= due {
+                break;
+            }
+            std::thread::sleep((due - now).min(Duration::from_millis(100)));
+        }
+        meta.capture = after(r0, offset);
+        meta.received = Instant::now();
+        Ok(Some(meta))
+    }
+
+    fn describe(&self) -> String {
+        format!("{}, played in real time", self.inner.describe())
+    }
+
+    fn skipped(&self) -> u64 {
+        self.inner.skipped()
+    }
+
+    fn fps(&self) -> Option<f64> {
+        self.inner.fps()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{Scalar, Size, Vector};
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let d =
+            std::env::temp_dir().join(format!("racecars-vpu-src-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("temp dir");
+        d
+    }
+
+    /// An MJPEG AVI of `n` 64x48 frames at `fps`.
+    fn write_video(path: &Path, n: usize, fps: f64) {
+        let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').expect("fourcc");
+        let mut w =
+            videoio::VideoWriter::new(path.as_os_str(), fourcc, fps, Size::new(64, 48), true)
+                .expect("writer");
+        assert!(
+            w.is_opened().expect("opened"),
+            "cannot write {}",
+            path.display()
+        );
+        for k in 0..n {
+            let img = Mat::new_rows_cols_with_default(
+                48,
+                64,
+                opencv::core::CV_8UC3,
+                Scalar::all(20.0 * k as f64),
+            )
+            .expect("mat");
+            w.write(&img).expect("write");
+        }
+        w.release().expect("release");
+    }
+
+    fn frames(src: &mut dyn FrameSource) -> Vec<FrameMeta> {
+        let mut m = Mat::default();
+        let mut out = Vec::new();
+        while let Some(meta) = src.next_frame(&mut m, &|| false).expect("frame") {
+            out.push(meta);
+        }
+        out
+    }
+
+    fn file(path: &Path, frame_interval_s: Option<f64>) -> Box<dyn FrameSource> {
+        let track = racecars_track::Track::from_tum_csv(
+            &std::fs::read_to_string(
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tracks/default.csv"),
+            )
+            .expect("track"),
+            "default.csv",
+        )
+        .expect("track")
+        .track;
+        let cfg = SourceConfig::File {
+            path: path.to_owned(),
+            frame_interval_s,
+        };
+        open(&cfg, &track).expect("open")
+    }
+
+    #[test]
+    fn a_video_file_is_stamped_with_its_own_times_and_indexed_from_zero() {
+        let dir = temp_dir("video");
+        let path = dir.join("v.avi");
+        write_video(&path, 5, 20.0);
+        let mut src = file(&path, None);
+        assert!((src.fps().expect("the file's rate") - 20.0).abs() < 1e-6);
+        let f = frames(src.as_mut());
+        assert_eq!(f.len(), 5);
+        for (k, m) in f.iter().enumerate() {
+            assert_eq!(m.frame, k as u64);
+            let t = 0.05 * k as f64;
+            assert!(
+                (m.filter_time - t).abs() < 1e-3,
+                "frame {k}: {}",
+                m.filter_time
+            );
+            assert!((m.capture.as_secs_f64() - t).abs() < 1e-3, "frame {k}");
+        }
+        // A configured interval overrides the file's stamps and rate.
+        let mut src = file(&path, Some(0.01));
+        assert!((src.fps().expect("configured") - 100.0).abs() < 1e-9);
+        let f = frames(src.as_mut());
+        assert!((f[4].filter_time - 0.04).abs() < 1e-12);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn missing_or_stuck_file_stamps_fall_back_to_the_interval() {
+        assert_eq!(stamp_or_interval(Some(0.0), None, 0.01), 0.0);
+        assert_eq!(stamp_or_interval(Some(0.04), Some(0.0), 0.01), 0.04);
+        // A stamp that does not move forward (a backend that reports 0): the interval.
+        assert!((stamp_or_interval(Some(0.0), Some(0.04), 0.01) - 0.05).abs() < 1e-12);
+        assert!((stamp_or_interval(None, Some(0.05), 0.01) - 0.06).abs() < 1e-12);
+        assert_eq!(stamp_or_interval(None, None, 0.01), 0.0);
+    }
+
+    #[test]
+    fn a_paced_directory_plays_at_its_rate_on_the_real_time_clock() {
+        let dir = temp_dir("paced");
+        for k in 0..4 {
+            let img =
+                Mat::new_rows_cols_with_default(16, 16, opencv::core::CV_8UC3, Scalar::all(10.0))
+                    .expect("mat");
+            let f = dir.join(format!("f{k}.png"));
+            imgcodecs::imwrite(f.as_os_str(), &img, &Vector::new()).expect("png");
+        }
+        assert_eq!(DirSource::open(&dir, 0.05).expect("dir").fps(), Some(20.0));
+        // Unpaced, 1 s apart: as fast as it goes (paced, this would take 3 s).
+        let mut fast = DirSource::open(&dir, 1.0).expect("dir");
+        let t0 = Instant::now();
+        let f = frames(&mut fast);
+        assert!(
+            t0.elapsed() < Duration::from_secs(1),
+            "unpaced: as fast as it goes"
+        );
+        assert_eq!(f.iter().map(|m| m.frame).collect::<Vec<_>>(), [0, 1, 2, 3]);
+        assert_eq!(f[0].capture, Timestamp(0), "the recording's clock");
+
+        let before = realtime_now();
+        let mut paced = Paced::new(Box::new(DirSource::open(&dir, 0.05).expect("dir")));
+        let t0 = Instant::now();
+        let f = frames(&mut paced);
+        let took = t0.elapsed().as_secs_f64();
+        assert!(
+            (0.15..2.0).contains(&took),
+            "3 intervals of 50 ms took {took} s"
+        );
+        assert_eq!(f.len(), 4);
+        // Real-time stamps, 50 ms apart, no later than the frame was handed on.
+        assert!(f[0].capture.0 >= before.0, "on CLOCK_REALTIME");
+        for w in f.windows(2) {
+            let dt = w[1].capture.seconds_since(w[0].capture);
+            assert!((dt - 0.05).abs() < 1e-6, "{dt}");
+            assert!((w[1].filter_time - w[0].filter_time - 0.05).abs() < 1e-12);
+        }
+        assert!(f[3].capture.0 <= realtime_now().0);
+        // Stopping while waiting ends it.
+        let mut paced = Paced::new(Box::new(DirSource::open(&dir, 10.0).expect("dir")));
+        let mut m = Mat::default();
+        assert!(
+            paced
+                .next_frame(&mut m, &|| false)
+                .expect("first")
+                .is_some()
+        );
+        let t0 = Instant::now();
+        let stop = || t0.elapsed() > Duration::from_millis(200);
+        assert!(paced.next_frame(&mut m, &stop).expect("stopped").is_none());
+        assert!(t0.elapsed() < Duration::from_secs(2));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -15,14 +15,19 @@
 //!
 //! `--show` opens a window with the overlays of Figures 1.6/1.7 (box, heading, state text)
 //! when a display exists (DISPLAY or WAYLAND_DISPLAY), and is ignored with a warning
-//! otherwise; `--record-video FILE.avi` writes the annotated frames as an MJPEG AVI and
-//! `--record FILE.mcap` every frame's detections, states and phase times (telemetry).
+//! otherwise; `--record-video FILE.avi` writes the annotated frames as an MJPEG AVI at the
+//! source's frame rate (`crate::video`) and `--record FILE.mcap` every frame's detections,
+//! states and phase times (telemetry).
+//!
+//! `--realtime` plays a file or directory source at its own frame rate, stamped on the real
+//! time clock (`crate::source::Paced`), so that a recording drives a live VCU; without it a
+//! file runs as fast as it decodes, stamped on the recording's clock from zero.
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use opencv::core::{Mat, Point, Scalar, Size};
+use opencv::core::{Mat, Point, Scalar};
 use opencv::prelude::*;
-use opencv::{highgui, imgproc, videoio};
+use opencv::{highgui, imgproc};
 use racecars_protocol::{Encoder, Key, MAX_DATAGRAM_LEN, Message, Timestamp, TrackingStatus};
 use racecars_vision::synthetic::{SceneConfig, SyntheticCamera};
 use racecars_vision::tracker::{TargetResult, Tracker, TrackerPhases};
@@ -37,6 +42,7 @@ use crate::config::{SourceConfig, VpuConfig};
 use crate::setup;
 use crate::source::{self, FrameSource, SyntheticSource};
 use crate::stats::{FramePhases, PhaseReport, PhaseStats};
+use crate::video::AnnotatedVideo;
 
 /// `vpu run` options.
 #[derive(Debug, Parser)]
@@ -61,15 +67,25 @@ pub struct Args {
     /// loopback anyway (anyone who can reach them can forge datagrams); warned once.
     #[arg(long)]
     pub insecure: bool,
-    /// Per-frame CSV: estimate, search mode and phase times.
+    /// Per-frame CSV: estimate, search mode and phase times. `frame` is the source's 0-based
+    /// frame index (file: the frame's position in the video; directory: the image's in name
+    /// order; camera, GStreamer and synthetic: frames received by this run, from 0), `seq`
+    /// the estimate's `frame_seq` on the wire (1, 2, ... per frame processed).
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// A window with the overlays (where a display exists).
     #[arg(long)]
     pub show: bool,
-    /// Write the annotated frames to this video file (MJPEG AVI).
+    /// Write the annotated frames to this video file (MJPEG AVI), at the source's frame rate
+    /// (the camera's or file's, the configured interval's, else the measured interval).
     #[arg(long, value_name = "FILE.avi")]
     pub record_video: Option<PathBuf>,
+    /// File and directory sources: play the frames at their own rate (the file's
+    /// timestamps, or the frame interval) and stamp them on the real-time clock, as a
+    /// camera's, so that a live VCU takes them. Without it they run as fast as possible,
+    /// stamped from 0 on the recording's clock.
+    #[arg(long)]
+    pub realtime: bool,
     /// Record every frame's detections, filtered states and phase times to this MCAP file
     /// (`/vpu/frame`; `vcu report` plots it, `vcu export` writes its CSV).
     #[arg(long, value_name = "FILE.mcap")]
@@ -215,6 +231,15 @@ pub fn run(args: &Args) -> Result<()> {
              until stopped)"
         );
     }
+    anyhow::ensure!(
+        !args.realtime
+            || matches!(
+                cfg.source,
+                SourceConfig::File { .. } | SourceConfig::Dir { .. }
+            ),
+        "--realtime paces a file or directory source; a camera, GStreamer or synthetic source \
+         is live already"
+    );
     let mut exposed = vec![(send_key, send_to)];
     if let SourceConfig::Synthetic { listen, .. } = &cfg.source {
         let key = if args.listen.is_some() {
@@ -254,6 +279,9 @@ pub fn run(args: &Args) -> Result<()> {
             (source::open(other, &track)?, cal)
         }
     };
+    if args.realtime {
+        src = Box::new(source::Paced::new(src));
+    }
     tracing::info!("source: {}", src.describe());
     let socket = UdpSocket::bind(if send_to.is_ipv4() {
         "0.0.0.0:0"
@@ -278,7 +306,7 @@ pub fn run(args: &Args) -> Result<()> {
             let mut w = std::io::BufWriter::new(f);
             writeln!(
                 w,
-                "frame,capture_s,status,x,y,yaw,vx,vy,yaw_rate,found,full_frame,acquire_ms,convert_ms,threshold_ms,contours_ms,filter_ms,send_ms"
+                "frame,seq,capture_s,status,x,y,yaw,vx,vy,yaw_rate,found,full_frame,acquire_ms,convert_ms,threshold_ms,contours_ms,filter_ms,send_ms"
             )?;
             Some(w)
         }
@@ -291,7 +319,10 @@ pub fn run(args: &Args) -> Result<()> {
     let mut frame = Mat::default();
     let mut tracker: Option<Tracker> = None;
     let mut calibration = Some(calibration);
-    let mut writer: Option<videoio::VideoWriter> = None;
+    let mut video = args
+        .record_video
+        .as_ref()
+        .map(|p| AnnotatedVideo::new(p.clone(), src.fps()));
     let mut overlay = Mat::default();
     let mut stats = PhaseStats::default();
     let mut summary = RunSummary::default();
@@ -425,7 +456,8 @@ pub fn run(args: &Args) -> Result<()> {
         if let Some(w) = log.as_mut() {
             writeln!(
                 w,
-                "{seq},{:.6},{},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                "{},{seq},{:.6},{},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                meta.frame,
                 meta.capture.as_secs_f64(),
                 status_name(est.status),
                 est.pose.x,
@@ -459,27 +491,8 @@ pub fn run(args: &Args) -> Result<()> {
                     break; // Esc
                 }
             }
-            if let Some(path) = &args.record_video {
-                if writer.is_none() {
-                    let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?;
-                    let w = videoio::VideoWriter::new(
-                        path.as_os_str(),
-                        fourcc,
-                        100.0,
-                        Size::new(overlay.cols(), overlay.rows()),
-                        true,
-                    )?;
-                    if !w.is_opened()? {
-                        bail!(
-                            "--record-video {}: cannot write this video file",
-                            path.display()
-                        );
-                    }
-                    writer = Some(w);
-                }
-                if let Some(w) = writer.as_mut() {
-                    w.write(&overlay)?;
-                }
+            if let Some(v) = video.as_mut() {
+                v.write(&overlay, meta.filter_time)?;
             }
         }
         if last_report.elapsed().as_secs_f64() >= 5.0 {
@@ -496,6 +509,9 @@ pub fn run(args: &Args) -> Result<()> {
     }
     if let Some(mut w) = log {
         w.flush()?;
+    }
+    if let Some(v) = video {
+        v.finish()?;
     }
     if let (Some(r), Some(p)) = (recorder, &args.record) {
         let failure = r.failure();
