@@ -375,12 +375,22 @@ pub(crate) fn abs(p: &Path) -> Result<String> {
         .to_string())
 }
 
+/// The preset for a config the child reads from another directory: a name as it is, a file
+/// as an absolute path (a config's relative paths are its directory's).
+pub(crate) fn preset_for_config(preset: &str) -> Result<String> {
+    if super::run::config::is_preset_file(preset) {
+        abs(Path::new(preset))
+    } else {
+        Ok(preset.to_string())
+    }
+}
+
 fn write_config(dir: &Path, args: &Args) -> Result<PathBuf> {
     let text = format!(
         "track = {:?}\ncar = {:?}\npreset = {:?}\nloop = {:?}\nlaps = {}\n\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\nreply_to_sender = true\n",
         abs(&args.setup.track)?,
         abs(&args.setup.car)?,
-        args.setup.preset,
+        preset_for_config(&args.setup.preset)?,
         args.r#loop,
         args.laps
     );

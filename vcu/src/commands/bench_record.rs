@@ -91,7 +91,7 @@ fn one_run(args: &RecordArgs, tmp: &Path, record: Option<&Path>) -> Result<(RunF
             "track = {:?}\ncar = {:?}\npreset = {:?}\n\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\nreply_to_sender = true\n",
             abs(&args.setup.track)?,
             abs(&args.setup.car)?,
-            args.setup.preset,
+            super::bench_loop::preset_for_config(&args.setup.preset)?,
         ),
     )
     .context("writing the benchmark's vcu config")?;

@@ -169,7 +169,7 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
             "track = {:?}\ncar = {:?}\npreset = {:?}\nkey_file = {:?}\n\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\nsend_to = \"{}\"\n",
             abs(&args.setup.track)?,
             abs(&args.setup.car)?,
-            args.setup.preset,
+            super::bench_loop::preset_for_config(&args.setup.preset)?,
             key_path.display().to_string(),
             cmd.addr()
         ),

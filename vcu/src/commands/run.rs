@@ -45,7 +45,8 @@ use std::time::Duration;
 /// Arguments of `vcu run`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The service's settings (TOML; see configs/vcu/default.toml).
+    /// The service's settings (TOML; see configs/vcu/default.toml). Relative paths in it are
+    /// relative to its own directory.
     #[arg(long)]
     pub config: PathBuf,
     /// Print the exit report as JSON on stdout (nothing else goes there).

@@ -2,6 +2,15 @@
 //!
 //! Unknown keys are errors; every error names the file, and the key (with its line, from the
 //! TOML parser) or the section the checked value came from.
+//!
+//! **Paths.** A relative path in the file (`track`, `car`, `preset` when it is a file,
+//! `planner`, `key_file`, `avoidance.config`) is relative to the directory of the file itself,
+//! not to the working directory: `configs/vcu/default.toml` says
+//! `track = "../tracks/default.csv"`. Absolute paths are taken as they are. A preset *name*
+//! (`preset = "race"`) and the defaults looked up when a key is absent
+//! (`configs/planner/<preset>.toml`, `configs/avoid/default.toml`) are found as every `vcu`
+//! command finds them, under the working directory; `link.serial.path` is a device, taken
+//! as it is.
 
 use super::realtime::RealtimeConfig;
 use anyhow::{Context, Result, bail};
@@ -243,8 +252,8 @@ fn default_loop() -> LoopMode {
 }
 
 impl RunConfig {
-    /// Parse and check `text`, read from `source` (named in errors). Relative paths stay
-    /// relative to the working directory, as the other tools take them.
+    /// Parse and check `text`, read from `source` (named in errors). Relative paths are left
+    /// as they are here: [`RunConfig::from_file`] makes them relative to the file's directory.
     pub fn from_toml_str(text: &str, source: &str) -> Result<RunConfig> {
         let c: RunConfig = toml::from_str(text).with_context(|| format!("config {source}"))?;
         let bad = |key: &str, why: &str| -> Result<RunConfig> {
@@ -292,12 +301,52 @@ impl RunConfig {
         Ok(c)
     }
 
-    /// Read and check a file.
+    /// Read and check a file; its relative paths are then relative to its directory.
     pub fn from_file(path: &Path) -> Result<RunConfig> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading config {}", path.display()))?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        let mut c = Self::from_toml_str(&text, &path.display().to_string())?;
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        c.resolve_paths(dir);
+        Ok(c)
     }
+
+    /// Every relative path of the file made relative to `dir` (absolute ones, and a preset
+    /// given by name, stay).
+    pub fn resolve_paths(&mut self, dir: &Path) {
+        let fix = |p: &mut PathBuf| {
+            if !p.is_absolute() && dir != Path::new(".") {
+                *p = dir.join(&*p);
+            }
+        };
+        fix(&mut self.track);
+        fix(&mut self.car);
+        for p in [
+            self.planner.as_mut(),
+            self.key_file.as_mut(),
+            self.avoidance.config.as_mut(),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            fix(p);
+        }
+        if is_preset_file(&self.preset) {
+            let mut p = PathBuf::from(&self.preset);
+            fix(&mut p);
+            self.preset = p.display().to_string();
+        }
+    }
+}
+
+/// A preset given as a file (a name with an extension or a directory), not by name: the rule
+/// of `vcu simulate`'s `preset_path`.
+pub fn is_preset_file(preset: &str) -> bool {
+    let p = Path::new(preset);
+    p.extension().is_some() || p.components().count() > 1
 }
 
 #[cfg(test)]
@@ -365,6 +414,33 @@ mod tests {
                 "{body}: {msg}"
             );
         }
+    }
+
+    #[test]
+    fn relative_paths_are_relative_to_the_config_file() {
+        let text = "track = \"../tracks/t.csv\"\ncar = \"/abs/car.toml\"\npreset = \"race\"\n\
+                    planner = \"p.toml\"\nkey_file = \"k.hex\"\n[avoidance]\nconfig = \"a/b.toml\"\n";
+        let mut c = RunConfig::from_toml_str(text, "t.toml").expect("valid");
+        c.resolve_paths(Path::new("/srv/vcu"));
+        assert_eq!(c.track, Path::new("/srv/vcu/../tracks/t.csv"));
+        assert_eq!(c.car, Path::new("/abs/car.toml"), "absolute stays");
+        assert_eq!(c.preset, "race", "a name stays a name");
+        assert_eq!(c.planner.as_deref(), Some(Path::new("/srv/vcu/p.toml")));
+        assert_eq!(c.key_file.as_deref(), Some(Path::new("/srv/vcu/k.hex")));
+        assert_eq!(
+            c.avoidance.config.as_deref(),
+            Some(Path::new("/srv/vcu/a/b.toml"))
+        );
+        let mut c = RunConfig::from_toml_str(&text.replace("\"race\"", "\"mine.toml\""), "t.toml")
+            .expect("valid");
+        c.resolve_paths(Path::new("/srv/vcu"));
+        assert_eq!(c.preset, "/srv/vcu/mine.toml", "a preset file is a path");
+        // The shipped file names existing files whatever the working directory (cargo test
+        // runs in vcu/).
+        let p =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/vcu/default.toml");
+        let c = RunConfig::from_file(&p).expect("shipped");
+        assert!(c.track.is_file() && c.car.is_file(), "{c:?}");
     }
 
     #[test]
