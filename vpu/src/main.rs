@@ -15,6 +15,7 @@ mod health;
 mod setup;
 mod source;
 mod stats;
+mod video;
 
 use clap::{Parser, Subcommand};
 
