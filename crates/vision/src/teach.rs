@@ -11,7 +11,11 @@
 //!    asphalt), their dominant hue (the mode of a 180-bin histogram smoothed over +-3 bins,
 //!    hue wrapping through 0 for reds), the pixels within 25 hue steps of it; the range is
 //!    their 1st to 99th hue percentile widened by 3 steps, S and V from their 2nd percentile
-//!    less 15 (at least 30 and 20) up to 255.
+//!    less 15 (at least 30 and 20) up to 255. Then the background decides the saturation's
+//!    floor: the pixels of the track mask away from the target (every 4th row and column) in
+//!    that hue range; the floor is raised above their 99.5th saturation percentile plus 10
+//!    (a beige table's hue sits next to an orange car's), but never above the target's own
+//!    25th percentile, so that three quarters of the target's pixels stay in.
 //! 3. **Its apparent size**: the caller runs the pipeline itself with the taught colour (so the
 //!    size is the one the size filter will measure, blur and compression included, at the
 //!    full-frame scan's scale and at full resolution), see `vpu teach`.
@@ -42,6 +46,34 @@ impl ColourSample {
     /// Whether no pixel was kept.
     pub fn is_empty(&self) -> bool {
         self.hsv.is_empty()
+    }
+
+    /// Adds every 4th row's and column's pixels of `bgr` where `allowed` is non-zero and
+    /// outside `away` (the target's boxes, grown by half their size): the background.
+    pub fn add_background(
+        &mut self,
+        bgr: &Mat,
+        allowed: &Mat,
+        away: &[Rect],
+    ) -> Result<(), DetectError> {
+        let mut hsv = Mat::default();
+        imgproc::cvt_color(bgr, &mut hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        let near = |x: i32, y: i32| {
+            away.iter().any(|r| {
+                let (gx, gy) = (r.width / 2 + 2, r.height / 2 + 2);
+                x >= r.x - gx && x < r.x + r.width + gx && y >= r.y - gy && y < r.y + r.height + gy
+            })
+        };
+        for y in (0..hsv.rows()).step_by(4) {
+            for x in (0..hsv.cols()).step_by(4) {
+                if *allowed.at_2d::<u8>(y, x)? == 0 || near(x, y) {
+                    continue;
+                }
+                let p = hsv.at_2d::<core::Vec3b>(y, x)?;
+                self.hsv.push([p[0], p[1], p[2]]);
+            }
+        }
+        Ok(())
     }
 
     /// Adds the saturated pixels of `bgr` where `region` (8-bit, same size) is non-zero.
@@ -86,8 +118,9 @@ fn percentile(sorted: &[i32], q: f64) -> i32 {
     sorted[k.min(sorted.len() - 1)]
 }
 
-/// The colour range of the sample (see the module docs); `None` when fewer than 20 pixels.
-pub fn colour_range(sample: &ColourSample) -> Option<ColourRange> {
+/// The colour range of the sample against the background (see the module docs); `None`
+/// when fewer than 20 pixels.
+pub fn colour_range(sample: &ColourSample, background: &ColourSample) -> Option<ColourRange> {
     if sample.hsv.len() < 20 {
         return None;
     }
@@ -118,7 +151,23 @@ pub fn colour_range(sample: &ColourSample) -> Option<ColourRange> {
     v.sort_unstable();
     let lo = (mode + percentile(&dh, 0.01) - 3).rem_euclid(180) as u8;
     let hi = (mode + percentile(&dh, 0.99) + 3).rem_euclid(180) as u8;
-    let s_min = (percentile(&s, 0.02) - 15).clamp(30, 255) as u8;
+    let in_hue = |h: u8| {
+        let d = wrap(i32::from(h) - mode);
+        d >= percentile(&dh, 0.01) - 3 && d <= percentile(&dh, 0.99) + 3
+    };
+    let mut bg: Vec<i32> = background
+        .hsv
+        .iter()
+        .filter(|p| in_hue(p[0]))
+        .map(|p| i32::from(p[1]))
+        .collect();
+    bg.sort_unstable();
+    let floor = if bg.is_empty() {
+        0
+    } else {
+        (percentile(&bg, 0.995) + 10).min(percentile(&s, 0.25))
+    };
+    let s_min = (percentile(&s, 0.02) - 15).max(floor).clamp(30, 255) as u8;
     let v_min = (percentile(&v, 0.02) - 15).clamp(20, 255) as u8;
     Some(ColourRange {
         hsv_min: [lo, s_min, v_min],
@@ -268,7 +317,7 @@ mod tests {
         }
         // A few pixels of another colour in the region (a blue number).
         px.extend([[110, 200, 200]; 5]);
-        let r = colour_range(&sample(&px)).expect("range");
+        let r = colour_range(&sample(&px), &sample(&[])).expect("range");
         assert!(r.hsv_min[0] > r.hsv_max[0], "wraps: {r:?}");
         assert!((166..=172).contains(&r.hsv_min[0]), "{r:?}");
         assert!((6..=12).contains(&r.hsv_max[0]), "{r:?}");
@@ -278,6 +327,19 @@ mod tests {
 
     #[test]
     fn too_few_pixels_give_none() {
-        assert!(colour_range(&sample(&[[100, 200, 200]; 10])).is_none());
+        assert!(colour_range(&sample(&[[100, 200, 200]; 10]), &sample(&[])).is_none());
+    }
+
+    #[test]
+    fn a_background_of_nearby_hue_raises_the_saturation_floor() {
+        // The target: hue 10, S 120-240; the background: hue 15, S up to 90.
+        let target: Vec<[u8; 3]> = (0..200u32)
+            .map(|k| [10, 120 + (k % 121) as u8, 200])
+            .collect();
+        let bg: Vec<[u8; 3]> = (0..1000u32).map(|k| [15, (k % 91) as u8, 180]).collect();
+        let alone = colour_range(&sample(&target), &sample(&[])).expect("range");
+        let r = colour_range(&sample(&target), &sample(&bg)).expect("range");
+        assert!(alone.hsv_min[1] < 110, "{alone:?}");
+        assert!(r.hsv_min[1] >= 100 && r.hsv_min[1] <= 150, "{r:?}");
     }
 }

@@ -32,6 +32,12 @@
 //! object of its colour does not, and the VPU, which knows no commands, can tell them apart
 //! only so.
 //!
+//! **No jumps.** A tracked target's find farther from the prediction than [`JUMP_GATE_M`] plus
+//! [`MAX_SPEED_MPS`] times the time since it was last measured (9 cm a frame after a
+//! measurement at 100 frames/s, 18 cm at 30) is another object, found in the region or in the
+//! full-frame fallback when the region missed the car, and is not taken: the filter coasts,
+//! and the target is lost if it stays away.
+//!
 //! **Confidence** ([`TargetHealth::confidence`], sent in every estimate). Per frame where the
 //! target is measured: `size x fill x place x motion x rivals`, smoothed over about five
 //! frames (`c += 0.2 (c_frame - c)`), with
@@ -115,6 +121,12 @@ pub const RIVAL_MOVED_M: f64 = 0.03;
 pub const EXCLUDED_FOR_S: f64 = 30.0;
 /// A target not measured this long gets a [`NotFound`] reason, s.
 pub const NOT_FOUND_AFTER_S: f64 = 1.0;
+/// A tracked target measured farther from its prediction than this plus [`MAX_SPEED_MPS`]
+/// times the time since its last measurement is not taken (see the module docs), m: the
+/// prediction's own error at a frame's notice, with room for a car braking or turning.
+pub const JUMP_GATE_M: f64 = 0.05;
+/// The fastest a 1:43 car moves, for the jump gate, m/s.
+pub const MAX_SPEED_MPS: f64 = 4.0;
 /// Rivals kept per target.
 const MAX_RIVALS: usize = 4;
 
@@ -704,10 +716,20 @@ impl Tracker {
         let scanned = matches!(self.search[i], Search::Everywhere | Search::NearAndScan(_));
         let h = &mut self.health[i];
         let candidates = self.pipeline.candidates(i);
-        if i != self.car_index {
+        if h.forced_now {
             return d;
         }
-        if h.forced_now {
+        // A tracked target found farther from its prediction than a car can go (the region
+        // missed it and the full frame's fallback found something else: a jump) is not
+        // taken: the filter coasts, and the target is lost if it stays away.
+        let since = h.now - h.last_seen_t.unwrap_or(h.now);
+        if locked
+            && let (Some(found), Search::Near(p) | Search::NearAndScan(p)) = (d, self.search[i])
+            && dist(found.track, p) > JUMP_GATE_M + MAX_SPEED_MPS * since.max(0.0)
+        {
+            return None;
+        }
+        if i != self.car_index {
             return d;
         }
         if !locked {

@@ -222,7 +222,12 @@ pub fn run(args: &Args) -> Result<()> {
     for (k, m, _) in &regions {
         sample.add(&frames[*k], m)?;
     }
-    let range = colour_range(&sample).with_context(|| {
+    let mut background = ColourSample::default();
+    let allowed = pipeline.track_mask().try_clone()?;
+    for (k, _, r) in regions.iter().step_by((regions.len() / 5).max(1)) {
+        background.add_background(&frames[*k], &allowed, std::slice::from_ref(r))?;
+    }
+    let range = colour_range(&sample, &background).with_context(|| {
         format!(
             "only {} saturated pixels in the target's region: is it coloured, and lit?",
             sample.len()
@@ -289,9 +294,15 @@ pub fn run(args: &Args) -> Result<()> {
     }
     if lengths.len() < 2 || scan_l.is_empty() {
         bail!(
-            "the pipeline found the taught colour near the target in {} frames only: the region \
+            "the pipeline found the taught colour (HSV {:?} to {:?}) near the target in {} of {} \
+             frames only (first guess of its size from the region: {:.3} x {:.3} m): the region \
              may hold more than the target (give a tighter --box)",
-            lengths.len().min(scan_l.len())
+            range.hsv_min,
+            range.hsv_max,
+            lengths.len().min(scan_l.len()),
+            regions.len(),
+            provisional.0,
+            provisional.1
         );
     }
     let samples = lengths.len() + scan_l.len();
