@@ -152,9 +152,9 @@ impl Default for PipelineConfig {
             track_margin_m: 0.05,
             use_track_mask: true,
             obstacle_search_every: 10,
-            recheck_every: 100,
+            recheck_every: 200,
             recheck_fast_every: 4,
-            recheck_fast_frames: 200,
+            recheck_fast_frames: 100,
         }
     }
 }
@@ -278,6 +278,9 @@ pub struct Pipeline {
     small_size: Size,
     track_mask: Mat,
     track_mask_small: Mat,
+    /// 255 within 1 cm of the track's borders (for [`Quality::beyond_border`]), full
+    /// resolution, at the roof height of the mask.
+    inside_mask: Mat,
     kernel: Mat,
     small: Mat,
     hsv: Mat,
@@ -288,7 +291,6 @@ pub struct Pipeline {
     chroma: Mat,
     contours: Vector<Vector<Point>>,
     work: Mat,
-    track: Track,
     candidates: Vec<Vec<Detection>>,
     scans: Vec<Scan>,
     excluded: Vec<[Option<[f64; 2]>; MAX_EXCLUDED]>,
@@ -330,6 +332,7 @@ impl Pipeline {
             .map(|t| t.roof_height_m)
             .fold(f64::INFINITY, f64::min);
         let track_mask = draw_track_mask(track, &calibration, size, cfg.track_margin_m, roof)?;
+        let inside_mask = draw_track_mask(track, &calibration, size, 0.01, roof)?;
         // The full-frame search covers the track mask's bounding box (nothing outside it
         // can be found): on a wide, flat track that is half the picture. Grown by 3 pixels
         // of the search's scale, so that an object of a target's colour that the mask's edge
@@ -390,6 +393,7 @@ impl Pipeline {
             window,
             small_size,
             track_mask,
+            inside_mask,
             track_mask_small,
             kernel,
             small: Mat::default(),
@@ -401,7 +405,6 @@ impl Pipeline {
             chroma: Mat::default(),
             contours: Vector::new(),
             work: Mat::default(),
-            track: track.clone(),
             candidates: (0..n).map(|_| Vec::with_capacity(MAX_CANDIDATES)).collect(),
             scans: vec![Scan::default(); n],
             excluded: vec![[None; MAX_EXCLUDED]; n],
@@ -636,7 +639,7 @@ impl Pipeline {
             &Judge {
                 target: &self.targets[i],
                 cal: &self.calibration,
-                track: &self.track,
+                inside: &self.inside_mask,
                 excluded: &self.excluded[i],
             },
             None,
@@ -694,7 +697,7 @@ impl Pipeline {
             &Judge {
                 target: &self.targets[i],
                 cal: &self.calibration,
-                track: &self.track,
+                inside: &self.inside_mask,
                 excluded: &self.excluded[i],
             },
             Some(near),
@@ -990,7 +993,8 @@ struct Blobs<'a, M> {
 struct Judge<'a> {
     target: &'a TargetConfig,
     cal: &'a Calibration,
-    track: &'a Track,
+    /// 255 within 1 cm of the borders, full-resolution pixels.
+    inside: &'a Mat,
     excluded: &'a [Option<[f64; 2]>; MAX_EXCLUDED],
 }
 
@@ -1012,19 +1016,29 @@ fn truncated_by_mask<M: MatTraitConst>(
     let y1 = (r.y - blobs.offset.y + r.height + 2).min(rows);
     let mut outside = 0u32;
     for y in y0..y1 {
-        for x in x0..x1 {
-            if *blobs.colour.at_2d::<u8>(y, x)? != 0 && *track.at_2d::<u8>(y, x)? == 0 {
-                outside += 1;
-            }
+        // Row slices: one bounds check per row.
+        let (c, m) = (blobs.colour.at_row::<u8>(y)?, track.at_row::<u8>(y)?);
+        let (a, b) = (x0 as usize, x1.max(x0) as usize);
+        if let (Some(c), Some(m)) = (c.get(a..b), m.get(a..b)) {
+            outside += c
+                .iter()
+                .zip(m)
+                .filter(|(c, m)| **c != 0 && **m == 0)
+                .count() as u32;
         }
     }
     Ok(outside >= 3 && f64::from(outside) >= 0.1 * area)
 }
 
-/// Whether a track point lies beyond the borders by more than 1 cm.
-fn beyond_border(track: &Track, p: [f64; 2]) -> bool {
-    let q = track.project_global(racecars_track::Vec2::new(p[0], p[1]));
-    q.offset > track.width_right(q.s) + 0.01 || q.offset < -(track.width_left(q.s) + 0.01)
+/// Whether a full-resolution pixel (a blob's centre) lies beyond the borders by more than
+/// 1 cm: outside the mask of the track widened by 1 cm, drawn once (a lookup, not a
+/// projection onto the centre line per candidate).
+fn beyond_border(inside: &Mat, pixel: [f64; 2]) -> bool {
+    let (x, y) = (pixel[0].round() as i32, pixel[1].round() as i32);
+    if x < 0 || y < 0 || x >= inside.cols() || y >= inside.rows() {
+        return true;
+    }
+    inside.at_2d::<u8>(y, x).is_ok_and(|v| *v == 0)
 }
 
 /// The contour that best matches the target (size, fill, place, and nearness to `near`),
@@ -1145,7 +1159,7 @@ fn best_candidate<M: MatTraitConst>(
                 0.0
             },
             truncated,
-            beyond_border: beyond_border(judge.track, track),
+            beyond_border: beyond_border(judge.inside, centroid),
         };
         // Size first; a poor fill (a ragged patch, a disc's segment) costs up to a 50 %
         // size error; a centre beyond the borders costs more than any size error passes, so

@@ -32,11 +32,13 @@
 //! object of its colour does not, and the VPU, which knows no commands, can tell them apart
 //! only so.
 //!
-//! **No jumps.** A tracked target's find farther from the prediction than [`JUMP_GATE_M`] plus
-//! [`MAX_SPEED_MPS`] times the time since it was last measured (9 cm a frame after a
-//! measurement at 100 frames/s, 18 cm at 30) is another object, found in the region or in the
-//! full-frame fallback when the region missed the car, and is not taken: the filter coasts,
-//! and the target is lost if it stays away.
+//! **No jumps.** A tracked target's find farther from the prediction than [`jump_gate`] of the
+//! time `t` since it was last measured, `0.05 m + 1 m/s t + 0.5 20 m/s^2 t^2` (the prediction's
+//! own error, a speed 1 m/s off, a car turning or braking off its predicted path: 6 cm a frame
+//! after a measurement at 100 frames/s, 10.5 cm at 30 frames/s, 25 cm after 10 frames of
+//! coasting), is another object, found in the region or in the full-frame fallback when the
+//! region missed the car, and is not taken: the filter coasts, and the target is lost if it
+//! stays away.
 //!
 //! **Confidence** ([`TargetHealth::confidence`], sent in every estimate). Per frame where the
 //! target is measured: `size x fill x place x motion x rivals`, smoothed over about five
@@ -121,12 +123,20 @@ pub const RIVAL_MOVED_M: f64 = 0.03;
 pub const EXCLUDED_FOR_S: f64 = 30.0;
 /// A target not measured this long gets a [`NotFound`] reason, s.
 pub const NOT_FOUND_AFTER_S: f64 = 1.0;
-/// A tracked target measured farther from its prediction than this plus [`MAX_SPEED_MPS`]
-/// times the time since its last measurement is not taken (see the module docs), m: the
-/// prediction's own error at a frame's notice, with room for a car braking or turning.
+/// The jump gate's constant part, m: the prediction's own error a frame after a measurement.
 pub const JUMP_GATE_M: f64 = 0.05;
-/// The fastest a 1:43 car moves, for the jump gate, m/s.
-pub const MAX_SPEED_MPS: f64 = 4.0;
+/// The jump gate's velocity error: a filter's speed may be this far off (a fresh start has
+/// none yet), m/s.
+pub const JUMP_GATE_SPEED_MPS: f64 = 1.0;
+/// The jump gate's acceleration: the most a 1:43 car turns or brakes off its predicted path
+/// (lateral accelerations reach 10-15 m/s^2), m/s^2.
+pub const JUMP_GATE_ACCEL_MPS2: f64 = 20.0;
+
+/// How far from its prediction a tracked target may be found `t` s after its last
+/// measurement (see the module docs), m.
+pub fn jump_gate(t: f64) -> f64 {
+    JUMP_GATE_M + JUMP_GATE_SPEED_MPS * t + 0.5 * JUMP_GATE_ACCEL_MPS2 * t * t
+}
 /// Rivals kept per target.
 const MAX_RIVALS: usize = 4;
 
@@ -725,7 +735,7 @@ impl Tracker {
         let since = h.now - h.last_seen_t.unwrap_or(h.now);
         if locked
             && let (Some(found), Search::Near(p) | Search::NearAndScan(p)) = (d, self.search[i])
-            && dist(found.track, p) > JUMP_GATE_M + MAX_SPEED_MPS * since.max(0.0)
+            && dist(found.track, p) > jump_gate(since.max(0.0))
         {
             return None;
         }

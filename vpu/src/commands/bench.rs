@@ -13,8 +13,8 @@
 //! Two more rows time the whole tracker (`Tracker::process`: detection, the acquisition and
 //! re-check rules, the filters) on 1 target over consecutive frames of the car driving at 2
 //! m/s, frames 10 ms apart (rendered between the timed calls): `tracker` with the default
-//! re-checks (a full-frame scan every 4th frame for the first 200 frames after the lock,
-//! then every 100th), `tracker-no-recheck` without them; their ratio is what the re-checks
+//! re-checks (a full-frame scan every 4th frame for the first 100 frames after the lock,
+//! then every 200th), `tracker-no-recheck` without them; their ratio is what the re-checks
 //! cost (the mean shows it; the median and p99 of a frame without a scan should not move).
 
 use anyhow::Result;
