@@ -11,7 +11,8 @@
 //!
 //! After the first frames the per-frame path makes no Rust heap allocation (tracker, encoding,
 //! sending, the log line: crates/vision/tests/alloc.rs counts the tracker's part); OpenCV's
-//! C++ side keeps its own small allocations (a `Mat` header per region, contour vectors).
+//! C++ side keeps its own small allocations (a `Mat` header per region, contour vectors), and
+//! a warning's text is made when a target's health changes (`crate::health`).
 //!
 //! `--show` opens a window with the overlays of Figures 1.6/1.7 (box, heading, state text)
 //! when a display exists (DISPLAY or WAYLAND_DISPLAY), and is ignored with a warning
