@@ -38,7 +38,9 @@
 //! after a measurement at 100 frames/s, 10.5 cm at 30 frames/s, 25 cm after 10 frames of
 //! coasting), is another object, found in the region or in the full-frame fallback when the
 //! region missed the car, and is not taken: the filter coasts, and the target is lost if it
-//! stays away.
+//! stays away. For the first [`JUMP_GATE_SETTLE_FRAMES`] frames after a lock the filter's
+//! speed is not trusted (it starts at rest) and the speed error is [`MAX_SPEED_MPS`]: a car
+//! found at 3.6 m/s by a 30 frames/s camera is 12 cm from the first prediction.
 //!
 //! **Confidence** ([`TargetHealth::confidence`], sent in every estimate). Per frame where the
 //! target is measured: `size x fill x place x motion x rivals`, smoothed over about five
@@ -132,10 +134,21 @@ pub const JUMP_GATE_SPEED_MPS: f64 = 1.0;
 /// (lateral accelerations reach 10-15 m/s^2), m/s^2.
 pub const JUMP_GATE_ACCEL_MPS2: f64 = 20.0;
 
+/// The fastest a 1:43 car drives: the speed error of a filter just started (it starts at
+/// rest), m/s.
+pub const MAX_SPEED_MPS: f64 = 4.0;
+/// The frames after a lock during which the filter's speed is not trusted for the gate.
+pub const JUMP_GATE_SETTLE_FRAMES: u64 = 5;
+
 /// How far from its prediction a tracked target may be found `t` s after its last
-/// measurement (see the module docs), m.
-pub fn jump_gate(t: f64) -> f64 {
-    JUMP_GATE_M + JUMP_GATE_SPEED_MPS * t + 0.5 * JUMP_GATE_ACCEL_MPS2 * t * t
+/// measurement, `frames` frames after its lock (see the module docs), m.
+pub fn jump_gate(t: f64, frames: u64) -> f64 {
+    let speed_error = if frames < JUMP_GATE_SETTLE_FRAMES {
+        MAX_SPEED_MPS
+    } else {
+        JUMP_GATE_SPEED_MPS
+    };
+    JUMP_GATE_M + speed_error * t + 0.5 * JUMP_GATE_ACCEL_MPS2 * t * t
 }
 /// Rivals kept per target.
 const MAX_RIVALS: usize = 4;
@@ -735,7 +748,7 @@ impl Tracker {
         let since = h.now - h.last_seen_t.unwrap_or(h.now);
         if locked
             && let (Some(found), Search::Near(p) | Search::NearAndScan(p)) = (d, self.search[i])
-            && dist(found.track, p) > jump_gate(since.max(0.0))
+            && dist(found.track, p) > jump_gate(since.max(0.0), h.frames_since_lock)
         {
             return None;
         }

@@ -383,3 +383,32 @@ fn a_target_never_found_is_named_with_the_reason() {
         }
     }
 }
+
+/// A car found while driving fast by a slow camera (3.6 m/s, 30 frames/s: 12 cm a frame): the
+/// filter starts at rest, so its first predictions are a frame's travel behind; the jump gate
+/// must not refuse the car for that. Tracked from the first frame on, never lost.
+#[test]
+fn a_fast_car_is_acquired_by_a_slow_camera() {
+    let mut r = rig(SceneConfig::default());
+    let track = r.track.clone();
+    let mut frame = Mat::default();
+    let mut phases = TrackerPhases::default();
+    let dt = 1.0 / 30.0;
+    let mut measured = 0;
+    for k in 0..40 {
+        let t = k as f64 * dt;
+        let truth = truth_at(&track, 1.0 + t, 3.6);
+        r.camera.render(&truth, &mut frame).expect("render");
+        let res = r.tracker.process(&frame, t, &mut phases).expect("process")[0];
+        assert!(
+            matches!(
+                res.estimate.status,
+                TrackStatus::Tracking | TrackStatus::Coasting(_)
+            ),
+            "frame {k}: {:?}",
+            res.estimate.status
+        );
+        measured += res.detection.is_some() as usize;
+    }
+    assert!(measured >= 38, "measured in {measured} of 40 frames");
+}
