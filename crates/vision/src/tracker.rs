@@ -810,7 +810,10 @@ impl Tracker {
             h.suspect = false;
         } else {
             if !was_locked {
+                // A new lock: its motion starts afresh; the rivals its scan saw are kept.
+                let rivals = h.rivals;
                 h.unlock();
+                h.rivals = rivals;
             }
             h.frames_since_lock += 1;
             h.on_position([r.estimate.x, r.estimate.y]);
