@@ -52,6 +52,28 @@ struct Scores {
     heading_rms_deg: f64,
 }
 
+impl Scores {
+    /// Prints the figures and checks what must hold on every run: no false lock, the still
+    /// object dropped within 20 frames.
+    fn check(&self, what: &str, frames: usize) {
+        eprintln!(
+            "{what}: tracked {} of {frames}, {} frames far from the car, {} on the still \
+             object, position RMS {:.1} mm, heading RMS {:.2} deg",
+            self.tracked,
+            self.far.len(),
+            self.on_still,
+            self.position_rms_m * 1e3,
+            self.heading_rms_deg
+        );
+        assert!(self.far.is_empty(), "false lock {what}: {:?}", self.far);
+        assert!(
+            self.on_still <= 20,
+            "{what}: {} frames on the still object",
+            self.on_still
+        );
+    }
+}
+
 fn score(
     rows: &[(usize, String, f64, f64, f64)],
     cam: &racecars_altcam::AltCam,
@@ -156,46 +178,10 @@ fn no_false_lock_on_an_independent_renderer_before_and_after_teach() {
         score(&log_rows(log), &cam, still)
     };
     let before = run(&dir.join("before.csv"));
-    eprintln!(
-        "before teach: tracked {} of {frames}, {} frames far from the car, {} on the still \
-         object, position RMS {:.1} mm, heading RMS {:.2} deg",
-        before.tracked,
-        before.far.len(),
-        before.on_still,
-        before.position_rms_m * 1e3,
-        before.heading_rms_deg
-    );
-    assert!(
-        before.far.is_empty(),
-        "false lock before teach: {:?}",
-        before.far
-    );
-    assert!(
-        before.on_still <= 20,
-        "{} frames on the still object",
-        before.on_still
-    );
+    before.check("before teach", frames);
     run_vpu(&["teach", "--config", &c, "--frames", "100"]);
     let after = run(&dir.join("after.csv"));
-    eprintln!(
-        "after teach: tracked {} of {frames}, {} frames far from the car, {} on the still \
-         object, position RMS {:.1} mm, heading RMS {:.2} deg",
-        after.tracked,
-        after.far.len(),
-        after.on_still,
-        after.position_rms_m * 1e3,
-        after.heading_rms_deg
-    );
-    assert!(
-        after.far.is_empty(),
-        "false lock after teach: {:?}",
-        after.far
-    );
-    assert!(
-        after.on_still <= 20,
-        "{} frames on the still object",
-        after.on_still
-    );
+    after.check("after teach", frames);
     assert!(
         after.tracked >= frames * 85 / 100,
         "tracked {} of {frames}",

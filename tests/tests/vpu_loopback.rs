@@ -320,27 +320,8 @@ fn unreadable_sources_and_bad_files_give_clear_errors() {
     let base = default_config_text();
     let cal = dir.join("cal.toml");
     synthetic_calibration(&cal);
-    let with_source = |source: &str| {
-        let mut text = format!("calibration = \"{}\"\n", cal.display());
-        let mut in_source = false;
-        for line in base.lines() {
-            if line.starts_with("[source]") {
-                in_source = true;
-                text.push_str("[source]\n");
-                text.push_str(source);
-                text.push('\n');
-                continue;
-            }
-            if in_source && line.starts_with('[') {
-                in_source = false;
-            }
-            if !in_source {
-                text.push_str(line);
-                text.push('\n');
-            }
-        }
-        text
-    };
+    let top = format!("calibration = \"{}\"", cal.display());
+    let with_source = |source: &str| replace_source(&base, &top, source);
     let cases = [
         (
             with_source("kind = \"dir\"\npath = \"/nonexistent/frames\""),
@@ -468,25 +449,11 @@ fn dir_source_config(
     if !cal.exists() {
         synthetic_calibration(&cal);
     }
-    let source = format!("kind = \"dir\"\npath = \"{}\"", frames.display());
-    let mut text = format!("calibration = \"{}\"\n", cal.display());
-    let mut in_source = false;
-    for line in default_config_text().lines() {
-        if line.starts_with("[source]") {
-            in_source = true;
-            text.push_str("[source]\n");
-            text.push_str(&source);
-            text.push('\n');
-            continue;
-        }
-        if in_source && line.starts_with('[') {
-            in_source = false;
-        }
-        if !in_source {
-            text.push_str(line);
-            text.push('\n');
-        }
-    }
+    let text = replace_source(
+        &default_config_text(),
+        &format!("calibration = \"{}\"", cal.display()),
+        &format!("kind = \"dir\"\npath = \"{}\"", frames.display()),
+    );
     let path = dir.join(name);
     std::fs::write(&path, edit(text)).expect("write");
     path
@@ -496,6 +463,11 @@ fn dir_source_config(
 /// of the rest as they are.
 fn with_source(top: &str, source: &str) -> String {
     let base = std::fs::read_to_string(repo_file("configs/vpu/default.toml")).expect("config");
+    replace_source(&base, top, source)
+}
+
+/// A config's text with `source` for its `[source]` table and `top` before it all.
+fn replace_source(base: &str, top: &str, source: &str) -> String {
     let mut text = format!("{top}\n");
     let mut in_source = false;
     for line in base.lines() {

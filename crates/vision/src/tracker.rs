@@ -174,8 +174,6 @@ pub enum NotFound {
     OnlyExcluded,
     /// A candidate beyond the track's borders, at this track point, not yet moved.
     OnlyBeyondBorder([f64; 2]),
-    /// Not scanned yet.
-    NotScanned,
 }
 
 impl NotFound {
@@ -187,7 +185,6 @@ impl NotFound {
             NotFound::OnlyCutByMask => "only_cut_by_mask",
             NotFound::OnlyExcluded => "only_excluded",
             NotFound::OnlyBeyondBorder(_) => "only_beyond_border",
-            NotFound::NotScanned => "not_scanned",
         }
     }
 }
@@ -232,7 +229,6 @@ impl std::fmt::Display for NotFound {
                  moves (put the car on the track)",
                 p[0], p[1]
             ),
-            NotFound::NotScanned => write!(f, "not searched yet"),
         }
     }
 }

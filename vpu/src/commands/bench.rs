@@ -160,14 +160,8 @@ pub fn run(args: &Args) -> Result<()> {
             h,
         )?;
         for mode in ["full", "roi"] {
-            let (mut total, mut conv, mut thr, mut cont) = (
-                Histogram::new(),
-                Histogram::new(),
-                Histogram::new(),
-                Histogram::new(),
-            );
+            let mut timings = Timings::default();
             let mut phases = DetectPhases::default();
-            let mut found_all = 0;
             let mut search = vec![Search::Everywhere; n];
             // Warm-up: OpenCV sizes its buffers on the first calls.
             for k in 0..32 {
@@ -184,27 +178,10 @@ pub fn run(args: &Args) -> Result<()> {
                 }
                 let t0 = Instant::now();
                 let found = pipeline.detect(&frames[f], &search, &mut phases)?;
-                total.record(t0.elapsed().as_secs_f64());
-                if found.iter().all(|d| d.is_some()) {
-                    found_all += 1;
-                }
-                conv.record(phases.convert_s);
-                thr.record(phases.threshold_s);
-                cont.record(phases.contours_s);
+                let dt = t0.elapsed().as_secs_f64();
+                timings.record(dt, &phases, found.iter().all(|d| d.is_some()));
             }
-            let p = Percentiles::from(&total);
-            rows.push(Row {
-                mode,
-                targets: n,
-                median_ms: p.median,
-                p99_ms: p.p99,
-                mean_ms: total.mean() * 1e3,
-                convert_median_ms: Percentiles::from(&conv).median,
-                threshold_median_ms: Percentiles::from(&thr).median,
-                contours_median_ms: Percentiles::from(&cont).median,
-                found_all,
-                frames: args.frames,
-            });
+            rows.push(timings.row(mode, n, args.frames));
         }
     }
     for (mode, cfg) in [
@@ -287,15 +264,9 @@ fn tracker_row(
         w,
         h,
     )?;
-    let (mut total, mut conv, mut thr, mut cont) = (
-        Histogram::new(),
-        Histogram::new(),
-        Histogram::new(),
-        Histogram::new(),
-    );
+    let mut timings = Timings::default();
     let mut phases = TrackerPhases::default();
     let mut frame = Mat::default();
-    let mut found_all = 0;
     for k in 0..frames + 32 {
         let t = k as f64 * 0.01;
         let mut cars = CarList::new();
@@ -319,25 +290,43 @@ fn tracker_row(
         if k < 32 {
             continue;
         }
-        total.record(dt);
-        if r[0].detection.is_some() {
-            found_all += 1;
-        }
-        conv.record(phases.detect.convert_s);
-        thr.record(phases.detect.threshold_s);
-        cont.record(phases.detect.contours_s);
+        timings.record(dt, &phases.detect, r[0].detection.is_some());
     }
-    let p = Percentiles::from(&total);
-    Ok(Row {
-        mode,
-        targets: 1,
-        median_ms: p.median,
-        p99_ms: p.p99,
-        mean_ms: total.mean() * 1e3,
-        convert_median_ms: Percentiles::from(&conv).median,
-        threshold_median_ms: Percentiles::from(&thr).median,
-        contours_median_ms: Percentiles::from(&cont).median,
-        found_all,
-        frames,
-    })
+    Ok(timings.row(mode, 1, frames))
+}
+
+/// A row's samples: the frame's time, its detection phases, whether all was found.
+#[derive(Default)]
+struct Timings {
+    total: Histogram,
+    convert: Histogram,
+    threshold: Histogram,
+    contours: Histogram,
+    found_all: usize,
+}
+
+impl Timings {
+    fn record(&mut self, dt: f64, phases: &DetectPhases, found_all: bool) {
+        self.total.record(dt);
+        self.convert.record(phases.convert_s);
+        self.threshold.record(phases.threshold_s);
+        self.contours.record(phases.contours_s);
+        self.found_all += usize::from(found_all);
+    }
+
+    fn row(&self, mode: &'static str, targets: usize, frames: usize) -> Row {
+        let p = Percentiles::from(&self.total);
+        Row {
+            mode,
+            targets,
+            median_ms: p.median,
+            p99_ms: p.p99,
+            mean_ms: self.total.mean() * 1e3,
+            convert_median_ms: Percentiles::from(&self.convert).median,
+            threshold_median_ms: Percentiles::from(&self.threshold).median,
+            contours_median_ms: Percentiles::from(&self.contours).median,
+            found_all: self.found_all,
+            frames,
+        }
+    }
 }

@@ -173,6 +173,7 @@ fn fill_frame(
     let room = r.targets.capacity();
     for (i, t) in tr.results().iter().enumerate().take(room) {
         let e = &t.estimate;
+        let health = tr.health(i);
         let (status, coasting_frames) = match e.status {
             TrackStatus::Tracking => (0, 0),
             TrackStatus::Coasting(n) => (1, n),
@@ -187,8 +188,8 @@ fn fill_frame(
             measured_yaw: t.measured_heading,
             size_m: t.detection.as_ref().map(|d| d.size_m),
             filtered: [e.x, e.y, e.theta, e.v_x_body, e.v_y_body, e.yaw_rate],
-            confidence: tr.health(i).confidence,
-            suspect: tr.health(i).suspect,
+            confidence: health.confidence,
+            suspect: health.suspect,
         });
     }
     r.phases_ms = racecars_telemetry::records::VpuPhases {
