@@ -14,9 +14,10 @@ use crate::{
 pub const MAGIC: [u8; 4] = *b"RCAR";
 /// The protocol version this build writes. It reads this one and
 /// [`OLDEST_READ_VERSION`] to it (see the crate documentation for what changed).
-pub const PROTOCOL_VERSION: u8 = 3;
+pub const PROTOCOL_VERSION: u8 = 4;
 /// The oldest protocol version this build still reads: version 2, whose StateEstimate has
-/// no confidences and no `Suspect` status (read with confidence 1).
+/// no confidences and no `Suspect` status (read with confidence 1, as car 0); version 3's
+/// has no `car_id` (read as car 0).
 pub const OLDEST_READ_VERSION: u8 = 2;
 /// Header length in bytes.
 pub const HEADER_LEN: usize = 36;
@@ -367,6 +368,9 @@ pub fn decode(datagram: &[u8], key: Option<&Key>) -> Result<(Header, Message), D
     let msg = match header.kind {
         MessageKind::StateEstimate if header.version == 2 => {
             Message::StateEstimate(decode_payload::<crate::v2::StateEstimateV2>(payload)?.into())
+        }
+        MessageKind::StateEstimate if header.version == 3 => {
+            Message::StateEstimate(decode_payload::<crate::v3::StateEstimateV3>(payload)?.into())
         }
         MessageKind::StateEstimate => {
             Message::StateEstimate(decode_payload::<StateEstimate>(payload)?)

@@ -34,14 +34,14 @@
 //! assert_eq!(rx.counters().duplicates, 1);
 //! ```
 //!
-//! # Datagram format, version 3
+//! # Datagram format, version 4
 //!
 //! Everything is little-endian. A datagram is a 36-byte header, the payload, and a tag:
 //!
 //! | offset | size | field | value |
 //! |---:|---:|---|---|
 //! | 0 | 4 | magic | ASCII `RCAR`: `52 43 41 52` ([`MAGIC`]) |
-//! | 4 | 1 | version | `03` ([`PROTOCOL_VERSION`]) when written; `02` and `03` are read (below), any other value is rejected |
+//! | 4 | 1 | version | `04` ([`PROTOCOL_VERSION`]) when written; `02`, `03` and `04` are read (below), any other value is rejected |
 //! | 5 | 1 | kind | `01` StateEstimate, `02` Command, `03` Truth, `04` Challenge ([`MessageKind`]) |
 //! | 6 | 1 | flags | bit 0: tag is HMAC-SHA256 (1) or CRC-32 (0); bits 1–7 must be 0 |
 //! | 7 | 1 | reserved | must be `00` |
@@ -55,17 +55,20 @@
 //! The datagram is exactly 36 + *n* + tag length bytes, and at most 1472 bytes
 //! ([`MAX_DATAGRAM_LEN`]: a 1500-byte Ethernet MTU less the IPv4 and UDP headers, so no IP
 //! fragmentation). The largest valid messages are far below it: a [`StateEstimate`] with
-//! [`MAX_OBSTACLES`] obstacles has a payload of at most 1242 bytes, a [`Truth`] with
+//! [`MAX_OBSTACLES`] obstacles has a payload of at most 1247 bytes, a [`Truth`] with
 //! [`MAX_CARS`] cars at most 1183 bytes (1251 bytes with header and HMAC tag). Version 1
 //! had no session field (a 28-byte header); it is rejected.
 //!
-//! **Versions.** Version 3 differs from version 2 in the StateEstimate payload only: the
-//! [`Obstacle`] gains `confidence` (f64, after `width`), the [`StateEstimate`] gains
-//! `confidence` (f64, after `obstacles`), and [`TrackingStatus`] gains `03` Suspect. Command,
-//! Truth and Challenge payloads are the same in both. A decoder reads a version-2
-//! StateEstimate in the version-2 layout (status `03` is malformed there) and gives it
-//! confidence 1 (0 when Lost), and its obstacles confidence 1. Encoders write version 3
-//! only, so a version-2 receiver rejects what this build sends: update the VCU with the VPU.
+//! **Versions.** Version 4 differs from version 3 in the StateEstimate payload only: it gains
+//! `car_id` (u32, last), the car the estimate is about, for races of several cars (one
+//! estimate per car per frame, the other cars in its obstacles). Version 3 differs from
+//! version 2 in the StateEstimate payload only: the [`Obstacle`] gains `confidence` (f64,
+//! after `width`), the [`StateEstimate`] gains `confidence` (f64, after `obstacles`), and
+//! [`TrackingStatus`] gains `03` Suspect. Command, Truth and Challenge payloads are the same
+//! in all three. A decoder reads a version-3 StateEstimate in the version-3 layout as car 0,
+//! and a version-2 one in the version-2 layout (status `03` is malformed there) as car 0
+//! with confidence 1 (0 when Lost) and its obstacles confidence 1. Encoders write version 4
+//! only, so an older receiver rejects what this build sends: update the VCU with the VPU.
 //!
 //! **Tag.** Without a key: CRC-32 (IEEE 802.3, the zlib/PNG one: reflected polynomial
 //! `0xEDB88320`, initial value and final xor `0xFFFFFFFF`; check value of `"123456789"` is
@@ -180,7 +183,7 @@
 //!
 //! | message | fields, in order |
 //! |---|---|
-//! | [`StateEstimate`] | `frame_seq` u64, `capture_time` u64 ns, `send_time` u64 ns, `pose` (x, y, yaw: 3 × f64), `vx` f64, `vy` f64, `yaw_rate` f64, `variances` 6 × f64, `status` ([`TrackingStatus`]: `00` Tracking, `01` + u32 Coasting(frames), `02` Lost, `03` Suspect), `obstacles` list of ≤ 16 [`Obstacle`], `confidence` f64 in [0, 1] |
+//! | [`StateEstimate`] | `frame_seq` u64, `capture_time` u64 ns, `send_time` u64 ns, `pose` (x, y, yaw: 3 × f64), `vx` f64, `vy` f64, `yaw_rate` f64, `variances` 6 × f64, `status` ([`TrackingStatus`]: `00` Tracking, `01` + u32 Coasting(frames), `02` Lost, `03` Suspect), `obstacles` list of ≤ 16 [`Obstacle`], `confidence` f64 in [0, 1], `car_id` u32 |
 //! | [`Obstacle`] | `id` u32, `pose` 3 × f64, `vx` f64, `vy` f64, `length` f64, `width` f64, `confidence` f64 in [0, 1] |
 //! | [`Command`] | `seq` u64, `steering` f64, `duty_cycle` f64, `estimate_seq` u64, `issue_time` u64 ns |
 //! | [`Truth`] | `sim_time` u64 ns, `cars` list of ≤ 17 [`CarTruth`] |
@@ -199,7 +202,7 @@
 //! checks it):
 //!
 //! ```text
-//! 52 43 41 52 03 02 00 00                          magic, version 3, kind 2, flags 0, reserved
+//! 52 43 41 52 04 02 00 00                          magic, version 4, kind 2, flags 0, reserved
 //! ef cd ab 89 67 45 23 01                          sender id
 //! 05 00 00 00 00 00 00 00                          sequence 5
 //! 19 00 00 00                                      payload length 25
@@ -209,7 +212,7 @@
 //! 00 00 00 00 00 00 e0 3f                          duty_cycle 0.5
 //! fb 2c 01                                         estimate_seq 300
 //! fc 00 ca 9a 3b                                   issue_time 1 000 000 000
-//! 2a a5 d0 95                                      CRC-32
+//! 16 9a 84 de                                      CRC-32
 //! ```
 #![warn(missing_docs)]
 
@@ -222,6 +225,7 @@ mod key;
 pub mod messages;
 mod receive;
 mod v2;
+mod v3;
 mod validate;
 
 pub use bounded::{BoundedVec, CapacityError, OVER_CAPACITY};

@@ -141,6 +141,11 @@ pub struct StateEstimate {
     /// whether it has moved as a driven car does. 0 when `Lost`. The vision crate's tracker
     /// documents how it is made.
     pub confidence: f64,
+    /// Which car this estimate is about (since protocol version 4; a version-2 or -3
+    /// datagram is read with 0): with several cars on the track one VPU sends an estimate per
+    /// car per frame, each with the others in `obstacles` under their own ids, and the VCU of
+    /// car K (`vcu run --car-id K`) takes only the estimates of car K. One car alone is car 0.
+    pub car_id: u32,
 }
 
 /// VCU -> car link: what the car must do now.

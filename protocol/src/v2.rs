@@ -1,6 +1,6 @@
 //! Reading version-2 datagrams (before the confidences and `Suspect`): the version-2 layouts
 //! of the two payloads that changed, decoded and carried over to today's messages with a
-//! confidence of 1 (a version-2 VPU reported none). Every other payload is the same in both
+//! confidence of 1 (a version-2 VPU reported none) as car 0. Every other payload is the same in both
 //! versions.
 
 use bincode::Decode;
@@ -73,6 +73,7 @@ impl From<StateEstimateV2> for StateEstimate {
             },
             obstacles,
             confidence: if lost { 0.0 } else { 1.0 },
+            car_id: 0,
         }
     }
 }

@@ -163,6 +163,7 @@ mod tests {
             status: TrackingStatus::Tracking,
             obstacles: ObstacleList::try_from_slice(&[obstacle(); 2]).unwrap(),
             confidence: 1.0,
+            car_id: 0,
         }
     }
 

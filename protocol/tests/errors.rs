@@ -39,6 +39,7 @@ fn estimate() -> StateEstimate {
         }])
         .unwrap(),
         confidence: 1.0,
+        car_id: 0,
     }
 }
 
@@ -116,7 +117,7 @@ fn bad_magic() {
 
 #[test]
 fn unsupported_version() {
-    for v in [0u8, 1, 4, 255] {
+    for v in [0u8, 1, 5, 255] {
         let mut h = RawHeader::new(2, 0);
         h.version = v;
         assert_eq!(

@@ -25,7 +25,7 @@ fn doc_command() -> Message {
 fn golden_command_datagram() {
     #[rustfmt::skip]
     let body: Vec<u8> = vec![
-        0x52, 0x43, 0x41, 0x52, 0x03, 0x02, 0x00, 0x00,
+        0x52, 0x43, 0x41, 0x52, 0x04, 0x02, 0x00, 0x00,
         0xef, 0xcd, 0xab, 0x89, 0x67, 0x45, 0x23, 0x01,
         0x05, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
         0x19, 0x00, 0x00, 0x00,
@@ -175,6 +175,7 @@ fn max_estimate() -> StateEstimate {
         status: TrackingStatus::Coasting(u32::MAX),
         obstacles: ObstacleList::try_from_slice(&[o; MAX_OBSTACLES]).unwrap(),
         confidence: 1.0,
+        car_id: u32::MAX,
     }
 }
 
@@ -200,9 +201,9 @@ fn max_truth() -> Truth {
 fn largest_messages_fit_one_datagram() {
     // Sizes from the documented layout: varint u64 max 9 bytes, u32 max 5, f64 8.
     let estimate_payload =
-        3 * 9 + 3 * 8 + 3 * 8 + 6 * 8 + (1 + 5) + 1 + MAX_OBSTACLES * (5 + 8 * 8) + 8;
+        3 * 9 + 3 * 8 + 3 * 8 + 6 * 8 + (1 + 5) + 1 + MAX_OBSTACLES * (5 + 8 * 8) + 8 + 5;
     let truth_payload = 9 + 1 + MAX_CARS * (5 + 8 * 8);
-    assert_eq!(estimate_payload, 1242);
+    assert_eq!(estimate_payload, 1247);
     assert_eq!(truth_payload, 1183);
     let key = Key::from_bytes(&KEY_A).unwrap();
     let mut enc = Encoder::new(1, Some(key.clone()));
@@ -235,9 +236,10 @@ fn json_round_trip() {
 }
 
 /// A version-2 StateEstimate (no confidences, no Suspect) still decodes, read with
-/// confidence 1; status 3 (Suspect) is malformed in version 2 and valid in version 3.
+/// confidence 1 as car 0; status 3 (Suspect) is malformed in version 2 and valid since
+/// version 3. A version-3 one (no car id) is read as car 0.
 #[test]
-fn version_2_estimates_are_read_with_confidence_1() {
+fn version_2_and_3_estimates_are_read_as_car_0() {
     let obstacle = Obstacle {
         id: 4,
         pose: Pose {
@@ -251,7 +253,7 @@ fn version_2_estimates_are_read_with_confidence_1() {
         width: 0.05,
         confidence: 0.25,
     };
-    let v3 = StateEstimate {
+    let v4 = StateEstimate {
         frame_seq: 12,
         capture_time: Timestamp(1_000),
         send_time: Timestamp(2_000),
@@ -267,11 +269,24 @@ fn version_2_estimates_are_read_with_confidence_1() {
         status: TrackingStatus::Coasting(2),
         obstacles: ObstacleList::try_from_slice(&[obstacle]).unwrap(),
         confidence: 0.75,
+        car_id: 7,
     };
-    let p3 = payload(&Message::StateEstimate(v3.clone()));
-    // The documented layouts: v3 = v2 with 8 bytes after the (last) obstacle's width and 8
-    // at the end. With one obstacle both sit at the end.
+    let p4 = payload(&Message::StateEstimate(v4.clone()));
+    // The documented layouts: v4 = v3 with the car id (a one-byte varint for 7) at the end;
+    // v3 = v2 with 8 bytes after the (last) obstacle's width and 8 at the end. With one
+    // obstacle all sit at the end.
+    let p3 = &p4[..p4.len() - 1];
     let p2 = &p3[..p3.len() - 16];
+    let mut h3 = RawHeader::new(1, 0);
+    h3.version = 3;
+    let (_, m) = decode(&frame(h3, p3, None), None).unwrap();
+    assert_eq!(
+        m,
+        Message::StateEstimate(StateEstimate {
+            car_id: 0,
+            ..v4.clone()
+        })
+    );
     let mut h = RawHeader::new(1, 0);
     h.version = 2;
     let (_, m) = decode(&frame(h, p2, None), None).unwrap();
@@ -280,27 +295,30 @@ fn version_2_estimates_are_read_with_confidence_1() {
     };
     assert_eq!(e.confidence, 1.0);
     assert_eq!(e.obstacles[0].confidence, 1.0);
+    assert_eq!(e.car_id, 0);
     assert_eq!(
         StateEstimate {
             confidence: 0.75,
-            obstacles: v3.obstacles,
+            obstacles: v4.obstacles,
+            car_id: 7,
             ..e
         },
-        v3
+        v4
     );
-    // The same bytes as version 3 are short by the two confidences.
-    let h3 = RawHeader::new(1, 0);
+    // Each older layout is short as a newer version: malformed.
+    let h4 = RawHeader::new(1, 0);
+    assert!(decode(&frame(h4, p3, None), None).is_err());
     assert!(decode(&frame(h3, p2, None), None).is_err());
-    // Suspect: 03 after the variances. Valid in version 3, malformed in version 2.
+    // Suspect: 03 after the variances. Valid since version 3, malformed in version 2.
     let suspect = StateEstimate {
         status: TrackingStatus::Suspect,
         obstacles: ObstacleList::new(),
-        ..v3
+        ..v4
     };
-    let p3 = payload(&Message::StateEstimate(suspect.clone()));
-    let (_, m) = decode(&frame(h3, &p3, None), None).unwrap();
+    let p4 = payload(&Message::StateEstimate(suspect.clone()));
+    let (_, m) = decode(&frame(h4, &p4, None), None).unwrap();
     assert_eq!(m, Message::StateEstimate(suspect));
-    let p2 = &p3[..p3.len() - 8];
+    let p2 = &p4[..p4.len() - 9];
     assert!(matches!(
         decode(&frame(h, p2, None), None),
         Err(racecars_protocol::DecodeError::Malformed(_))

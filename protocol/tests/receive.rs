@@ -10,7 +10,7 @@ use racecars_protocol::{
 
 fn header(sender_id: u64, seq: u64) -> Header {
     Header {
-        version: 3,
+        version: 4,
         kind: MessageKind::Command,
         tag: TagKind::Crc32,
         sender_id,

@@ -98,6 +98,7 @@ fn estimate() -> impl Strategy<Value = Message> {
                     status,
                     obstacles: ObstacleList::try_from_slice(&obs).unwrap(),
                     confidence: 1.0,
+                    car_id: 0,
                 })
             },
         )

@@ -138,6 +138,7 @@ fn keyed_estimates_at_a_vcu_without_the_key_are_warned_about_while_it_runs() {
             status: TrackingStatus::Tracking,
             obstacles: ObstacleList::new(),
             confidence: 1.0,
+            car_id: 0,
         });
         let n = tx.encode(&e, &mut buf).unwrap();
         sock.send_to(&buf[..n], addr).unwrap();

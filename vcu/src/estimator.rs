@@ -250,6 +250,7 @@ mod tests {
             status: TrackingStatus::Tracking,
             obstacles: Default::default(),
             confidence: 1.0,
+            car_id: 0,
         };
         let passed = racecars_control::CarMeasurement::default();
         for k in 0..300 {

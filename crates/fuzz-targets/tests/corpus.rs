@@ -204,6 +204,7 @@ fn write_seed_corpus() {
             status: TrackingStatus::Coasting(3),
             obstacles,
             confidence: 1.0,
+            car_id: 0,
         }),
         Message::Command(Command {
             seq: 7,

@@ -85,6 +85,7 @@ impl FakeVpu {
                 status: TrackingStatus::Tracking,
                 obstacles: *obstacles,
                 confidence: 1.0,
+                car_id: 0,
             };
             if self.queue.push(t + c.latency_s, est).is_some() {
                 // More than QUEUE_CAPACITY estimates in flight: the oldest is lost.
@@ -113,6 +114,7 @@ fn empty_estimate() -> StateEstimate {
         status: TrackingStatus::Lost,
         obstacles: ObstacleList::new(),
         confidence: 0.0,
+        car_id: 0,
     }
 }
 

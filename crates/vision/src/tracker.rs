@@ -919,6 +919,7 @@ impl Tracker {
             status,
             obstacles,
             confidence: if lost { 0.0 } else { health.confidence },
+            car_id: 0,
         }
     }
 }

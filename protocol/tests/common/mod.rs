@@ -34,7 +34,7 @@ impl RawHeader {
     pub fn new(kind: u8, flags: u8) -> Self {
         Self {
             magic: *b"RCAR",
-            version: 3,
+            version: 4,
             kind,
             flags,
             reserved: 0,
@@ -189,6 +189,7 @@ pub fn random_message(rng: &mut impl Rng) -> Message {
                 },
                 obstacles,
                 confidence: 1.0,
+                car_id: 0,
             })
         }
         1 => Message::Command(Command {
