@@ -197,6 +197,34 @@ pub struct ReceiveCounters {
 }
 
 impl ReceiveCounters {
+    /// Adds another receiver's counters to these (a service with several sockets reports
+    /// one sum).
+    pub fn add(&mut self, other: &ReceiveCounters) {
+        self.accepted += other.accepted;
+        self.new_senders += other.new_senders;
+        self.evicted_senders += other.evicted_senders;
+        self.duplicates += other.duplicates;
+        self.stale += other.stale;
+        self.too_large += other.too_large;
+        self.truncated += other.truncated;
+        self.trailing_bytes += other.trailing_bytes;
+        self.bad_magic += other.bad_magic;
+        self.unsupported_version += other.unsupported_version;
+        self.unknown_kind += other.unknown_kind;
+        self.unknown_flags += other.unknown_flags;
+        self.reserved_not_zero += other.reserved_not_zero;
+        self.payload_too_large += other.payload_too_large;
+        self.bad_checksum += other.bad_checksum;
+        self.bad_tag += other.bad_tag;
+        self.missing_tag += other.missing_tag;
+        self.no_key += other.no_key;
+        self.malformed += other.malformed;
+        self.unchallenged += other.unchallenged;
+        self.wrong_session += other.wrong_session;
+        self.challenges_sent += other.challenges_sent;
+        self.challenges_received += other.challenges_received;
+    }
+
     /// Counts one rejected datagram under its error.
     pub fn count_error(&mut self, e: &DecodeError) {
         let c = match e {

@@ -41,9 +41,20 @@ pub enum ClockMode {
 #[derive(Debug, Parser)]
 #[command(name = "racecars-sim", version, about)]
 pub struct Args {
-    /// Car parameter file (configs/cars/*.toml).
+    /// Car parameter file (configs/cars/*.toml). Give it once for every car, or once per car
+    /// (`--cars N`), in grid order.
     #[arg(long, default_value = "configs/cars/orca.toml")]
-    pub car: PathBuf,
+    pub car: Vec<PathBuf>,
+    /// Controlled cars (ids 0 to N - 1, car 0 on pole; the grid is `[race]` of the settings).
+    /// Car k's commands arrive on `--listen`'s port + k (each on a port of its own when the
+    /// port is 0).
+    #[arg(long, default_value_t = 1)]
+    pub cars: usize,
+    /// Run a race of this many laps: the race director holds the cars on the grid until every
+    /// car has had a command, turns the lights out `race.lights_s` later, and ends the run
+    /// when every car has finished; the summary has the race's table (`race` in `--json`).
+    #[arg(long)]
+    pub race_laps: Option<u32>,
     /// Track file (TUM CSV or ORCA JSON).
     #[arg(long, default_value = "configs/tracks/default.csv")]
     pub track: PathBuf,
@@ -56,12 +67,14 @@ pub struct Args {
     /// How simulation time follows the wall clock.
     #[arg(long, value_enum, default_value = "realtime")]
     pub clock: ClockMode,
-    /// Where Commands arrive (port 0: any free port, printed on stderr).
+    /// Where Commands arrive (port 0: any free port, printed on stderr); car k's on this
+    /// port + k.
     #[arg(long, default_value = "127.0.0.1:7701")]
     pub listen: SocketAddr,
-    /// Where StateEstimates (fake-vpu) or Truth (truth) go.
+    /// Where StateEstimates (fake-vpu) or Truth (truth) go; repeat it to send every datagram
+    /// to each address (a race's VCUs, each taking its own car's estimates).
     #[arg(long, default_value = "127.0.0.1:7702")]
-    pub send_to: SocketAddr,
+    pub send_to: Vec<SocketAddr>,
     /// Fake VPU rate, Hz (overrides `fake_vpu.rate_hz`).
     #[arg(long)]
     pub rate: Option<f64>,
@@ -81,8 +94,8 @@ pub struct Args {
     #[arg(long)]
     pub key_file: Option<PathBuf>,
     /// Write the true state at every publication to this CSV file (t_s, pose, velocities,
-    /// steering and duty cycle as applied, s, offset, off_track, and wall_s: the Unix time, to
-    /// line the log up with other processes).
+    /// steering and duty cycle as applied, s, offset, off_track, wall_s: the Unix time, to
+    /// line the log up with other processes, and car: its id; a row per car).
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// Obstacle scene (configs/obstacles/*.toml): its cars replace the settings' obstacles.
@@ -117,7 +130,23 @@ fn main() {
 }
 
 fn run(args: Args) -> Result<()> {
-    let car = racecars_model::CarParams::from_file(&args.car)?;
+    anyhow::ensure!(
+        (1..=racecars_protocol::MAX_CARS).contains(&args.cars),
+        "--cars must be in [1, {}], got {}",
+        racecars_protocol::MAX_CARS,
+        args.cars
+    );
+    anyhow::ensure!(
+        args.car.len() == 1 || args.car.len() == args.cars,
+        "--car is given {} times: give it once (every car the same) or once per car (--cars {})",
+        args.car.len(),
+        args.cars
+    );
+    let mut cars = Vec::with_capacity(args.cars);
+    for k in 0..args.cars {
+        let path = &args.car[k.min(args.car.len() - 1)];
+        cars.push(racecars_model::CarParams::from_file(path)?);
+    }
     let racecars_track::LoadedTrack { track, warnings } = racecars_track::from_file(&args.track)?;
     for w in &warnings {
         tracing::warn!("{}: {w}", args.track.display());
@@ -147,17 +176,19 @@ fn run(args: Args) -> Result<()> {
         }
         None => None,
     };
-    if racecars_protocol::check_all_exposures(
-        &[("--listen", args.listen), ("--send-to", args.send_to)],
-        key.is_some(),
-        args.insecure,
-    )? {
+    let mut exposed = vec![("--listen", args.listen)];
+    exposed.extend(args.send_to.iter().map(|a| ("--send-to", *a)));
+    if racecars_protocol::check_all_exposures(&exposed, key.is_some(), args.insecure)? {
         tracing::warn!(
-            "--insecure: no key, and --listen {} / --send-to {} not only on loopback: anyone \
-             who can reach them can forge commands and estimates",
+            "--insecure: no key, and --listen {} / --send-to {:?} not only on loopback: \
+             anyone who can reach them can forge commands and estimates",
             args.listen,
             args.send_to
         );
+    }
+    anyhow::ensure!(!args.send_to.is_empty(), "--send-to needs an address");
+    if args.race_laps == Some(0) {
+        anyhow::bail!("--race-laps must be at least 1");
     }
     if let Some(d) = args.duration {
         anyhow::ensure!(
@@ -176,8 +207,8 @@ fn run(args: Args) -> Result<()> {
         Some(p) => Some(read_raceline(p, &track)?),
         None => None,
     };
-    let world = racecars_simulator::World::with_racing_line(&car, track, &cfg, line)?;
-    let summary = service::Service::new(&args, world, key)?.run()?;
+    let world = racecars_simulator::World::with_cars(&cars, track, &cfg, line)?;
+    let summary = service::Service::new(&args, world, &cfg.race, key)?.run()?;
     summary.print(args.json)?;
     Ok(())
 }

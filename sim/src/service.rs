@@ -3,7 +3,7 @@
 use crate::{Args, ClockMode, Mode};
 use anyhow::{Context, Result};
 use racecars_protocol::{Encoder, Key, MAX_DATAGRAM_LEN, Message, ReceiveCounters, Receiver};
-use racecars_simulator::{SimStats, World};
+use racecars_simulator::{RaceConfig, RaceDirector, RaceResult, SimStats, World};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
@@ -44,8 +44,26 @@ pub struct Summary {
     pub dropped_frames: u64,
     /// Lock-step waits that timed out without a command.
     pub lockstep_timeouts: u64,
-    /// What arrived on the command socket.
+    /// What arrived on the command sockets (all cars).
     pub received: ReceiveCounters,
+    /// With several cars: each car's counters (car 0's are also the flattened ones above).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub cars: Vec<CarSummary>,
+    /// `--race-laps`: the race director's result.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub race: Option<RaceResult>,
+}
+
+/// One car's counters in a run of several.
+#[derive(Debug, serde::Serialize)]
+pub struct CarSummary {
+    /// The car's id.
+    pub id: u32,
+    /// Its counters.
+    #[serde(flatten)]
+    pub stats: SimStats,
+    /// Lock-step waits for its command that timed out.
+    pub lockstep_timeouts: u64,
 }
 
 impl Summary {
@@ -112,23 +130,106 @@ impl Summary {
         for (k, v) in rows {
             writeln!(out, "  {k:<32} {v}")?;
         }
+        if self.race.is_none() && !self.cars.is_empty() {
+            writeln!(out, "  car  laps  off-track steps  contacts  lockstep timeouts")?;
+            for c in &self.cars {
+                writeln!(
+                    out,
+                    "  {:>3}  {:>4}  {:>15}  {:>8}  {:>17}",
+                    c.id,
+                    c.stats.lap_times_s.len(),
+                    c.stats.off_track_steps,
+                    c.stats.collisions,
+                    c.lockstep_timeouts
+                )?;
+            }
+        }
+        if let Some(r) = &self.race {
+            print_race(r, &mut out)?;
+        }
         Ok(())
     }
+}
+
+/// The race's table: finishing order, then each car's laps.
+pub fn print_race(r: &RaceResult, out: &mut dyn Write) -> Result<()> {
+    writeln!(
+        out,
+        "race: {} laps, lights out at {}, {:?}",
+        r.race_laps,
+        r.lights_out_s
+            .map_or("- (never)".to_string(), |t| format!("{t:.3} s")),
+        r.phase
+    )?;
+    writeln!(
+        out,
+        "  pos  car  laps  race time  penalty  contacts (caused)  off-track steps  overtakes  passed by  best lap"
+    )?;
+    for c in &r.cars {
+        let best = c.laps.iter().skip(1).copied().fold(f64::INFINITY, f64::min);
+        writeln!(
+            out,
+            "  {:>3}  {:>3}  {:>4}  {:>9}  {:>7.1}  {:>8} ({:>6})  {:>15}  {:>9}  {:>9}  {}",
+            c.finish_position,
+            c.id,
+            c.laps.len(),
+            c.race_time_s
+                .map_or("-".to_string(), |t| format!("{t:.3} s")),
+            c.penalty_s,
+            c.contacts,
+            c.contacts_caused,
+            c.off_track_steps,
+            c.overtakes,
+            c.overtaken,
+            if best.is_finite() {
+                format!("{best:.3} s")
+            } else {
+                "-".to_string()
+            },
+        )?;
+    }
+    writeln!(out, "  lap times (s):")?;
+    for c in &r.cars {
+        let laps: Vec<String> = c.laps.iter().map(|t| format!("{t:.3}")).collect();
+        writeln!(out, "    car {}: {}", c.id, laps.join(" "))?;
+    }
+    for p in &r.pairs {
+        writeln!(out, "  contacts between {} and {}: {}", p.a, p.b, p.contacts)?;
+    }
+    Ok(())
+}
+
+/// One car's command input: its socket, receiver and lock-step bookkeeping.
+struct CarInput {
+    socket: UdpSocket,
+    receiver: Receiver,
+    /// Its VCU answered lately (lock-step waits for it); false after a wait for it timed out,
+    /// true again at its next command.
+    live: bool,
+    /// Commands taken since the last publication.
+    taken: u32,
+    lockstep_timeouts: u64,
+}
+
+/// One destination of the published datagrams, with its own encoder (a keyed receiver has a
+/// session of its own).
+struct Destination {
+    addr: SocketAddr,
+    encoder: Encoder,
 }
 
 /// The running simulator.
 pub struct Service {
     world: World,
-    socket: UdpSocket,
-    send_to: SocketAddr,
-    encoder: Encoder,
-    receiver: Receiver,
+    inputs: Vec<CarInput>,
+    destinations: Vec<Destination>,
     mode: Mode,
     clock: ClockMode,
     truth_period: f64,
     next_truth: f64,
     duration: Option<f64>,
     laps: Option<u32>,
+    director: Option<RaceDirector>,
     lockstep_timeout: Duration,
     log: Option<std::io::BufWriter<std::fs::File>>,
     buf: Vec<u8>,
@@ -152,15 +253,44 @@ fn bind(addr: SocketAddr) -> Result<UdpSocket> {
 }
 
 impl Service {
-    /// Bind the command socket and prepare the log.
-    pub fn new(args: &Args, world: World, key: Option<Key>) -> Result<Self> {
-        let socket = bind(args.listen)?;
-        let local = socket.local_addr()?;
+    /// Bind the command sockets (one per car) and prepare the log.
+    pub fn new(args: &Args, world: World, race: &RaceConfig, key: Option<Key>) -> Result<Self> {
+        let n = world.car_count();
+        let mut inputs = Vec::with_capacity(n);
+        for k in 0..n {
+            let mut addr = args.listen;
+            if addr.port() != 0 {
+                let port = usize::from(addr.port()) + k;
+                anyhow::ensure!(
+                    port <= usize::from(u16::MAX),
+                    "--listen {}: car {k}'s port {port} is beyond 65535",
+                    args.listen
+                );
+                addr.set_port(port as u16);
+            }
+            let socket = bind(addr)?;
+            socket.set_nonblocking(true)?;
+            inputs.push(CarInput {
+                socket,
+                receiver: Receiver::new(key.clone(), 16),
+                live: true,
+                taken: 0,
+                lockstep_timeouts: 0,
+            });
+        }
+        let local = inputs[0].socket.local_addr()?;
+        let to: Vec<String> = args.send_to.iter().map(|a| a.to_string()).collect();
         // Tests and scripts read this line to find an ephemeral port.
         eprintln!(
             "racecars-sim: listening on {local}, sending to {}",
-            args.send_to
+            to.join(", ")
         );
+        for (k, c) in inputs.iter().enumerate().skip(1) {
+            eprintln!(
+                "racecars-sim: car {k} listening on {}",
+                c.socket.local_addr()?
+            );
+        }
         let log = match &args.log {
             Some(p) => {
                 let f = std::fs::File::create(p)
@@ -168,25 +298,35 @@ impl Service {
                 let mut w = std::io::BufWriter::new(f);
                 writeln!(
                     w,
-                    "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,steering_rad,duty_cycle,s_m,offset_m,off_track,wall_s"
+                    "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,steering_rad,duty_cycle,s_m,offset_m,off_track,wall_s,car"
                 )?;
                 Some(w)
             }
             None => None,
         };
         install_signal_handlers();
+        let mut world = world;
+        let director = args
+            .race_laps
+            .map(|laps| RaceDirector::new(race, laps, &mut world));
         Ok(Service {
             world,
-            socket,
-            send_to: args.send_to,
-            encoder: Encoder::with_random_sender(key.clone()),
-            receiver: Receiver::new(key, 16),
+            inputs,
+            destinations: args
+                .send_to
+                .iter()
+                .map(|&addr| Destination {
+                    addr,
+                    encoder: Encoder::with_random_sender(key.clone()),
+                })
+                .collect(),
             mode: args.mode,
             clock: args.clock,
             truth_period: 1.0 / args.truth_rate,
             next_truth: 0.0,
             duration: args.duration,
             laps: args.laps,
+            director,
             lockstep_timeout: Duration::from_millis(args.lockstep_timeout_ms),
             log,
             buf: vec![0; MAX_DATAGRAM_LEN],
@@ -207,19 +347,50 @@ impl Service {
     fn finished(&self) -> bool {
         STOP.load(Ordering::SeqCst)
             || self.duration.is_some_and(|d| self.world.time() >= d - 1e-9)
-            || self
-                .laps
-                .is_some_and(|n| self.world.stats().lap_times_s.len() >= n as usize)
+            || self.director.as_ref().is_some_and(|d| d.is_finished())
+            || self.laps.is_some_and(|n| {
+                (0..self.world.car_count())
+                    .all(|k| self.world.car_stats(k).lap_times_s.len() >= n as usize)
+            })
+    }
+
+    /// Integrate to `t`, with the race director watching every plant step.
+    fn advance_to(&mut self, t: f64) {
+        let Some(d) = &mut self.director else {
+            self.world.advance_to(t);
+            return;
+        };
+        let dt = self.world.dt();
+        while self.world.time() + 0.5 * dt <= t && !d.is_finished() {
+            self.world.step();
+            d.update(&mut self.world);
+        }
+        for e in d.take_events() {
+            tracing::info!("{e}");
+        }
+    }
+
+    fn step_once(&mut self) {
+        self.world.step();
+        if let Some(d) = &mut self.director {
+            d.update(&mut self.world);
+        }
     }
 
     fn send(&mut self, msg: &Message) -> Result<()> {
-        let n = self.encoder.encode(msg, &mut self.buf)?;
-        // A VCU that is not up yet refuses on loopback (ECONNREFUSED from a previous send):
-        // not an error for a simulator, which goes on publishing.
-        match self.socket.send_to(&self.buf[..n], self.send_to) {
-            Ok(_) => self.published += 1,
-            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
-            Err(e) => return Err(e).context("sending"),
+        for d in &mut self.destinations {
+            let n = d.encoder.encode(msg, &mut self.buf)?;
+            // A VCU that is not up yet refuses on loopback (ECONNREFUSED from a previous
+            // send): not an error for a simulator, which goes on publishing.
+            match self.inputs[0].socket.send_to(&self.buf[..n], d.addr) {
+                Ok(_) => self.published += 1,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::WouldBlock
+                    ) => {}
+                Err(e) => return Err(e).context("sending"),
+            }
         }
         Ok(())
     }
@@ -251,68 +422,78 @@ impl Service {
 
     fn write_log(&mut self) -> Result<()> {
         if let Some(w) = &mut self.log {
-            let c = self.world.car();
-            let (s, off) = self.world.car_on_track();
-            writeln!(
-                w,
-                "{:.4},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{},{:.6}",
-                self.world.time(),
-                c.x,
-                c.y,
-                c.yaw,
-                c.vx,
-                c.vy,
-                c.yaw_rate,
-                c.steering,
-                c.duty_cycle,
-                s,
-                off,
-                u8::from(self.world.is_off_track()),
-                // The wall clock (Unix epoch, s): to line the log up with other processes.
-                std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(0.0, |d| d.as_secs_f64())
-            )?;
+            // The wall clock (Unix epoch, s): to line the log up with other processes.
+            let wall = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64());
+            for k in 0..self.world.car_count() {
+                let c = self.world.car_state(k);
+                let (s, off) = self.world.car_k_on_track(k);
+                writeln!(
+                    w,
+                    "{:.4},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{},{:.6},{k}",
+                    self.world.time(),
+                    c.x,
+                    c.y,
+                    c.yaw,
+                    c.vx,
+                    c.vy,
+                    c.yaw_rate,
+                    c.steering,
+                    c.duty_cycle,
+                    s,
+                    off,
+                    u8::from(self.world.is_car_off_track(k)),
+                    wall
+                )?;
+            }
         }
         Ok(())
     }
 
-    /// Wait up to `timeout` for datagrams; hand every accepted Command to the world at
-    /// `at_time()` (called per datagram). Returns the number of commands taken.
-    fn receive(&mut self, timeout: Duration, realtime_start: Option<Instant>) -> Result<u32> {
-        let mut taken = 0;
+    /// Take every datagram queued on car `k`'s socket; hand each accepted Command to the
+    /// world (in real time at the elapsed wall time since `realtime_start`).
+    fn drain(&mut self, k: usize, realtime_start: Option<Instant>) -> Result<()> {
         let mut rx = [0u8; 2048];
-        self.socket
-            .set_read_timeout(Some(timeout.max(Duration::from_micros(100))))?;
         loop {
-            match self.socket.recv_from(&mut rx) {
+            match self.inputs[k].socket.recv_from(&mut rx) {
                 Ok((n, from)) => {
                     if let Some(start) = realtime_start {
-                        self.world.advance_to(start.elapsed().as_secs_f64());
+                        let t = start.elapsed().as_secs_f64();
+                        self.advance_to(t);
                     }
-                    match self.receiver.try_receive(&rx[..n]) {
+                    let input = &mut self.inputs[k];
+                    match input.receiver.try_receive(&rx[..n]) {
                         Ok((_, Message::Command(cmd), _)) => {
-                            self.world.command(&cmd);
-                            taken += 1;
+                            self.world.command_car(k, &cmd);
+                            input.taken += 1;
+                            if !input.live {
+                                tracing::info!("car {k}: commands again");
+                            }
+                            input.live = true;
+                            if let Some(d) = &mut self.director {
+                                d.on_command(k);
+                            }
                         }
-                        // The VCU's challenge to the fake VPU's estimates (keyed runs).
+                        // The VCU's challenge to the fake VPU's estimates (keyed runs): the
+                        // encoder whose sender id it names takes it.
                         Ok((_, Message::Challenge(c), _)) => {
-                            self.encoder.take_challenge(&c);
+                            for d in &mut self.destinations {
+                                d.encoder.take_challenge(&c);
+                            }
                         }
                         Ok(_) => {}
                         Err(rej) => {
                             // A keyed VCU link not on this session yet: challenge it.
                             let now = self.wall.elapsed().as_secs_f64();
+                            let enc = &mut self.destinations[0].encoder;
                             if let Some(len) =
-                                self.receiver
-                                    .answer(&rej, now, &mut self.encoder, &mut self.reply)
+                                input.receiver.answer(&rej, now, enc, &mut self.reply)
                             {
-                                let _ = self.socket.send_to(&self.reply[..len], from);
+                                let _ = input.socket.send_to(&self.reply[..len], from);
                             }
                         }
                     }
-                    // After the first datagram, take whatever else is queued without waiting.
-                    self.socket.set_nonblocking(true)?;
                 }
                 Err(e)
                     if matches!(
@@ -323,16 +504,43 @@ impl Service {
                             | std::io::ErrorKind::ConnectionRefused
                     ) =>
                 {
-                    break;
+                    return Ok(());
                 }
                 Err(e) => return Err(e).context("receiving commands"),
             }
         }
-        self.socket.set_nonblocking(false)?;
-        Ok(taken)
     }
 
-    /// Run until the duration, the lap count or a signal ends it.
+    /// Wait up to `timeout` for a datagram on any car's socket, then take everything queued.
+    fn receive(&mut self, timeout: Duration, realtime_start: Option<Instant>) -> Result<()> {
+        use std::os::fd::AsRawFd;
+        let mut fds = [libc::pollfd {
+            fd: -1,
+            events: 0,
+            revents: 0,
+        }; racecars_protocol::MAX_CARS];
+        let n = self.inputs.len();
+        for (f, c) in fds.iter_mut().zip(&self.inputs) {
+            f.fd = c.socket.as_raw_fd();
+            f.events = libc::POLLIN;
+        }
+        let ms = timeout.as_secs_f64() * 1e3;
+        let ms = if timeout.is_zero() { 0 } else { ms.ceil().max(1.0) as libc::c_int };
+        // SAFETY: `fds` holds `n` initialised pollfd entries for sockets this service owns.
+        let r = unsafe { libc::poll(fds.as_mut_ptr(), n as libc::nfds_t, ms) };
+        if r < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e).context("waiting for commands");
+            }
+        }
+        for k in 0..n {
+            self.drain(k, realtime_start)?;
+        }
+        Ok(())
+    }
+
+    /// Run until the duration, the lap count, the race's end or a signal ends it.
     pub fn run(mut self) -> Result<Summary> {
         let wall = Instant::now();
         match self.clock {
@@ -342,6 +550,11 @@ impl Service {
         if let Some(w) = &mut self.log {
             w.flush()?;
         }
+        let mut received = ReceiveCounters::default();
+        for c in &self.inputs {
+            received.add(c.receiver.counters());
+        }
+        let n = self.world.car_count();
         Ok(Summary {
             sim_time_s: self.world.time(),
             wall_time_s: wall.elapsed().as_secs_f64(),
@@ -350,13 +563,25 @@ impl Service {
             published: self.published,
             dropped_frames: self.world.dropped_frames(),
             lockstep_timeouts: self.lockstep_timeouts,
-            received: *self.receiver.counters(),
+            received,
+            cars: if n > 1 {
+                (0..n)
+                    .map(|k| CarSummary {
+                        id: k as u32,
+                        stats: self.world.car_stats(k).clone(),
+                        lockstep_timeouts: self.inputs[k].lockstep_timeouts,
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            },
+            race: self.director.as_ref().map(|d| d.result(&self.world)),
         })
     }
 
     fn run_realtime(&mut self, start: Instant) -> Result<()> {
         while !self.finished() {
-            self.world.advance_to(start.elapsed().as_secs_f64());
+            self.advance_to(start.elapsed().as_secs_f64());
             self.publish_due()?;
             let mut next = self.next_publication();
             if let Some(d) = self.duration {
@@ -368,6 +593,10 @@ impl Service {
         Ok(())
     }
 
+    /// Lock-step: after each publication, wait until every live car's VCU has sent a
+    /// command (at most `--lockstep-timeout-ms`). A car whose VCU did not answer in time is
+    /// no longer waited for (its receiver failsafe stops it) until it sends again, so one
+    /// dead VCU does not slow the others' race to one step per timeout.
     fn run_lockstep(&mut self) -> Result<()> {
         while !self.finished() {
             let mut next = self.next_publication();
@@ -375,24 +604,46 @@ impl Service {
                 next = next.min(d);
             }
             let before = self.world.time();
-            self.world.advance_to(next);
+            self.advance_to(next);
             if self.finished() {
                 break;
             }
+            for c in &mut self.inputs {
+                c.taken = 0;
+            }
             if self.publish_due()? {
                 let deadline = Instant::now() + self.lockstep_timeout;
-                let mut taken = 0;
-                while taken == 0 && !STOP.load(Ordering::SeqCst) {
+                loop {
+                    if STOP.load(Ordering::SeqCst) {
+                        break;
+                    }
+                    let waiting = self.inputs.iter().any(|c| c.live && c.taken == 0);
+                    if !waiting && self.inputs.iter().any(|c| c.taken > 0) {
+                        break;
+                    }
                     let left = deadline.saturating_duration_since(Instant::now());
                     if left.is_zero() {
                         self.lockstep_timeouts += 1;
+                        let several = self.inputs.len() > 1;
+                        for (k, c) in self.inputs.iter_mut().enumerate() {
+                            if c.taken == 0 && c.live {
+                                c.lockstep_timeouts += 1;
+                                if several {
+                                    tracing::warn!(
+                                        "car {k}: no command within the lock-step timeout: \
+                                         no longer waited for until it sends again"
+                                    );
+                                }
+                                c.live = false;
+                            }
+                        }
                         break;
                     }
-                    taken = self.receive(left.min(Duration::from_millis(50)), None)?;
+                    self.receive(left.min(Duration::from_millis(50)), None)?;
                 }
             } else if self.world.time() <= before {
                 // advance_to stops at whole plant steps: make sure time moves on.
-                self.world.step();
+                self.step_once();
             }
         }
         Ok(())

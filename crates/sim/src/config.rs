@@ -123,6 +123,40 @@ impl Default for FakeVpuConfig {
     }
 }
 
+/// Several controlled cars: their grid, and the race director's rules (`racecars-sim
+/// --cars N`, `--race-laps L`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RaceConfig {
+    /// Distance along the track between two grid places, m (car k starts k times this
+    /// behind car 0).
+    pub grid_spacing_m: f64,
+    /// Grid places alternate sides: this far right of the centre line for odd k, left for
+    /// even k > 0, m.
+    pub grid_offset_m: f64,
+    /// The lights go out this long after every car has had a command (its VCU is up), s of
+    /// simulation time; until then every car is held (D = 0).
+    pub lights_s: f64,
+    /// Time added to a car's race time per contact it caused (it was behind the other car,
+    /// by race progress, when the contact began: it ran into it), s.
+    pub penalty_per_contact_s: f64,
+    /// After the winner finishes, the others finish when they next cross the line, or at
+    /// most this long after the winner, s of simulation time.
+    pub finish_window_s: f64,
+}
+
+impl Default for RaceConfig {
+    fn default() -> Self {
+        RaceConfig {
+            grid_spacing_m: 0.25,
+            grid_offset_m: 0.06,
+            lights_s: 1.0,
+            penalty_per_contact_s: 5.0,
+            finish_window_s: 30.0,
+        }
+    }
+}
+
 /// The line an obstacle car drives along.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -280,6 +314,8 @@ pub struct SimConfig {
     pub fake_vpu: FakeVpuConfig,
     /// See [`ObstacleConfig`]; at most `racecars_protocol::MAX_OBSTACLES`.
     pub obstacles: Vec<ObstacleConfig>,
+    /// See [`RaceConfig`].
+    pub race: RaceConfig,
 }
 
 impl SimConfig {
@@ -349,6 +385,12 @@ impl SimConfig {
             10.0,
         )?;
         validate_obstacles(&self.obstacles, file)?;
+        let r = &self.race;
+        check("race.grid_spacing_m", r.grid_spacing_m, 0.01, 100.0)?;
+        check("race.grid_offset_m", r.grid_offset_m, 0.0, 10.0)?;
+        check("race.lights_s", r.lights_s, 0.0, 60.0)?;
+        check("race.penalty_per_contact_s", r.penalty_per_contact_s, 0.0, 3600.0)?;
+        check("race.finish_window_s", r.finish_window_s, 0.0, 3600.0)?;
         Ok(())
     }
 }

@@ -52,8 +52,14 @@ impl FakeVpu {
         self.dropped
     }
 
-    /// Capture a frame now if one is due at `t` (call at every plant step).
-    pub fn capture_if_due(&mut self, t: f64, car: &CarState, obstacles: &ObstacleList) {
+    /// Capture a frame of car `car_id` now if one is due at `t` (call at every plant step).
+    pub fn capture_if_due(
+        &mut self,
+        t: f64,
+        car_id: u32,
+        car: &CarState,
+        obstacles: &ObstacleList,
+    ) {
         // Half a plant step of slack so rounding never skips a frame.
         while self.next_capture_time() <= t + 1e-9 {
             let frame = self.next_frame;
@@ -85,7 +91,7 @@ impl FakeVpu {
                 status: TrackingStatus::Tracking,
                 obstacles: *obstacles,
                 confidence: 1.0,
-                car_id: 0,
+                car_id,
             };
             if self.queue.push(t + c.latency_s, est).is_some() {
                 // More than QUEUE_CAPACITY estimates in flight: the oldest is lost.
@@ -154,7 +160,7 @@ mod tests {
         let mut sent = Vec::new();
         for k in 0..=1000 {
             let t = k as f64 * 0.001;
-            v.capture_if_due(t, &car(), &obstacles);
+            v.capture_if_due(t, 0, &car(), &obstacles);
             while let Some(e) = v.pop_ready(t) {
                 sent.push((t, e));
             }
@@ -188,7 +194,7 @@ mod tests {
         let mut seqs = Vec::new();
         for k in 0..10_000 {
             let t = k as f64 * 0.001;
-            v.capture_if_due(t, &car(), &obstacles);
+            v.capture_if_due(t, 0, &car(), &obstacles);
             while let Some(e) = v.pop_ready(t) {
                 seqs.push(e.frame_seq);
             }
@@ -213,7 +219,7 @@ mod tests {
         let mut errs = Vec::new();
         for k in 0..20_000 {
             let t = k as f64 * 0.001;
-            v.capture_if_due(t, &car(), &obstacles);
+            v.capture_if_due(t, 0, &car(), &obstacles);
             while let Some(e) = v.pop_ready(t) {
                 errs.push(e.pose.x - 1.0);
                 assert_eq!(e.variances[0], 0.002f64.powi(2));

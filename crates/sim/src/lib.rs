@@ -10,10 +10,12 @@ pub mod fake_vpu;
 pub mod geometry;
 pub mod noise;
 pub mod plant;
+pub mod race;
 pub mod racing_line;
 pub mod world;
 
-pub use config::{ObstacleLine, SceneConfig, SimConfig};
+pub use config::{ObstacleLine, RaceConfig, SceneConfig, SimConfig};
 pub use plant::{CarState, CommandOutcome, Plant};
+pub use race::{CarResult, RaceDirector, RaceResult};
 pub use racing_line::RacingLine;
-pub use world::{ObstacleCar, SimError, SimStats, World};
+pub use world::{ObstacleCar, PairContacts, SimError, SimStats, World};
