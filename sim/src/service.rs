@@ -131,7 +131,10 @@ impl Summary {
             writeln!(out, "  {k:<32} {v}")?;
         }
         if self.race.is_none() && !self.cars.is_empty() {
-            writeln!(out, "  car  laps  off-track steps  contacts  lockstep timeouts")?;
+            writeln!(
+                out,
+                "  car  laps  off-track steps  contacts  lockstep timeouts"
+            )?;
             for c in &self.cars {
                 writeln!(
                     out,
@@ -145,58 +148,10 @@ impl Summary {
             }
         }
         if let Some(r) = &self.race {
-            print_race(r, &mut out)?;
+            r.write_table(&mut out)?;
         }
         Ok(())
     }
-}
-
-/// The race's table: finishing order, then each car's laps.
-pub fn print_race(r: &RaceResult, out: &mut dyn Write) -> Result<()> {
-    writeln!(
-        out,
-        "race: {} laps, lights out at {}, {:?}",
-        r.race_laps,
-        r.lights_out_s
-            .map_or("- (never)".to_string(), |t| format!("{t:.3} s")),
-        r.phase
-    )?;
-    writeln!(
-        out,
-        "  pos  car  laps  race time  penalty  contacts (caused)  off-track steps  overtakes  passed by  best lap"
-    )?;
-    for c in &r.cars {
-        let best = c.laps.iter().skip(1).copied().fold(f64::INFINITY, f64::min);
-        writeln!(
-            out,
-            "  {:>3}  {:>3}  {:>4}  {:>9}  {:>7.1}  {:>8} ({:>6})  {:>15}  {:>9}  {:>9}  {}",
-            c.finish_position,
-            c.id,
-            c.laps.len(),
-            c.race_time_s
-                .map_or("-".to_string(), |t| format!("{t:.3} s")),
-            c.penalty_s,
-            c.contacts,
-            c.contacts_caused,
-            c.off_track_steps,
-            c.overtakes,
-            c.overtaken,
-            if best.is_finite() {
-                format!("{best:.3} s")
-            } else {
-                "-".to_string()
-            },
-        )?;
-    }
-    writeln!(out, "  lap times (s):")?;
-    for c in &r.cars {
-        let laps: Vec<String> = c.laps.iter().map(|t| format!("{t:.3}")).collect();
-        writeln!(out, "    car {}: {}", c.id, laps.join(" "))?;
-    }
-    for p in &r.pairs {
-        writeln!(out, "  contacts between {} and {}: {}", p.a, p.b, p.contacts)?;
-    }
-    Ok(())
 }
 
 /// One car's command input: its socket, receiver and lock-step bookkeeping.
@@ -525,7 +480,11 @@ impl Service {
             f.events = libc::POLLIN;
         }
         let ms = timeout.as_secs_f64() * 1e3;
-        let ms = if timeout.is_zero() { 0 } else { ms.ceil().max(1.0) as libc::c_int };
+        let ms = if timeout.is_zero() {
+            0
+        } else {
+            ms.ceil().max(1.0) as libc::c_int
+        };
         // SAFETY: `fds` holds `n` initialised pollfd entries for sockets this service owns.
         let r = unsafe { libc::poll(fds.as_mut_ptr(), n as libc::nfds_t, ms) };
         if r < 0 {

@@ -32,6 +32,9 @@ pub enum Command {
     /// The obstacle-avoidance goals: every scene, car and speed for N laps, a table of
     /// collisions, steps off the track and lap times (run in release).
     Scenes(commands::scenes::Args),
+    /// A race of several cars in one process, lock-step (a controller per car, each avoiding
+    /// the others): finishing order, lap table, contacts, overtakes (run in release).
+    Race(commands::race::Args),
     /// Benchmarks (`bench nmpc`: NMPC step time in closed loop; `bench loop`: the service over
     /// loopback, latency and overruns); run in release.
     Bench(commands::bench::Args),

@@ -389,7 +389,12 @@ impl SimConfig {
         check("race.grid_spacing_m", r.grid_spacing_m, 0.01, 100.0)?;
         check("race.grid_offset_m", r.grid_offset_m, 0.0, 10.0)?;
         check("race.lights_s", r.lights_s, 0.0, 60.0)?;
-        check("race.penalty_per_contact_s", r.penalty_per_contact_s, 0.0, 3600.0)?;
+        check(
+            "race.penalty_per_contact_s",
+            r.penalty_per_contact_s,
+            0.0,
+            3600.0,
+        )?;
         check("race.finish_window_s", r.finish_window_s, 0.0, 3600.0)?;
         Ok(())
     }

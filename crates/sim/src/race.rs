@@ -89,6 +89,61 @@ pub struct RaceResult {
     pub pairs: Vec<crate::world::PairContacts>,
 }
 
+impl RaceResult {
+    /// The race's table: finishing order, then each car's laps.
+    pub fn write_table(&self, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+        let r = self;
+        writeln!(
+            out,
+            "race: {} laps, lights out at {}, {:?}",
+            r.race_laps,
+            r.lights_out_s
+                .map_or("- (never)".to_string(), |t| format!("{t:.3} s")),
+            r.phase
+        )?;
+        writeln!(
+            out,
+            "  pos  car  laps  race time  penalty  contacts (caused)  off-track steps  overtakes  passed by  best lap"
+        )?;
+        for c in &r.cars {
+            let best = c.laps.iter().skip(1).copied().fold(f64::INFINITY, f64::min);
+            writeln!(
+                out,
+                "  {:>3}  {:>3}  {:>4}  {:>9}  {:>7.1}  {:>8} ({:>6})  {:>15}  {:>9}  {:>9}  {}",
+                c.finish_position,
+                c.id,
+                c.laps.len(),
+                c.race_time_s
+                    .map_or("-".to_string(), |t| format!("{t:.3} s")),
+                c.penalty_s,
+                c.contacts,
+                c.contacts_caused,
+                c.off_track_steps,
+                c.overtakes,
+                c.overtaken,
+                if best.is_finite() {
+                    format!("{best:.3} s")
+                } else {
+                    "-".to_string()
+                },
+            )?;
+        }
+        writeln!(out, "  lap times (s):")?;
+        for c in &r.cars {
+            let laps: Vec<String> = c.laps.iter().map(|t| format!("{t:.3}")).collect();
+            writeln!(out, "    car {}: {}", c.id, laps.join(" "))?;
+        }
+        for p in &r.pairs {
+            writeln!(
+                out,
+                "  contacts between {} and {}: {}",
+                p.a, p.b, p.contacts
+            )?;
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, Clone, Default)]
 struct CarRace {
     commanded: bool,
@@ -217,7 +272,8 @@ impl RaceDirector {
             if p >= (done + 1) as f64 {
                 c.crossings.push(now);
                 let laps = c.crossings.len() as u32;
-                self.events.push(format!("race: car {k} completed lap {laps} at {now:.3} s"));
+                self.events
+                    .push(format!("race: car {k} completed lap {laps} at {now:.3} s"));
                 if laps >= self.race_laps || self.winner_at.is_some() {
                     c.finished_at = Some(now);
                     if self.winner_at.is_none() {

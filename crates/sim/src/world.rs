@@ -474,6 +474,12 @@ impl World {
             .find_map(|r| r.fake_vpu.pop_ready(now))
     }
 
+    /// The next fake-VPU estimate of car `k` due by now, if any.
+    pub fn pop_estimate_of(&mut self, k: usize) -> Option<StateEstimate> {
+        let now = self.time();
+        self.racers[k].fake_vpu.pop_ready(now)
+    }
+
     /// Integrate up to time `t` (by whole plant steps: the world ends at the last step at or
     /// before `t`, up to rounding).
     pub fn advance_to(&mut self, t: f64) {

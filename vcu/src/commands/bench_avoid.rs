@@ -284,6 +284,7 @@ pub fn bench_step(args: &StepArgs, out: &mut dyn Write) -> Result<()> {
             always: true,
             exact_files: false,
             constant_speed: None,
+            pace: None,
         },
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -11,6 +11,7 @@ pub mod export;
 pub mod identify;
 pub mod plan;
 pub mod plot;
+pub mod race;
 pub mod record;
 pub mod replay;
 pub mod report;
@@ -30,6 +31,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(&args, &mut std::io::stdout().lock()),
         Command::Run(args) => run::run(&args, &mut std::io::stdout().lock()),
         Command::Scenes(args) => scenes::run(&args, &mut std::io::stdout().lock()),
+        Command::Race(args) => race::run(&args, &mut std::io::stdout().lock()),
         Command::Bench(args) => bench::run(&args, &mut std::io::stdout().lock()),
         Command::Replay(args) => replay::run(&args, &mut std::io::stdout().lock()),
         Command::Export(args) => export::run(&args, &mut std::io::stdout().lock()),

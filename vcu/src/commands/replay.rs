@@ -122,6 +122,7 @@ pub fn restore(rec: &Recording, dir: &Path) -> Result<(RunSpec, Setup)> {
             no_avoid: !spec.avoid,
             always: spec.avoid,
             exact_files: true,
+            pace: None,
         },
     )
     .context("rebuilding the recorded run's setup")?;

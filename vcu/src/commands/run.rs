@@ -58,6 +58,20 @@ pub struct Args {
     /// Stop after this much wall time, s (overrides `duration_s`).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Drive car K of a race (overrides `car_id`): only estimates of car K are taken, and the
+    /// other cars in them are obstacles.
+    #[arg(long, value_name = "K")]
+    pub car_id: Option<u32>,
+    /// Drive at this fraction of the car's speed limit, in (0, 1] (overrides `pace`).
+    #[arg(long, value_name = "F")]
+    pub pace: Option<f64>,
+    /// Where the estimates arrive, IP:PORT (overrides `net.listen`).
+    #[arg(long, value_name = "ADDR")]
+    pub listen: Option<SocketAddr>,
+    /// Where the commands go with the simulator's link, IP:PORT (overrides
+    /// `link.sim.send_to`).
+    #[arg(long, value_name = "ADDR")]
+    pub link_to: Option<SocketAddr>,
     /// Without a key, bind to and send to addresses other than loopback anyway (anyone who
     /// can reach them can forge estimates and commands); warned once at start.
     #[arg(long)]
@@ -182,6 +196,22 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be positive");
         cfg.duration_s = Some(d);
     }
+    if let Some(k) = args.car_id {
+        cfg.car_id = k;
+    }
+    if let Some(p) = args.pace {
+        anyhow::ensure!(
+            p.is_finite() && p > 0.0 && p <= 1.0,
+            "--pace must be in (0, 1], got {p}"
+        );
+        cfg.pace = Some(p);
+    }
+    if let Some(a) = args.listen {
+        cfg.net.listen = a;
+    }
+    if let Some(a) = args.link_to {
+        cfg.link.sim.send_to = a;
+    }
     if let Some(s) = args.stats_every {
         anyhow::ensure!(
             s.is_finite() && s > 0.0,
@@ -213,6 +243,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             always: true,
             exact_files: false,
             constant_speed: None,
+            pace: cfg.pace,
         },
     )?;
     setup.estimator = cfg.estimator.ekf();
@@ -429,6 +460,7 @@ async fn serve<T: Tracker>(
         track: setup.track.clone(),
         car: setup.car.clone(),
         filter: crate::estimator::StateFilter::new(&setup.car, setup.estimator),
+        car_id: cfg.car_id,
         stale_after: cfg.stale_after_s,
         laps: cfg.laps,
         preset: setup.preset.name.clone(),
@@ -458,8 +490,17 @@ async fn serve<T: Tracker>(
                     tick.tick().await;
                 }
                 LoopMode::Estimates => {
-                    let wait = svc.idle_timeout();
-                    let _ = tokio::time::timeout(wait, svc.socket().readable()).await;
+                    // Until an estimate of this car arrives (another car's does not make a
+                    // step), or the newest turns stale.
+                    let until = tokio::time::Instant::now() + svc.idle_timeout();
+                    while tokio::time::timeout_at(until, svc.socket().readable())
+                        .await
+                        .is_ok()
+                    {
+                        if svc.prefetch().unwrap_or(true) {
+                            break;
+                        }
+                    }
                 }
             }
         };

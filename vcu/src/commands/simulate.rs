@@ -141,6 +141,10 @@ pub struct Args {
     /// presets hold their target everywhere). The planner's settings are the preset's.
     #[arg(long)]
     pub speed: Option<f64>,
+    /// Drive at this fraction of the car's speed limit, in (0, 1]: the plan's speed at every
+    /// point scaled by it (as `vcu run --pace` drives a slower car of a race).
+    #[arg(long, value_name = "F")]
+    pub pace: Option<f64>,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -366,6 +370,17 @@ impl Setup {
         files.extend(planner_file.map(|p| ("planner", p)));
         // `--speed`: a constant target the car can hold, capped where its tyres cannot.
         pcfg.speed.constant_capped |= extras.constant_speed.is_some();
+        if let Some(p) = extras.pace {
+            anyhow::ensure!(
+                p.is_finite() && p > 0.0 && p <= 1.0,
+                "the pace must be in (0, 1], got {p}"
+            );
+            // Every point's speed limit scaled by the pace: V_max(kappa) of eq 3.30 is
+            // min(sqrt(a_y,max / |kappa|), V_limit), so a_y,max by its square, V_limit by it.
+            let base = VehicleLimits::new(&car, &pcfg.speed)?;
+            pcfg.speed.a_y_max_mps2 = Some(base.a_y_max * p * p);
+            pcfg.speed.v_limit_mps = Some(base.v_limit * p);
+        }
         let limits = VehicleLimits::new(&car, &pcfg.speed)?;
         let mut gp = GlobalPlanner::new(&pcfg, &limits);
         let plan = gp.plan_track(&track).context("planning the lap")?;
@@ -419,6 +434,9 @@ impl Setup {
 pub struct Extras {
     /// Drive the preset at this constant speed instead of its own profile, m/s.
     pub constant_speed: Option<f64>,
+    /// Drive at this fraction of the car's speed limit (`vcu run --pace`, `vcu simulate
+    /// --pace`).
+    pub pace: Option<f64>,
     /// Scene file replacing the simulator settings' obstacles.
     pub scene: Option<PathBuf>,
     /// Avoidance settings file.
@@ -919,6 +937,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             always: false,
             exact_files: false,
             constant_speed: args.speed,
+            pace: args.pace,
         },
     )?;
     if args.estimator == Some(crate::commands::run::config::EstimatorKind::Ekf) {

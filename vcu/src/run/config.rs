@@ -176,6 +176,15 @@ pub struct RunConfig {
     /// Stop after this much wall time, s (none: no limit).
     #[serde(default)]
     pub duration_s: Option<f64>,
+    /// Which car this VCU drives: it takes only the estimates whose `car_id` is this one, and
+    /// every other car in them is an obstacle (a race; one car alone is car 0).
+    #[serde(default)]
+    pub car_id: u32,
+    /// Drive at this fraction of the car's speed limit, in (0, 1] (a race of cars of
+    /// different pace): the plan's speed at every point is scaled by it (a_y,max by its
+    /// square and V_limit by it). None: the preset's own profile.
+    #[serde(default)]
+    pub pace: Option<f64>,
     /// The estimate socket.
     #[serde(default)]
     pub net: NetConfig,
@@ -269,6 +278,11 @@ impl RunConfig {
             && !(d.is_finite() && d > 0.0)
         {
             return bad("duration_s", "must be a positive number of seconds");
+        }
+        if let Some(p) = c.pace
+            && !(p.is_finite() && p > 0.0 && p <= 1.0)
+        {
+            return bad("pace", "must be in (0, 1]");
         }
         if c.net.max_senders == 0 {
             return bad("net.max_senders", "must be at least 1");

@@ -130,6 +130,10 @@ pub struct ServiceReport {
     pub latency_ms: Percentiles,
     /// What arrived on the estimate socket.
     pub datagrams: ReceiveCounters,
+    /// The car this VCU drove (`car_id`).
+    pub car_id: u32,
+    /// Valid estimates of other cars (a race's stream), not used as this car's state.
+    pub other_car_estimates: u64,
     /// Phase times, ms.
     pub phases_ms: PhaseReport,
     /// Commands issued.
@@ -179,6 +183,10 @@ pub struct Service<T: Tracker> {
     latest_rx: f64,
     latest_rx_instant: Instant,
     fresh: bool,
+    /// An estimate of this car arrived since the last step.
+    arrived: bool,
+    car_id: u32,
+    other_car_estimates: u64,
     driving: bool,
     last: Command,
     seq: u64,
@@ -271,6 +279,8 @@ pub struct ServiceParts<T: Tracker> {
     pub outputs: Option<Outputs>,
     /// The state estimator.
     pub filter: crate::estimator::StateFilter,
+    /// The car this service drives (`car_id`).
+    pub car_id: u32,
 }
 
 impl<T: Tracker> Service<T> {
@@ -307,6 +317,9 @@ impl<T: Tracker> Service<T> {
             latest_rx: 0.0,
             latest_rx_instant: now,
             fresh: false,
+            arrived: false,
+            car_id: p.car_id,
+            other_car_estimates: 0,
             driving: false,
             last: Command {
                 seq: 0,
@@ -442,12 +455,25 @@ impl<T: Tracker> Service<T> {
         std::time::Duration::from_secs_f64(s)
     }
 
+    /// Take what has arrived without stepping; true when an estimate of this car is among
+    /// it (the `estimates` loop steps then, not for another car's estimate).
+    pub fn prefetch(&mut self) -> std::io::Result<bool> {
+        self.drain()?;
+        Ok(self.arrived)
+    }
+
     fn drain(&mut self) -> std::io::Result<()> {
         loop {
             match self.socket.try_recv_from(&mut self.buf) {
                 Ok((n, from)) => {
                     let e = match self.rx.try_receive(&self.buf[..n]) {
-                        Ok((_, Message::StateEstimate(e), _)) => e,
+                        Ok((_, Message::StateEstimate(e), _)) if e.car_id == self.car_id => e,
+                        Ok((_, Message::StateEstimate(_), _)) => {
+                            // Another car's estimate of the same stream (a race): its car is
+                            // in this car's own estimates' obstacles.
+                            self.other_car_estimates += 1;
+                            continue;
+                        }
                         Ok(_) => continue,
                         Err(rej) => {
                             // A keyed sender not on this session yet: challenge its source.
@@ -468,7 +494,7 @@ impl<T: Tracker> Service<T> {
                     let newer = self
                         .latest
                         .as_ref()
-                        .is_none_or(|l| !self.fresh || e.capture_time >= l.capture_time);
+                        .is_none_or(|l| !self.arrived || e.capture_time >= l.capture_time);
                     // The estimator takes every one, at its capture time on this clock (the
                     // EKF puts an out-of-order frame where it belongs).
                     let (age, comparable) =
@@ -483,7 +509,7 @@ impl<T: Tracker> Service<T> {
                         self.latest_rx = secs(self.start, at);
                         self.latest_rx_instant = at;
                         self.latest = Some(e);
-                        self.fresh = true;
+                        self.arrived = true;
                         self.link.peer_seen(from);
                     }
                 }
@@ -535,8 +561,8 @@ impl<T: Tracker> Service<T> {
     /// One control step.
     pub fn step(&mut self) -> std::io::Result<StepEnd> {
         let t0 = Instant::now();
-        self.fresh = false;
         self.drain()?;
+        self.fresh = std::mem::take(&mut self.arrived);
         let now = secs(self.start, Instant::now());
         let health = self.watchdog.check(now);
         let estop = self.web().is_some_and(|w| w.estop());
@@ -807,6 +833,8 @@ impl<T: Tracker> Service<T> {
             None => RunStats::new(self.track.length(), 0.0, 0.0, 1).report(),
         };
         ServiceReport {
+            car_id: self.car_id,
+            other_car_estimates: self.other_car_estimates,
             preset: self.preset.clone(),
             horizon: self.ctl.tracker().horizon(),
             loop_mode: self.loop_mode,

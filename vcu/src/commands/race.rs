@@ -1,0 +1,292 @@
+//! `vcu race`: a race of several cars in one process, in lock-step: the simulator's world
+//! with N controlled cars, a VCU controller per car (planner at the car's pace, NMPC, the
+//! avoidance of every other car as a moving obstacle), and the simulator's race director
+//! (grid, lights, laps, finishing order, contacts and penalties, overtakes). Each car's
+//! controller sees only its own fake-VPU estimate (its car and the others in its obstacles),
+//! as `vcu run --car-id K` does over UDP; `scripts/race` runs the same race as separate
+//! processes.
+//!
+//! The paces: `--paces` in grid order (car 0 on pole), default evenly from 0.7 (pole) to 1.0
+//! (last place): the slow-to-fast grid, so the fast cars must overtake. A car's pace scales
+//! its plan's speed everywhere (`vcu run --pace`).
+//!
+//! Per-car step time: the controller's CPU time per step (median and p99 per car), and the
+//! wall time of a whole lock-step round (all N controllers and the plant) per car, to show
+//! how the cost grows with N.
+
+use super::simulate::{Extras, Setup, StartAt, measured};
+use anyhow::{Context, Result, bail};
+use racecars_control::{CarMeasurement, Controller, Histogram, NmpcTracker, Percentiles, Tracker};
+use racecars_nmpc::SlipNmpc;
+use racecars_protocol::{Command, ObstacleList, Timestamp};
+use racecars_simulator::{RaceDirector, RaceResult, SimConfig, World};
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Arguments of `vcu race`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Cars (ids 0 to N - 1 in grid order, 0 on pole).
+    #[arg(long, default_value_t = 3)]
+    pub cars: usize,
+    /// Laps of the race.
+    #[arg(long, default_value_t = 10)]
+    pub laps: u32,
+    /// Track file.
+    #[arg(long, default_value = "configs/tracks/default.csv")]
+    pub track: PathBuf,
+    /// Car file (every car).
+    #[arg(long, default_value = "configs/cars/orca.toml")]
+    pub car: PathBuf,
+    /// Controller preset.
+    #[arg(long, default_value = "race")]
+    pub preset: String,
+    /// Each car's pace in grid order, in (0, 1] (default: 0.7 on pole to 1.0 last, evenly).
+    #[arg(long, value_delimiter = ',')]
+    pub paces: Vec<f64>,
+    /// Avoidance settings of every car (default: configs/avoid/default.toml).
+    #[arg(long)]
+    pub avoid_config: Option<PathBuf>,
+    /// Simulator settings (the grid and the race rules are its `[race]`).
+    #[arg(long, default_value = "configs/race/sim.toml")]
+    pub sim_config: PathBuf,
+    /// Give up after this much simulation time, s (default: 30 s a lap).
+    #[arg(long)]
+    pub max_time: Option<f64>,
+    /// Write a CSV of every car's true state per step here (t_s, car, x_m, y_m, yaw_rad,
+    /// vx_mps, s_m, offset_m, off_track, avoid_active), for `scripts/race`'s plot.
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// Print the report as JSON on stdout (nothing else goes there).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The report of `vcu race`.
+#[derive(Debug, serde::Serialize)]
+pub struct RaceReport {
+    /// The race director's result (`cars` in finishing order).
+    #[serde(flatten)]
+    pub race: RaceResult,
+    /// Each car's pace, by id.
+    pub paces: Vec<f64>,
+    /// Controller CPU time per step, ms, by car id.
+    pub step_ms: Vec<Percentiles>,
+    /// Wall time of a lock-step round (every controller and the plant) divided by the number
+    /// of cars, ms.
+    pub round_ms_per_car: Percentiles,
+    /// Simulation time at the end, s.
+    pub sim_time_s: f64,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+}
+
+/// The default paces: 0.7 on pole to 1.0 last, evenly (one car: 1.0).
+pub fn default_paces(n: usize) -> Vec<f64> {
+    if n == 1 {
+        return vec![1.0];
+    }
+    (0..n)
+        .map(|k| 0.7 + 0.3 * k as f64 / (n - 1) as f64)
+        .collect()
+}
+
+struct Racer {
+    setup: Setup,
+    ctl: Controller<NmpcTracker<racecars_nmpc::SlipModel, 8>>,
+    filter: crate::estimator::StateFilter,
+    last: Option<(CarMeasurement, ObstacleList)>,
+    obstacles: Vec<racecars_avoid::ObstacleState>,
+    cpu: Histogram,
+    seq: u64,
+}
+
+/// Run `vcu race`.
+pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
+    let report = race(args)?;
+    if args.json {
+        return super::print_json(out, &report);
+    }
+    print_report(&report, out)
+}
+
+/// The race of `args`.
+pub fn race(args: &Args) -> Result<RaceReport> {
+    let n = args.cars;
+    if !(1..=racecars_protocol::MAX_CARS).contains(&n) {
+        bail!(
+            "--cars must be in [1, {}], got {n}",
+            racecars_protocol::MAX_CARS
+        );
+    }
+    if args.laps == 0 {
+        bail!("--laps must be at least 1");
+    }
+    let paces = if args.paces.is_empty() {
+        default_paces(n)
+    } else {
+        args.paces.clone()
+    };
+    if paces.len() != n {
+        bail!("--paces has {} values for {n} cars", paces.len());
+    }
+    let sim = SimConfig::from_file(&args.sim_config)?;
+    let mut racers = Vec::with_capacity(n);
+    for &pace in &paces {
+        let mut setup = Setup::load_with(
+            &args.track,
+            &args.car,
+            &args.preset,
+            None,
+            None,
+            StartAt::Config,
+            &Extras {
+                always: true,
+                pace: Some(pace),
+                avoid_config: args.avoid_config.clone(),
+                ..Extras::default()
+            },
+        )
+        .with_context(|| format!("the car at pace {pace}"))?;
+        setup.sim = sim.clone();
+        let tracker = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
+        let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
+        if let Some(a) = setup.avoidance()? {
+            ctl = ctl.with_avoidance(a);
+        }
+        racers.push(Racer {
+            filter: crate::estimator::StateFilter::new(&setup.car, setup.estimator),
+            ctl,
+            setup,
+            last: None,
+            obstacles: Vec::with_capacity(racecars_avoid::MAX_OBSTACLES),
+            cpu: Histogram::new(),
+            seq: 0,
+        });
+    }
+    let cars: Vec<_> = racers.iter().map(|r| r.setup.car.clone()).collect();
+    let track = racers[0].setup.track.clone();
+    let mut world = World::with_cars(&cars, track.clone(), &sim, None)?;
+    let mut director = RaceDirector::new(&sim.race, args.laps, &mut world);
+    let ts = racers[0].ctl.tracker().ts();
+    let max_time = args.max_time.unwrap_or(30.0 * f64::from(args.laps) + 10.0);
+    let mut trace = match &args.trace {
+        Some(p) => {
+            let mut w = std::io::BufWriter::new(
+                std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+            );
+            writeln!(
+                w,
+                "t_s,car,x_m,y_m,yaw_rad,vx_mps,s_m,offset_m,off_track,avoid_active"
+            )?;
+            Some(w)
+        }
+        None => None,
+    };
+    let mut round = Histogram::new();
+    let wall = std::time::Instant::now();
+    let mut active = vec![false; n];
+    while !director.is_finished() && world.time() < max_time {
+        let t = world.time();
+        let round_start = std::time::Instant::now();
+        for (k, r) in racers.iter_mut().enumerate() {
+            let truth = measured(&world.car_state(k));
+            while let Some(e) = world.pop_estimate_of(k) {
+                r.filter.on_estimate(&e, e.capture_time.as_secs_f64());
+                let m = CarMeasurement::from_estimate(&e, truth.steering, truth.duty_cycle);
+                r.last = Some((m, e.obstacles));
+            }
+            let Some((m, list)) = &r.last else {
+                continue;
+            };
+            racecars_control::obstacles_into(list, &mut r.obstacles);
+            let m = r.filter.state(t, m);
+            let o = r.ctl.step(t, &m, &track, &r.obstacles);
+            r.cpu
+                .record(o.answer.cpu_s + o.avoid.avoid_s + o.avoid.plan_s);
+            active[k] = o.avoid.active;
+            r.seq += 1;
+            r.filter
+                .on_command(t, o.answer.steering, o.answer.duty_cycle);
+            world.command_car(
+                k,
+                &Command {
+                    seq: r.seq,
+                    steering: o.answer.steering,
+                    duty_cycle: o.answer.duty_cycle,
+                    estimate_seq: r.seq,
+                    issue_time: Timestamp::from_secs_f64(t),
+                },
+            );
+            director.on_command(k);
+        }
+        let dt = world.dt();
+        while world.time() + 0.5 * dt <= t + ts && !director.is_finished() {
+            world.step();
+            director.update(&mut world);
+        }
+        round.record(round_start.elapsed().as_secs_f64() / n as f64);
+        for e in director.take_events() {
+            tracing::info!("{e}");
+        }
+        if let Some(w) = &mut trace {
+            for (k, &av) in active.iter().enumerate() {
+                let c = world.car_state(k);
+                let (s, off) = world.car_k_on_track(k);
+                writeln!(
+                    w,
+                    "{:.3},{k},{:.5},{:.5},{:.5},{:.4},{:.4},{:.5},{},{}",
+                    world.time(),
+                    c.x,
+                    c.y,
+                    c.yaw,
+                    c.vx,
+                    s,
+                    off,
+                    u8::from(world.is_car_off_track(k)),
+                    u8::from(av)
+                )?;
+            }
+        }
+    }
+    if let Some(w) = &mut trace {
+        w.flush()?;
+    }
+    Ok(RaceReport {
+        race: director.result(&world),
+        paces,
+        step_ms: racers.iter().map(|r| Percentiles::from(&r.cpu)).collect(),
+        round_ms_per_car: Percentiles::from(&round),
+        sim_time_s: world.time(),
+        wall_time_s: wall.elapsed().as_secs_f64(),
+    })
+}
+
+fn print_report(r: &RaceReport, out: &mut dyn Write) -> Result<()> {
+    writeln!(
+        out,
+        "vcu race: {} cars, paces {}",
+        r.paces.len(),
+        r.paces
+            .iter()
+            .map(|p| format!("{p:.2}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )?;
+    r.race.write_table(out)?;
+    writeln!(out, "  controller step, ms (median / p99) by car:")?;
+    for (k, p) in r.step_ms.iter().enumerate() {
+        writeln!(out, "    car {k}: {:.3} / {:.3}", p.median, p.p99)?;
+    }
+    writeln!(
+        out,
+        "  lock-step round per car, ms (median / p99): {:.3} / {:.3}",
+        r.round_ms_per_car.median, r.round_ms_per_car.p99
+    )?;
+    writeln!(
+        out,
+        "  simulation {:.2} s in {:.2} s of wall time",
+        r.sim_time_s, r.wall_time_s
+    )?;
+    Ok(())
+}
