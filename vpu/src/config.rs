@@ -111,6 +111,8 @@ pub struct NetConfig {
     /// `carpc.lab:7702`; `[v6]:PORT` for IPv6), resolved once at start-up by
     /// [`resolve_addr`].
     pub send_to: String,
+    /// Further destinations of every estimate, the same forms (a race: one VCU per car).
+    pub also_send_to: Vec<String>,
     /// Pre-shared key file (hex) for HMAC-SHA256 datagrams; CRC-32 without.
     pub key_file: Option<PathBuf>,
 }
@@ -119,6 +121,7 @@ impl Default for NetConfig {
     fn default() -> Self {
         Self {
             send_to: "127.0.0.1:7702".to_string(),
+            also_send_to: Vec::new(),
             key_file: None,
         }
     }
@@ -155,6 +158,10 @@ impl VpuConfig {
         let c: VpuConfig = toml::from_str(text).with_context(|| format!("config {source}"))?;
         check_host_port(&c.net.send_to)
             .with_context(|| format!("config {source}: key `net.send_to`"))?;
+        for (i, a) in c.net.also_send_to.iter().enumerate() {
+            check_host_port(a)
+                .with_context(|| format!("config {source}: key `net.also_send_to[{i}]`"))?;
+        }
         if let SourceConfig::Dir {
             frame_interval_s, ..
         } = &c.source

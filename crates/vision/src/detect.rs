@@ -73,7 +73,9 @@ pub struct TargetConfig {
     /// Controlled car or obstacle.
     #[serde(default)]
     pub role: Role,
-    /// Obstacle id sent to the VCU (ignored for the car).
+    /// Id sent to the VCU: an obstacle's id, or a controlled car's car id (the estimate's
+    /// `car_id`; 0 for the one car of a single-car run; a race's cars 0 to N - 1, as the
+    /// simulator numbers them). Unique across all targets.
     #[serde(default)]
     pub id: u32,
     /// Lower HSV bound (OpenCV scale: H 0-179, S and V 0-255). A lower hue above the
@@ -886,11 +888,25 @@ pub fn validate(cfg: &PipelineConfig, targets: &[TargetConfig]) -> Result<(), De
         ));
     }
     let cars = targets.iter().filter(|t| t.role == Role::Car).count();
-    if cars != 1 {
+    if cars == 0 {
         return Err(config_err(
             "targets",
-            format!("exactly one target must have role = \"car\", found {cars}"),
+            "at least one target must have role = \"car\" (the controlled car; a race has one \
+             per car, each with its car id as `id`)",
         ));
+    }
+    // Ids are one space: a car's estimate lists every other target under its id.
+    for (k, t) in targets.iter().enumerate() {
+        if let Some(j) = targets[..k].iter().position(|u| u.id == t.id) {
+            return Err(config_err(
+                format!("targets[{k}].id"),
+                format!(
+                    "id {} is also targets[{j}]'s (`{}`): every car and obstacle needs its own \
+                     (the controlled car alone is 0 by default)",
+                    t.id, targets[j].name
+                ),
+            ));
+        }
     }
     if targets.len() > 1 + racecars_protocol::MAX_OBSTACLES {
         return Err(config_err(

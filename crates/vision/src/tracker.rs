@@ -497,6 +497,8 @@ pub struct Tracker {
     search: Vec<Search>,
     results: Vec<TargetResult>,
     car_index: usize,
+    /// Whether target i is a controlled car (role = "car"; several in a race).
+    is_car: Vec<bool>,
     hints: Vec<Option<f64>>,
     frame_count: u64,
     health: Vec<HealthState>,
@@ -522,6 +524,7 @@ impl Tracker {
             .iter()
             .position(|t| t.role == Role::Car)
             .unwrap_or(0);
+        let is_car: Vec<bool> = targets.iter().map(|t| t.role == Role::Car).collect();
         let pipeline = Pipeline::new(pipeline, targets, calibration, &track, width, height)?;
         let filter = KalmanFilter::new(kalman).map_err(|e| DetectError::Config {
             key: "kalman".into(),
@@ -542,6 +545,7 @@ impl Tracker {
             search: vec![Search::Everywhere; n],
             results: vec![blank; n],
             car_index,
+            is_car,
             hints: vec![None; n],
             frame_count: 0,
             health: vec![HealthState::default(); n],
@@ -553,9 +557,18 @@ impl Tracker {
         &self.pipeline
     }
 
-    /// Index of the controlled car among the targets.
+    /// Index of the controlled car among the targets (the first of a race's cars).
     pub fn car_index(&self) -> usize {
         self.car_index
+    }
+
+    /// Indices of the controlled cars among the targets (one, or a race's cars): each has an
+    /// estimate of its own ([`Tracker::state_estimate_of`]).
+    pub fn car_indices(&self) -> impl Iterator<Item = usize> + '_ {
+        self.is_car
+            .iter()
+            .enumerate()
+            .filter_map(|(i, &c)| c.then_some(i))
     }
 
     /// The last frame's results, one per target.
@@ -646,7 +659,7 @@ impl Tracker {
                     } else {
                         cfg.recheck_every
                     };
-                    let scan = i == self.car_index
+                    let scan = self.is_car[i]
                         && every > 0
                         && h.frames_since_lock > 0
                         && h.frames_since_lock.is_multiple_of(u64::from(every));
@@ -657,7 +670,7 @@ impl Tracker {
                     }
                 }
                 TrackStatus::Uninitialised | TrackStatus::Lost
-                    if i != self.car_index && !obstacle_full_frame =>
+                    if !self.is_car[i] && !obstacle_full_frame =>
                 {
                     (Search::Skip, None)
                 }
@@ -748,7 +761,7 @@ impl Tracker {
         {
             return None;
         }
-        if i != self.car_index {
+        if !self.is_car[i] {
             return d;
         }
         if !locked {
@@ -851,8 +864,21 @@ impl Tracker {
         capture_time: Timestamp,
         send_time: Timestamp,
     ) -> StateEstimate {
-        let car = &self.results[self.car_index].estimate;
-        let health = self.health(self.car_index);
+        self.state_estimate_of(self.car_index, frame_seq, capture_time, send_time)
+    }
+
+    /// The last frame as the message about car target `car` (an index of
+    /// [`Tracker::car_indices`]): its `car_id` is the target's `id`, and every other target
+    /// tracked, car or obstacle, is in its obstacles under its own id.
+    pub fn state_estimate_of(
+        &self,
+        car_target: usize,
+        frame_seq: u64,
+        capture_time: Timestamp,
+        send_time: Timestamp,
+    ) -> StateEstimate {
+        let car = &self.results[car_target].estimate;
+        let health = self.health(car_target);
         let status = match car.status {
             _ if health.suspect => TrackingStatus::Suspect,
             TrackStatus::Tracking => TrackingStatus::Tracking,
@@ -864,7 +890,7 @@ impl Tracker {
         let mut obstacles = ObstacleList::new();
         for (i, r) in self.results.iter().enumerate() {
             let t = &self.pipeline.targets()[i];
-            if i == self.car_index || obstacles.len() >= MAX_OBSTACLES {
+            if i == car_target || obstacles.len() >= MAX_OBSTACLES {
                 continue;
             }
             let e = &r.estimate;
@@ -919,7 +945,7 @@ impl Tracker {
             status,
             obstacles,
             confidence: if lost { 0.0 } else { health.confidence },
-            car_id: 0,
+            car_id: self.pipeline.targets()[car_target].id,
         }
     }
 }

@@ -55,6 +55,10 @@ pub struct Args {
     /// is resolved once at start-up.
     #[arg(long, value_name = "HOST:PORT")]
     pub send_to: Option<String>,
+    /// Also send every estimate here (repeat it: a race's VCUs, one per car, each taking its
+    /// own car's estimates); added to `net.also_send_to`.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub also_send_to: Vec<String>,
     /// Synthetic source: where Truth arrives (overrides `source.listen`; port 0: any).
     #[arg(long)]
     pub listen: Option<SocketAddr>,
@@ -218,6 +222,16 @@ pub fn run(args: &Args) -> Result<()> {
     // Resolved once: a host name that moves later is not followed.
     let send_to = crate::config::resolve_addr(&cfg.net.send_to, send_key)
         .with_context(|| format!("{}", args.config.display()))?;
+    cfg.net
+        .also_send_to
+        .extend(args.also_send_to.iter().cloned());
+    let mut also = Vec::with_capacity(cfg.net.also_send_to.len());
+    for (i, a) in cfg.net.also_send_to.iter().enumerate() {
+        also.push(
+            crate::config::resolve_addr(a, &format!("net.also_send_to[{i}]"))
+                .with_context(|| format!("{}", args.config.display()))?,
+        );
+    }
     let track = setup::load_track(&cfg.track)?;
     let key = match &cfg.net.key_file {
         Some(p) => {
@@ -251,6 +265,7 @@ pub fn run(args: &Args) -> Result<()> {
          is live already"
     );
     let mut exposed = vec![(send_key, send_to)];
+    exposed.extend(also.iter().map(|a| ("net.also_send_to", *a)));
     if let SourceConfig::Synthetic { listen, .. } = &cfg.source {
         let key = if args.listen.is_some() {
             "--listen"
@@ -308,7 +323,21 @@ pub fn run(args: &Args) -> Result<()> {
     } else {
         eprintln!("vpu: sending to {send_to} ({})", cfg.net.send_to);
     }
-    let mut encoder = Encoder::with_random_sender(key);
+    for a in &also {
+        eprintln!("vpu: also sending to {a}");
+    }
+    // One encoder per destination: a keyed VCU has a session of its own.
+    let destinations: Vec<SocketAddr> = std::iter::once(send_to).chain(also).collect();
+    let mut encoders: Vec<Encoder> = destinations
+        .iter()
+        .map(|_| Encoder::with_random_sender(key.clone()))
+        .collect();
+    let cars: Vec<usize> = cfg
+        .targets
+        .iter()
+        .enumerate()
+        .filter_map(|(i, t)| (t.role == racecars_vision::detect::Role::Car).then_some(i))
+        .collect();
     let mut buf = vec![0u8; MAX_DATAGRAM_LEN];
     let mut log = match &args.log {
         Some(p) => {
@@ -415,40 +444,53 @@ pub fn run(args: &Args) -> Result<()> {
         } else {
             source::realtime_now()
         };
-        let mut est = tr.state_estimate(seq, meta.capture, send_time);
-        if !ok {
-            est = lost_estimate(est);
-        }
         // A keyed VCU answers a sender that is not on its session with a challenge.
         while let Ok(n) = socket.recv(&mut buf) {
-            if let Ok(true) = encoder.take_challenge_datagram(&buf[..n]) {
-                summary.challenges_taken += 1;
+            for encoder in &mut encoders {
+                if let Ok(true) = encoder.take_challenge_datagram(&buf[..n]) {
+                    summary.challenges_taken += 1;
+                }
             }
         }
-        let encoded = match encoder.encode(&Message::StateEstimate(est.clone()), &mut buf) {
-            Ok(n) => Ok(n),
-            Err(e) => {
-                // Never silence the car: what cannot be encoded is sent as Lost.
-                tracing::warn!("frame {seq}: encoding: {e}; sending Lost");
+        // One estimate per controlled car (one, or a race's), each to every destination.
+        let mut first = None;
+        for &car in &cars {
+            let mut est = tr.state_estimate_of(car, seq, meta.capture, send_time);
+            if !ok {
                 est = lost_estimate(est);
-                encoder.encode(&Message::StateEstimate(est.clone()), &mut buf)
             }
-        };
-        match encoded {
-            Ok(n) => match socket.send_to(&buf[..n], send_to) {
-                Ok(_) => summary.sent += 1,
-                Err(e) => {
-                    summary.send_errors += 1;
-                    if summary.send_errors == 1 {
-                        tracing::warn!("sending to {send_to}: {e}");
+            for (encoder, to) in encoders.iter_mut().zip(&destinations) {
+                let encoded = match encoder.encode(&Message::StateEstimate(est.clone()), &mut buf) {
+                    Ok(n) => Ok(n),
+                    Err(e) => {
+                        // Never silence the car: what cannot be encoded is sent as Lost.
+                        tracing::warn!("frame {seq}: encoding: {e}; sending Lost");
+                        est = lost_estimate(est);
+                        encoder.encode(&Message::StateEstimate(est.clone()), &mut buf)
+                    }
+                };
+                match encoded {
+                    Ok(n) => match socket.send_to(&buf[..n], to) {
+                        Ok(_) => summary.sent += 1,
+                        Err(e) => {
+                            summary.send_errors += 1;
+                            if summary.send_errors == 1 {
+                                tracing::warn!("sending to {to}: {e}");
+                            }
+                        }
+                    },
+                    Err(e) => {
+                        summary.send_errors += 1;
+                        tracing::warn!("frame {seq}: encoding: {e}");
                     }
                 }
-            },
-            Err(e) => {
-                summary.send_errors += 1;
-                tracing::warn!("frame {seq}: encoding: {e}");
             }
+            first.get_or_insert(est);
         }
+        // The summary and the log are about the first car (the one car of a single-car run).
+        let Some(est) = first else {
+            anyhow::bail!("no target has role = \"car\"");
+        };
         let send_s = t_send.elapsed().as_secs_f64();
         let fp = FramePhases::new(acquire_s, &phases, send_s);
         stats.record(&fp);
