@@ -3,6 +3,7 @@
 use crate::{Args, ClockMode, Mode};
 use anyhow::{Context, Result};
 use racecars_protocol::{Encoder, Key, MAX_DATAGRAM_LEN, Message, ReceiveCounters, Receiver};
+use racecars_simulator::race::Phase;
 use racecars_simulator::{RaceConfig, RaceDirector, RaceResult, SimStats, World};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::io::Write;
@@ -350,20 +351,32 @@ impl Service {
         Ok(())
     }
 
-    /// Publish what is due now; returns whether anything went out.
+    /// Publish what is due now; returns whether anything was due. Before a race's lights go
+    /// out nothing is sent (the VCUs, seeing no car, send D = 0 and start afresh at the
+    /// lights, as if released by them: a VCU that drove a held car would start with its
+    /// estimator believing it had moved); a publication still counts, so lock-step waits
+    /// for the VCUs' commands, which tell the director they are up.
     fn publish_due(&mut self) -> Result<bool> {
         let mut any = false;
+        let holding = self
+            .director
+            .as_ref()
+            .is_some_and(|d| matches!(d.phase(), Phase::Grid | Phase::Lights { .. }));
         match self.mode {
             Mode::FakeVpu => {
                 while let Some(est) = self.world.pop_estimate() {
-                    self.send(&Message::StateEstimate(est))?;
+                    if !holding {
+                        self.send(&Message::StateEstimate(est))?;
+                    }
                     any = true;
                 }
             }
             Mode::Truth => {
                 if self.world.time() + 1e-9 >= self.next_truth {
-                    let truth = self.world.truth();
-                    self.send(&Message::Truth(truth))?;
+                    if !holding {
+                        let truth = self.world.truth();
+                        self.send(&Message::Truth(truth))?;
+                    }
                     self.next_truth += self.truth_period;
                     any = true;
                 }

@@ -50,6 +50,10 @@ pub struct Args {
     /// Simulator settings (the grid and the race rules are its `[race]`).
     #[arg(long, default_value = "configs/race/sim.toml")]
     pub sim_config: PathBuf,
+    /// The state each controller gets: the EKF fusing its car's estimates with its commands
+    /// (as `vcu run` does by default), or the estimate as it is.
+    #[arg(long, value_enum, default_value = "ekf")]
+    pub estimator: crate::commands::run::config::EstimatorKind,
     /// Give up after this much simulation time, s (default: 30 s a lap).
     #[arg(long)]
     pub max_time: Option<f64>,
@@ -103,6 +107,14 @@ struct Racer {
 
 /// Run `vcu race`.
 pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
+    // The director's events (lights, laps, overtakes, contacts) on stderr.
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .try_init();
     let report = race(args)?;
     if args.json {
         return super::print_json(out, &report);
@@ -149,6 +161,9 @@ pub fn race(args: &Args) -> Result<RaceReport> {
         )
         .with_context(|| format!("the car at pace {pace}"))?;
         setup.sim = sim.clone();
+        if args.estimator == crate::commands::run::config::EstimatorKind::Ekf {
+            setup.estimator = Some(racecars_estimation::EkfConfig::default());
+        }
         let tracker = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
         let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
         if let Some(a) = setup.avoidance()? {
@@ -189,8 +204,26 @@ pub fn race(args: &Args) -> Result<RaceReport> {
     while !director.is_finished() && world.time() < max_time {
         let t = world.time();
         let round_start = std::time::Instant::now();
+        // Before the lights the controllers do not run (they start afresh at the lights, as a
+        // VCU that gets no estimates until then does in `scripts/race`): D = 0.
+        let racing = director.phase() == racecars_simulator::race::Phase::Racing;
         for (k, r) in racers.iter_mut().enumerate() {
             let truth = measured(&world.car_state(k));
+            if !racing {
+                while world.pop_estimate_of(k).is_some() {}
+                world.command_car(
+                    k,
+                    &Command {
+                        seq: 0,
+                        steering: 0.0,
+                        duty_cycle: 0.0,
+                        estimate_seq: 0,
+                        issue_time: Timestamp::from_secs_f64(t),
+                    },
+                );
+                director.on_command(k);
+                continue;
+            }
             while let Some(e) = world.pop_estimate_of(k) {
                 r.filter.on_estimate(&e, e.capture_time.as_secs_f64());
                 let m = CarMeasurement::from_estimate(&e, truth.steering, truth.duty_cycle);
