@@ -35,10 +35,14 @@ use std::time::Duration;
 pub mod config;
 pub mod keys;
 mod udp;
+#[cfg(feature = "zenoh")]
+mod zenoh_transport;
 
 pub use config::{Mode, ZenohConfig};
 pub use keys::{KeyError, Keys};
 pub use udp::{UdpEndpoint, UdpOptions};
+#[cfg(feature = "zenoh")]
+pub use zenoh_transport::{ZenohEndpoint, ZenohSession};
 
 /// The id of a Zenoh endpoint, which names the endpoint's reply key
 /// (`<prefix>/<track>/reply/<16 hex digits>`, see [`Keys::reply`]). Every put an endpoint
@@ -128,6 +132,9 @@ pub async fn readable<T: Transport + ?Sized>(t: &T) -> io::Result<()> {
 pub enum Endpoint {
     /// A UDP socket.
     Udp(UdpEndpoint),
+    /// A Zenoh publisher and subscriber on a shared session.
+    #[cfg(feature = "zenoh")]
+    Zenoh(ZenohEndpoint),
 }
 
 impl From<UdpEndpoint> for Endpoint {
@@ -136,10 +143,19 @@ impl From<UdpEndpoint> for Endpoint {
     }
 }
 
+#[cfg(feature = "zenoh")]
+impl From<ZenohEndpoint> for Endpoint {
+    fn from(e: ZenohEndpoint) -> Self {
+        Endpoint::Zenoh(e)
+    }
+}
+
 impl Endpoint {
     fn inner(&self) -> &dyn Transport {
         match self {
             Endpoint::Udp(u) => u,
+            #[cfg(feature = "zenoh")]
+            Endpoint::Zenoh(z) => z,
         }
     }
 }
