@@ -37,6 +37,13 @@
 //! (opening, declaring, closing) refuse to run inside a current-thread tokio runtime, so this
 //! module runs them on a short-lived helper thread when the caller is inside a runtime: an
 //! endpoint can be made, used and dropped from the VCU's current-thread loop.
+//!
+//! # Allocation
+//!
+//! Receiving allocates nothing on the caller's thread (the callback copies into buffers the
+//! queue reuses, on zenoh's thread). Sending does: zenoh copies the payload into a buffer of
+//! its own (2 allocations per put on the sender's thread with zenoh 1.10, see
+//! `tests/alloc.rs`), unlike UDP, which allocates nothing either way.
 
 use std::collections::VecDeque;
 use std::fmt;
@@ -47,6 +54,7 @@ use std::task::{Context, Poll, Waker};
 use std::time::{Duration, Instant};
 
 use zenoh::Wait;
+use zenoh::bytes::ZBytes;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
@@ -246,7 +254,7 @@ impl ZenohSession {
             session: self.session.clone(),
             keys: keys.clone(),
             id,
-            id_bytes: id.0.to_be_bytes(),
+            attachment: ZBytes::from(id.0.to_be_bytes().to_vec()),
             publish: publish.map(str::to_string),
             subscribe: subscribe.map(str::to_string),
             publisher,
@@ -352,7 +360,8 @@ pub struct ZenohEndpoint {
     session: SessionHandle,
     keys: Keys,
     id: ReplyTo,
-    id_bytes: [u8; 8],
+    /// The id, 8 bytes big-endian, made once: a clone is a reference count, not a copy.
+    attachment: ZBytes,
     publish: Option<String>,
     subscribe: Option<String>,
     publisher: Option<Publisher<'static>>,
@@ -448,7 +457,7 @@ impl Transport for ZenohEndpoint {
         };
         publisher
             .put(datagram)
-            .attachment(&self.id_bytes[..])
+            .attachment(self.attachment.clone())
             .wait()
             .map_err(|e| {
                 io::Error::other(format!(
@@ -470,7 +479,7 @@ impl Transport for ZenohEndpoint {
         self.session
             .get()
             .put(&key, datagram)
-            .attachment(&self.id_bytes[..])
+            .attachment(self.attachment.clone())
             .express(true)
             .congestion_control(CongestionControl::Drop)
             .wait()
