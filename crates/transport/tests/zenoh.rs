@@ -274,6 +274,17 @@ fn a_bad_config_names_its_key() {
 }
 
 #[test]
+fn a_client_without_its_router_fails_to_open_naming_it() {
+    // A port nobody listens on.
+    let at = format!("tcp/127.0.0.1:{}", free_port());
+    let mut c = ZenohConfig::loopback(&[], &[&at]);
+    c.mode = racecars_transport::Mode::Client;
+    // zenoh tries a client's router once (its default): the open fails rather than waits.
+    let e = ZenohSession::open(&c).unwrap_err().to_string();
+    assert!(e.contains("client") && e.contains(&at), "{e}");
+}
+
+#[test]
 fn a_receive_only_endpoint_refuses_to_send_and_a_udp_peer_is_refused() {
     let session = ZenohSession::open(&ZenohConfig::loopback(&["tcp/127.0.0.1:0"], &[])).unwrap();
     let keys = session.keys("thesis").unwrap();
