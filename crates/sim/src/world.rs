@@ -241,7 +241,9 @@ impl World {
             };
             let mut fv = cfg.fake_vpu.clone();
             // Each car's noise of its own (car 0 keeps the configured seed).
-            fv.seed = fv.seed.wrapping_add((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            fv.seed = fv
+                .seed
+                .wrapping_add((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             let mut laps = LapCounter::new(len);
             laps.update_timed(s0);
             racers.push(Racer {

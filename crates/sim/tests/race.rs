@@ -154,7 +154,10 @@ fn cars_are_held_until_every_car_has_commanded_and_the_lights_are_out() {
     }
     let r = d.result(&w);
     let lights = r.lights_out_s.expect("lights out");
-    assert!((lights - (2.0 + cfg.race.lights_s)).abs() < 0.02, "{lights}");
+    assert!(
+        (lights - (2.0 + cfg.race.lights_s)).abs() < 0.02,
+        "{lights}"
+    );
 }
 
 /// Two cars, the one behind faster: it passes (one overtake each way of the count), both
