@@ -108,6 +108,9 @@ pub struct Args {
     /// Print the summary as JSON on stdout (nothing else goes to stdout).
     #[arg(long)]
     pub json: bool,
+    /// Also write the summary as JSON to this file (the table still goes to stdout).
+    #[arg(long, value_name = "FILE")]
+    pub summary_json: Option<PathBuf>,
     /// Without a key, listen on and send to addresses other than loopback anyway (anyone who
     /// can reach them can forge datagrams); warned once.
     #[arg(long)]
@@ -210,6 +213,10 @@ fn run(args: Args) -> Result<()> {
     let world = racecars_simulator::World::with_cars(&cars, track, &cfg, line)?;
     let summary = service::Service::new(&args, world, &cfg.race, key)?.run()?;
     summary.print(args.json)?;
+    if let Some(p) = &args.summary_json {
+        std::fs::write(p, serde_json::to_string_pretty(&summary)? + "\n")
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
     Ok(())
 }
 

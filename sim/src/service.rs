@@ -77,6 +77,9 @@ impl Summary {
             return Ok(());
         }
         writeln!(out, "racecars-sim summary")?;
+        if !self.cars.is_empty() {
+            writeln!(out, "  (the car's rows are car 0's; every car's below)")?;
+        }
         let rows: [(&str, String); 13] = [
             ("simulation time", format!("{:.3} s", self.sim_time_s)),
             ("wall time", format!("{:.3} s", self.wall_time_s)),
@@ -372,6 +375,8 @@ impl Service {
                 }
             }
             Mode::Truth => {
+                // No fake-VPU estimates in this mode: not counted as dropped frames.
+                while self.world.pop_estimate().is_some() {}
                 if self.world.time() + 1e-9 >= self.next_truth {
                     if !holding {
                         let truth = self.world.truth();

@@ -14,8 +14,12 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The trace CSV of `vcu simulate --trace`.
-    #[arg(long, required_unless_present = "log", conflicts_with = "log")]
+    #[arg(long, required_unless_present_any = ["log", "race"], conflicts_with_all = ["log", "race"])]
     pub trace: Option<PathBuf>,
+    /// A race's CSV with a row per car and time (`vcu race --trace`, or `racecars-sim
+    /// --cars N --log`): every car's path in a colour of its own, and its speed over time.
+    #[arg(long, conflicts_with = "log")]
+    pub race: Option<PathBuf>,
     /// A `racecars-sim --log` CSV (with `--raceline`).
     #[arg(long, requires = "raceline")]
     pub log: Option<PathBuf>,
@@ -204,13 +208,21 @@ fn boxes(v: &serde_json::Value, key: &str, from: usize) -> Result<Vec<Vec<f64>>>
 }
 
 /// Draw the run `rows` on `track` into `out`.
-fn plot(
-    rows: &[Row],
+/// The track's borders and the path panel's extent (equal scales on both axes for a panel of
+/// `w` x `h` pixels); the font registered and the output's folder made.
+#[allow(clippy::type_complexity)]
+fn frame(
     track: &Path,
     out: &Path,
     font: &Path,
-    grid: Option<&serde_json::Value>,
-) -> Result<()> {
+    w: u32,
+    h_path: u32,
+) -> Result<(
+    racecars_track::Track,
+    Vec<(f64, f64)>,
+    Vec<(f64, f64)>,
+    (f64, f64, f64, f64),
+)> {
     let track = racecars_track::from_file(track)?.track;
     register_font(font)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -232,7 +244,6 @@ fn plot(
         (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
     }
     let pad = 0.05 * (x1 - x0).max(y1 - y0);
-    let (w, h_path) = (1400u32, 900u32);
     // Equal scales on both axes: widen the narrower span to the plot area's aspect ratio
     // (the area is the image less the label areas and margins).
     let aspect = f64::from(w - 80) / f64::from(h_path - 95);
@@ -243,7 +254,106 @@ fn plot(
     } else {
         hx = hy * aspect;
     }
-    let (x0, x1, y0, y1) = (cx - hx, cx + hx, cy - hy, cy + hy);
+    Ok((track, right, left, (cx - hx, cx + hx, cy - hy, cy + hy)))
+}
+
+/// The colour of car `k` in a race plot.
+fn car_colour(k: usize) -> RGBColor {
+    const C: [RGBColor; 8] = [
+        RGBColor(20, 90, 200),
+        RGBColor(40, 170, 40),
+        RGBColor(230, 160, 20),
+        RGBColor(200, 40, 180),
+        RGBColor(220, 30, 30),
+        RGBColor(20, 180, 190),
+        RGBColor(120, 80, 40),
+        RGBColor(90, 90, 90),
+    ];
+    C[k % C.len()]
+}
+
+/// A race's plot: every car's path over the track, and its speed over time.
+fn plot_race(csv: &Path, track: &Path, out: &Path, font: &Path) -> Result<()> {
+    let rows = read_columns(csv, &["t_s", "car", "x_m", "y_m", "vx_mps"])?;
+    let cols: Vec<Vec<f64>> = (0..5)
+        .map(|j| rows.iter().map(|r| r[j]).collect())
+        .collect();
+    let (w, h_path) = (1400u32, 900u32);
+    let (_, right, left, (x0, x1, y0, y1)) = frame(track, out, font, w, h_path)?;
+    if let Some(i) = cols[1].iter().position(|&c| {
+        !(c.fract() == 0.0 && (0.0..racecars_protocol::MAX_CARS as f64).contains(&c))
+    }) {
+        bail!(
+            "{}: data row {}: `car` must be a car id in 0..{}, got {}",
+            csv.display(),
+            i + 1,
+            racecars_protocol::MAX_CARS,
+            cols[1][i]
+        );
+    }
+    let n_cars = cols[1].iter().fold(0.0_f64, |a, &c| a.max(c)) as usize + 1;
+    let root = BitMapBackend::new(out, (w, h_path + 450)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, bottom) = root.split_vertically(h_path);
+    let mut path = ChartBuilder::on(&top)
+        .caption(
+            "the cars' paths (car 0 blue, 1 green, 2 orange, ...)",
+            ("sans-serif", 26),
+        )
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    path.configure_mesh()
+        .x_desc("X [m]")
+        .y_desc("Y [m]")
+        .draw()?;
+    path.draw_series(LineSeries::new(right, BLACK.stroke_width(2)))?;
+    path.draw_series(LineSeries::new(left, BLACK.stroke_width(2)))?;
+    // Each car's row indices.
+    let mut by_car: Vec<Vec<usize>> = vec![Vec::new(); n_cars];
+    for (i, &c) in cols[1].iter().enumerate() {
+        by_car[c as usize].push(i);
+    }
+    for k in 0..n_cars {
+        path.draw_series(LineSeries::new(
+            by_car[k].iter().map(|&i| (cols[2][i], cols[3][i])),
+            car_colour(k),
+        ))?;
+    }
+    let t_end = cols[0].iter().fold(1.0_f64, |a, &t| a.max(t));
+    let v_top = cols[4].iter().fold(0.1_f64, |a, &v| a.max(v)) * 1.1;
+    let mut speed = ChartBuilder::on(&bottom)
+        .caption("speed of each car", ("sans-serif", 26))
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_end, 0.0..v_top)?;
+    speed
+        .configure_mesh()
+        .x_desc("t [s]")
+        .y_desc("v [m/s]")
+        .draw()?;
+    for k in 0..n_cars {
+        speed.draw_series(LineSeries::new(
+            by_car[k].iter().map(|&i| (cols[0][i], cols[4][i])),
+            car_colour(k),
+        ))?;
+    }
+    root.present()
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
+fn plot(
+    rows: &[Row],
+    track: &Path,
+    out: &Path,
+    font: &Path,
+    grid: Option<&serde_json::Value>,
+) -> Result<()> {
+    let (_, right, left, (x0, x1, y0, y1)) = frame(track, out, font, 1400, 900)?;
+    let (w, h_path) = (1400u32, 900u32);
     let h_grid = if grid.is_some() { 900 } else { 0 };
     let root = BitMapBackend::new(out, (w, h_path + 450 + h_grid)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -404,6 +514,11 @@ where
 
 /// Run `vcu plot`.
 pub fn run(args: &Args) -> Result<()> {
+    if let Some(r) = &args.race {
+        plot_race(r, &args.track, &args.out, &args.font)?;
+        eprintln!("wrote {}", args.out.display());
+        return Ok(());
+    }
     let rows = match (&args.trace, &args.log, &args.raceline) {
         (Some(t), _, _) => read_trace(t)?,
         (None, Some(l), Some(r)) => read_log(l, r)?,
