@@ -315,9 +315,9 @@ fn plot_race(csv: &Path, track: &Path, out: &Path, font: &Path) -> Result<()> {
     for (i, &c) in cols[1].iter().enumerate() {
         by_car[c as usize].push(i);
     }
-    for k in 0..n_cars {
+    for (k, rows) in by_car.iter().enumerate() {
         path.draw_series(LineSeries::new(
-            by_car[k].iter().map(|&i| (cols[2][i], cols[3][i])),
+            rows.iter().map(|&i| (cols[2][i], cols[3][i])),
             car_colour(k),
         ))?;
     }
@@ -334,9 +334,9 @@ fn plot_race(csv: &Path, track: &Path, out: &Path, font: &Path) -> Result<()> {
         .x_desc("t [s]")
         .y_desc("v [m/s]")
         .draw()?;
-    for k in 0..n_cars {
+    for (k, rows) in by_car.iter().enumerate() {
         speed.draw_series(LineSeries::new(
-            by_car[k].iter().map(|&i| (cols[0][i], cols[4][i])),
+            rows.iter().map(|&i| (cols[0][i], cols[4][i])),
             car_colour(k),
         ))?;
     }
