@@ -470,6 +470,19 @@ impl Avoider {
             self.threats[last] = th;
         }
         self.out.threats = self.threats.len();
+        if self.cfg.yield_to_faster {
+            // A faster car alongside: let it by (see the setting).
+            for th in &self.threats {
+                let along = track.delta_s(car.s, th.s).abs();
+                if along < th.half_length && th.v_along > car.vx.max(0.0) + 0.05 {
+                    self.out.blocked = Some(Blockage {
+                        stop_s: car.s,
+                        distance_m: 0.0,
+                        speed_mps: th.v_along,
+                    });
+                }
+            }
+        }
 
         // Population (eq 5.3-5.5): the nodes inside a grown box.
         let mut occupied_any = false;
@@ -611,10 +624,15 @@ impl Avoider {
                     speed = speed.max(th.v_along.max(0.0));
                 }
             }
-            self.out.blocked = Some(Blockage {
+            let b = Blockage {
                 stop_s,
                 distance_m: stop_s - car.s,
                 speed_mps: speed,
+            };
+            // The nearer of this and a faster car let by (`yield_to_faster`).
+            self.out.blocked = Some(match self.out.blocked {
+                Some(y) if y.stop_s <= b.stop_s => y,
+                _ => b,
             });
         }
 

@@ -101,6 +101,12 @@ pub struct AvoidConfig {
     /// of the planner's a_y,max: a swerve planned at the tyres' limit leaves the tracker no
     /// room for its error beside an obstacle (1: as the global plan).
     pub plan_a_y_scale: f64,
+    /// Racing: a faster car alongside (overlapping along the track, closing) is let by: the
+    /// car lifts off (D = 0, a blockage at its own place moving at the other car's speed)
+    /// until the other is ahead, instead of racing it into the next corner side by side,
+    /// where the one outside is squeezed off the track. False: drive on beside it (the
+    /// default).
+    pub yield_to_faster: bool,
 }
 
 impl Default for AvoidConfig {
@@ -125,6 +131,7 @@ impl Default for AvoidConfig {
             time_growth: 0.05,
             accel_mps2: 4.0,
             plan_a_y_scale: 1.0,
+            yield_to_faster: false,
         }
     }
 }

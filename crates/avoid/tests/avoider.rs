@@ -384,3 +384,32 @@ fn the_clearance_weight_prefers_the_wide_side_to_a_one_node_gap() {
     );
     assert_eq!(side(100.0), 1, "with it: the wide side");
 }
+
+/// `yield_to_faster` (racing): a faster car alongside is let by, a blockage at the car's own
+/// place moving at the other car's speed (the car lifts off); a slower car alongside is not,
+/// and without the setting neither is.
+#[test]
+fn a_faster_car_alongside_is_let_by_when_racing() {
+    let t = track("default.csv");
+    let g = plan(&t, |_| 1.5, 1.0);
+    let racing = AvoidConfig {
+        yield_to_faster: true,
+        ..AvoidConfig::default()
+    };
+    let car = ego(&t, 1.0, 0.06, 1.5);
+    // 3 cm behind the car's centre, 8 cm to its left: alongside (overlapping along the track).
+    let faster = [obstacle(&t, 1, 0.97, -0.02, 2.0)];
+    let slower = [obstacle(&t, 1, 0.97, -0.02, 1.0)];
+    let mut a = avoider(&racing);
+    let out = a.step(&t, &car, &g, &faster, &HORIZON).clone();
+    let b = out.blocked.expect("a faster car alongside is let by");
+    assert!(
+        (b.stop_s - 1.0).abs() < 1e-9 && b.distance_m == 0.0,
+        "{b:?}"
+    );
+    assert!((b.speed_mps - 2.0).abs() < 1e-6, "{b:?}");
+    let mut a = avoider(&racing);
+    assert!(a.step(&t, &car, &g, &slower, &HORIZON).blocked.is_none());
+    let mut a = avoider(&AvoidConfig::default());
+    assert!(a.step(&t, &car, &g, &faster, &HORIZON).blocked.is_none());
+}

@@ -44,9 +44,10 @@ pub struct Args {
     /// Each car's pace in grid order, in (0, 1] (default: 0.7 on pole to 1.0 last, evenly).
     #[arg(long, value_delimiter = ',')]
     pub paces: Vec<f64>,
-    /// Avoidance settings of every car (default: configs/avoid/default.toml).
-    #[arg(long)]
-    pub avoid_config: Option<PathBuf>,
+    /// Avoidance settings of every car (the race's: configs/avoid/default.toml with
+    /// `yield_to_faster`).
+    #[arg(long, default_value = "configs/race/avoid.toml")]
+    pub avoid_config: PathBuf,
     /// Simulator settings (the grid and the race rules are its `[race]`).
     #[arg(long, default_value = "configs/race/sim.toml")]
     pub sim_config: PathBuf,
@@ -155,7 +156,7 @@ pub fn race(args: &Args) -> Result<RaceReport> {
             &Extras {
                 always: true,
                 pace: Some(pace),
-                avoid_config: args.avoid_config.clone(),
+                avoid_config: Some(args.avoid_config.clone()),
                 ..Extras::default()
             },
         )
