@@ -43,6 +43,21 @@ fn follow(w: &World, k: usize, offset: f64, duty: f64) -> Command {
     cmd((2.0 * err).clamp(-0.35, 0.35), duty)
 }
 
+/// One 10 ms step of the race: each (car, offset, duty) of `drivers` follows its line and
+/// commands (so the director sees its VCU up), then the plant steps under the director's eye.
+fn tick(w: &mut World, d: &mut RaceDirector, drivers: &[(usize, f64, f64)]) {
+    for &(k, offset, duty) in drivers {
+        let c = follow(w, k, offset, duty);
+        w.command_car(k, &c);
+        d.on_command(k);
+    }
+    let t = w.time() + 0.01;
+    while w.time() + 0.5e-3 <= t {
+        w.step();
+        d.update(w);
+    }
+}
+
 fn three_cars(cfg: &SimConfig) -> World {
     let cars = vec![CarParams::orca(); 3];
     World::with_cars(&cars, track(), cfg, None).expect("world")
@@ -124,17 +139,9 @@ fn cars_are_held_until_every_car_has_commanded_and_the_lights_are_out() {
     let mut w = three_cars(&cfg);
     let mut d = RaceDirector::new(&cfg.race, 1, &mut w);
     let step = |w: &mut World, d: &mut RaceDirector, t_end: f64, who: &[usize]| {
+        let drivers: Vec<(usize, f64, f64)> = who.iter().map(|&k| (k, 0.0, 1.0)).collect();
         while w.time() < t_end - 1e-9 {
-            for &k in who {
-                let c = follow(w, k, 0.0, 1.0);
-                w.command_car(k, &c);
-                d.on_command(k);
-            }
-            let t = w.time() + 0.01;
-            while w.time() + 0.5e-3 <= t {
-                w.step();
-                d.update(w);
-            }
+            tick(w, d, &drivers);
         }
     };
     // Two of three VCUs up: still on the grid, nobody moves at full throttle.
@@ -173,16 +180,7 @@ fn the_director_counts_laps_overtakes_and_orders_the_finish() {
     // Car 0 slow on the centre line, car 1 fast on a line 7 cm to the right: it passes
     // without touching (the bodies are 3 cm wide).
     while !d.is_finished() && w.time() < 60.0 {
-        for (k, off, duty) in [(0, 0.0, 0.25), (1, 0.07, 0.4)] {
-            let c = follow(&w, k, off, duty);
-            w.command_car(k, &c);
-            d.on_command(k);
-        }
-        let t = w.time() + 0.01;
-        while w.time() + 0.5e-3 <= t {
-            w.step();
-            d.update(&mut w);
-        }
+        tick(&mut w, &mut d, &[(0, 0.0, 0.25), (1, 0.07, 0.4)]);
     }
     assert!(d.is_finished(), "the race ends");
     let r = d.result(&w);
@@ -219,16 +217,7 @@ fn a_car_that_runs_into_the_one_ahead_is_penalised() {
     let mut w = World::with_cars(&cars, track(), &cfg, None).expect("world");
     let mut d = RaceDirector::new(&cfg.race, 1, &mut w);
     while w.pair_contacts().is_empty() && w.time() < 10.0 {
-        for (k, duty) in [(0, 0.15), (1, 0.5)] {
-            let c = follow(&w, k, 0.0, duty);
-            w.command_car(k, &c);
-            d.on_command(k);
-        }
-        let t = w.time() + 0.01;
-        while w.time() + 0.5e-3 <= t {
-            w.step();
-            d.update(&mut w);
-        }
+        tick(&mut w, &mut d, &[(0, 0.0, 0.15), (1, 0.0, 0.5)]);
     }
     let r = d.result(&w);
     let car = |id: u32| r.cars.iter().find(|c| c.id == id).unwrap();

@@ -42,6 +42,17 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     }
 }
 
+/// Log lines (tracing) on stderr, at `RUST_LOG` or `info`; a second call does nothing.
+pub fn init_tracing() {
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .try_init();
+}
+
 /// `value` as pretty JSON and a newline: what `--json` prints.
 pub fn print_json(
     out: &mut dyn std::io::Write,

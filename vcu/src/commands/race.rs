@@ -109,13 +109,7 @@ struct Racer {
 /// Run `vcu race`.
 pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     // The director's events (lights, laps, overtakes, contacts) on stderr.
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .try_init();
+    super::init_tracing();
     let report = race(args)?;
     if args.json {
         return super::print_json(out, &report);
