@@ -115,6 +115,12 @@ pub struct Args {
     /// can reach them can forge datagrams); warned once.
     #[arg(long)]
     pub insecure: bool,
+    /// `--transport udp|zenoh`, `--zenoh-config`, `--zenoh-track`. With zenoh, car k's
+    /// commands arrive on `<prefix>/<track>/car/<k>/command` and the estimates (fake-vpu) or
+    /// the truth go out on `<prefix>/<track>/estimates` or `.../truth`; `--listen` and
+    /// `--send-to` are then unused.
+    #[command(flatten)]
+    pub transport: racecars_transport::TransportArgs,
 }
 
 fn main() {

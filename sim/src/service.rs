@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use racecars_protocol::{Encoder, Key, MAX_DATAGRAM_LEN, Message, ReceiveCounters, Receiver};
 use racecars_simulator::race::Phase;
 use racecars_simulator::{RaceConfig, RaceDirector, RaceResult, SimStats, World};
-use socket2::{Domain, Protocol, Socket, Type};
+use racecars_transport::{Endpoint, Transport, UdpEndpoint, Wire};
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -158,9 +158,10 @@ impl Summary {
     }
 }
 
-/// One car's command input: its socket, receiver and lock-step bookkeeping.
+/// One car's command input: its endpoint (a UDP socket, or a Zenoh subscription to the
+/// car's command key), receiver and lock-step bookkeeping.
 struct CarInput {
-    socket: UdpSocket,
+    endpoint: Endpoint,
     receiver: Receiver,
     /// Its VCU answered lately (lock-step waits for it); false after a wait for it timed out,
     /// true again at its next command.
@@ -173,8 +174,18 @@ struct CarInput {
 /// One destination of the published datagrams, with its own encoder (a keyed receiver has a
 /// session of its own).
 struct Destination {
-    addr: SocketAddr,
+    to: Dest,
     encoder: Encoder,
+}
+
+/// Where a destination's datagrams go.
+enum Dest {
+    /// Sent from car 0's socket to this address (`--send-to`).
+    Udp(SocketAddr),
+    /// Put on this endpoint's publish key (the estimates or the truth key): one publication
+    /// reaches every subscriber.
+    #[cfg(feature = "zenoh")]
+    Endpoint(Box<Endpoint>),
 }
 
 /// The running simulator.
@@ -201,6 +212,7 @@ pub struct Service {
 }
 
 fn bind(addr: SocketAddr) -> Result<UdpSocket> {
+    use socket2::{Domain, Protocol, Socket, Type};
     let socket = Socket::new(Domain::for_address(addr), Type::DGRAM, Some(Protocol::UDP))?;
     socket.set_reuse_address(true)?;
     // Room for a burst of commands while the world integrates.
@@ -211,45 +223,101 @@ fn bind(addr: SocketAddr) -> Result<UdpSocket> {
     Ok(socket.into())
 }
 
+/// How long a wait on Zenoh endpoints sleeps between looks at their queues (they have no
+/// file descriptor to poll together).
+const ZENOH_POLL: Duration = Duration::from_micros(200);
+
+impl CarInput {
+    fn new(endpoint: Endpoint, key: Option<Key>) -> Self {
+        CarInput {
+            endpoint,
+            receiver: Receiver::new(key, 16),
+            live: true,
+            taken: 0,
+            lockstep_timeouts: 0,
+        }
+    }
+}
+
+/// The std socket of a UDP endpoint (the simulator's UDP paths only see UDP endpoints).
+fn udp_socket(e: &Endpoint) -> &UdpSocket {
+    match e {
+        Endpoint::Udp(u) => u.socket(),
+        #[cfg(feature = "zenoh")]
+        Endpoint::Zenoh(_) => unreachable!("a UDP path given a Zenoh endpoint"),
+    }
+}
+
 impl Service {
     /// Bind the command sockets (one per car) and prepare the log.
     pub fn new(args: &Args, world: World, race: &RaceConfig, key: Option<Key>) -> Result<Self> {
         let n = world.car_count();
+        let wire = args.transport.open("racecars-sim").context("--transport")?;
         let mut inputs = Vec::with_capacity(n);
-        for k in 0..n {
-            let mut addr = args.listen;
-            if addr.port() != 0 {
-                let port = usize::from(addr.port()) + k;
-                anyhow::ensure!(
-                    port <= usize::from(u16::MAX),
-                    "--listen {}: car {k}'s port {port} is beyond 65535",
-                    args.listen
+        let destinations: Vec<Destination> = match wire {
+            Wire::Udp => {
+                for k in 0..n {
+                    let mut addr = args.listen;
+                    if addr.port() != 0 {
+                        let port = usize::from(addr.port()) + k;
+                        anyhow::ensure!(
+                            port <= usize::from(u16::MAX),
+                            "--listen {}: car {k}'s port {port} is beyond 65535",
+                            args.listen
+                        );
+                        addr.set_port(port as u16);
+                    }
+                    let socket = bind(addr)?;
+                    inputs.push(CarInput::new(
+                        UdpEndpoint::from_std(socket, None)?.into(),
+                        key.clone(),
+                    ));
+                }
+                let local = udp_socket(&inputs[0].endpoint).local_addr()?;
+                let to: Vec<String> = args.send_to.iter().map(|a| a.to_string()).collect();
+                // Tests and scripts read this line to find an ephemeral port.
+                eprintln!(
+                    "racecars-sim: listening on {local}, sending to {}",
+                    to.join(", ")
                 );
-                addr.set_port(port as u16);
+                for (k, c) in inputs.iter().enumerate().skip(1) {
+                    eprintln!(
+                        "racecars-sim: car {k} listening on {}",
+                        udp_socket(&c.endpoint).local_addr()?
+                    );
+                }
+                args.send_to
+                    .iter()
+                    .map(|&addr| Destination {
+                        to: Dest::Udp(addr),
+                        encoder: Encoder::with_random_sender(key.clone()),
+                    })
+                    .collect()
             }
-            let socket = bind(addr)?;
-            socket.set_nonblocking(true)?;
-            inputs.push(CarInput {
-                socket,
-                receiver: Receiver::new(key.clone(), 16),
-                live: true,
-                taken: 0,
-                lockstep_timeouts: 0,
-            });
-        }
-        let local = inputs[0].socket.local_addr()?;
-        let to: Vec<String> = args.send_to.iter().map(|a| a.to_string()).collect();
-        // Tests and scripts read this line to find an ephemeral port.
-        eprintln!(
-            "racecars-sim: listening on {local}, sending to {}",
-            to.join(", ")
-        );
-        for (k, c) in inputs.iter().enumerate().skip(1) {
-            eprintln!(
-                "racecars-sim: car {k} listening on {}",
-                c.socket.local_addr()?
-            );
-        }
+            #[cfg(feature = "zenoh")]
+            Wire::Zenoh(session, keys) => {
+                for k in 0..n {
+                    let sub = keys.command(k as u32);
+                    let e = session
+                        .endpoint(&keys, None, Some(&sub))
+                        .with_context(|| format!("car {k}'s command endpoint"))?;
+                    eprintln!("racecars-sim: car {k} commands on zenoh {sub}");
+                    inputs.push(CarInput::new(e.into(), key.clone()));
+                }
+                let publish = match args.mode {
+                    Mode::FakeVpu => keys.estimates(),
+                    Mode::Truth => keys.truth(),
+                };
+                let e = session
+                    .endpoint(&keys, Some(&publish), None)
+                    .context("the publication endpoint")?;
+                eprintln!("racecars-sim: publishing on zenoh {publish}");
+                vec![Destination {
+                    to: Dest::Endpoint(Box::new(e.into())),
+                    encoder: Encoder::with_random_sender(key.clone()),
+                }]
+            }
+        };
         let log = match &args.log {
             Some(p) => {
                 let f = std::fs::File::create(p)
@@ -271,14 +339,7 @@ impl Service {
         Ok(Service {
             world,
             inputs,
-            destinations: args
-                .send_to
-                .iter()
-                .map(|&addr| Destination {
-                    addr,
-                    encoder: Encoder::with_random_sender(key.clone()),
-                })
-                .collect(),
+            destinations,
             mode: args.mode,
             clock: args.clock,
             truth_period: 1.0 / args.truth_rate,
@@ -339,10 +400,18 @@ impl Service {
     fn send(&mut self, msg: &Message) -> Result<()> {
         for d in &mut self.destinations {
             let n = d.encoder.encode(msg, &mut self.buf)?;
+            let sent = match &d.to {
+                Dest::Udp(addr) => udp_socket(&self.inputs[0].endpoint)
+                    .send_to(&self.buf[..n], addr)
+                    .map(|_| ()),
+                // Nobody subscribed yet is a lost datagram, as for UDP.
+                #[cfg(feature = "zenoh")]
+                Dest::Endpoint(e) => e.send(&self.buf[..n]),
+            };
             // A VCU that is not up yet refuses on loopback (ECONNREFUSED from a previous
             // send): not an error for a simulator, which goes on publishing.
-            match self.inputs[0].socket.send_to(&self.buf[..n], d.addr) {
-                Ok(_) => self.published += 1,
+            match sent {
+                Ok(()) => self.published += 1,
                 Err(e)
                     if matches!(
                         e.kind(),
@@ -424,68 +493,79 @@ impl Service {
         Ok(())
     }
 
-    /// Take every datagram queued on car `k`'s socket; hand each accepted Command to the
-    /// world (in real time at the elapsed wall time since `realtime_start`).
-    fn drain(&mut self, k: usize, realtime_start: Option<Instant>) -> Result<()> {
+    /// Take every datagram queued on car `k`'s endpoint; hand each accepted Command to the
+    /// world (in real time at the elapsed wall time since `realtime_start`). Returns how many
+    /// datagrams it took.
+    fn drain(&mut self, k: usize, realtime_start: Option<Instant>) -> Result<usize> {
         let mut rx = [0u8; 2048];
+        let mut taken = 0;
         loop {
-            match self.inputs[k].socket.recv_from(&mut rx) {
-                Ok((n, from)) => {
-                    if let Some(start) = realtime_start {
-                        let t = start.elapsed().as_secs_f64();
-                        self.advance_to(t);
+            let Some((n, from)) = self.inputs[k]
+                .endpoint
+                .try_recv(&mut rx)
+                .context("receiving commands")?
+            else {
+                return Ok(taken);
+            };
+            taken += 1;
+            if let Some(start) = realtime_start {
+                let t = start.elapsed().as_secs_f64();
+                self.advance_to(t);
+            }
+            let input = &mut self.inputs[k];
+            match input.receiver.try_receive(&rx[..n]) {
+                Ok((_, Message::Command(cmd), _)) => {
+                    self.world.command_car(k, &cmd);
+                    input.taken += 1;
+                    if !input.live {
+                        tracing::info!("car {k}: commands again");
                     }
-                    let input = &mut self.inputs[k];
-                    match input.receiver.try_receive(&rx[..n]) {
-                        Ok((_, Message::Command(cmd), _)) => {
-                            self.world.command_car(k, &cmd);
-                            input.taken += 1;
-                            if !input.live {
-                                tracing::info!("car {k}: commands again");
-                            }
-                            input.live = true;
-                            if let Some(d) = &mut self.director {
-                                d.on_command(k);
-                            }
-                        }
-                        // The VCU's challenge to the fake VPU's estimates (keyed runs): the
-                        // encoder whose sender id it names takes it.
-                        Ok((_, Message::Challenge(c), _)) => {
-                            for d in &mut self.destinations {
-                                d.encoder.take_challenge(&c);
-                            }
-                        }
-                        Ok(_) => {}
-                        Err(rej) => {
-                            // A keyed VCU link not on this session yet: challenge it.
-                            let now = self.wall.elapsed().as_secs_f64();
-                            let enc = &mut self.destinations[0].encoder;
-                            if let Some(len) =
-                                input.receiver.answer(&rej, now, enc, &mut self.reply)
-                            {
-                                let _ = input.socket.send_to(&self.reply[..len], from);
-                            }
-                        }
+                    input.live = true;
+                    if let Some(d) = &mut self.director {
+                        d.on_command(k);
                     }
                 }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock
-                            | std::io::ErrorKind::TimedOut
-                            | std::io::ErrorKind::Interrupted
-                            | std::io::ErrorKind::ConnectionRefused
-                    ) =>
-                {
-                    return Ok(());
+                // The VCU's challenge to the fake VPU's estimates (keyed runs): the
+                // encoder whose sender id it names takes it.
+                Ok((_, Message::Challenge(c), _)) => {
+                    for d in &mut self.destinations {
+                        d.encoder.take_challenge(&c);
+                    }
                 }
-                Err(e) => return Err(e).context("receiving commands"),
+                Ok(_) => {}
+                Err(rej) => {
+                    // A keyed VCU link not on this session yet: challenge it.
+                    let now = self.wall.elapsed().as_secs_f64();
+                    let enc = &mut self.destinations[0].encoder;
+                    if let Some(len) = input.receiver.answer(&rej, now, enc, &mut self.reply) {
+                        let _ = input.endpoint.reply(&from, &self.reply[..len]);
+                    }
+                }
             }
         }
     }
 
+    /// Zenoh: the VCUs' challenges to the published estimates arrive on the publication
+    /// endpoint's reply key, not on a car's command key.
+    #[cfg(feature = "zenoh")]
+    fn take_publication_challenges(&mut self) -> Result<usize> {
+        let mut taken = 0;
+        for d in &mut self.destinations {
+            let mut rx = [0u8; 2048];
+            let Dest::Endpoint(e) = &d.to else { continue };
+            while let Some((n, _)) = e.try_recv(&mut rx).context("receiving challenges")? {
+                taken += 1;
+                let _ = d.encoder.take_challenge_datagram(&rx[..n]);
+            }
+        }
+        Ok(taken)
+    }
+
     /// Wait up to `timeout` for a datagram on any car's socket, then take everything queued.
     fn receive(&mut self, timeout: Duration, realtime_start: Option<Instant>) -> Result<()> {
+        if !matches!(self.inputs[0].endpoint, Endpoint::Udp(_)) {
+            return self.receive_polling(timeout, realtime_start);
+        }
         use std::os::fd::AsRawFd;
         let mut fds = [libc::pollfd {
             fd: -1,
@@ -494,7 +574,7 @@ impl Service {
         }; racecars_protocol::MAX_CARS];
         let n = self.inputs.len();
         for (f, c) in fds.iter_mut().zip(&self.inputs) {
-            f.fd = c.socket.as_raw_fd();
+            f.fd = udp_socket(&c.endpoint).as_raw_fd();
             f.events = libc::POLLIN;
         }
         let ms = timeout.as_secs_f64() * 1e3;
@@ -515,6 +595,33 @@ impl Service {
             self.drain(k, realtime_start)?;
         }
         Ok(())
+    }
+
+    /// Without Zenoh, no publication endpoint.
+    #[cfg(not(feature = "zenoh"))]
+    fn take_publication_challenges(&mut self) -> Result<usize> {
+        Ok(0)
+    }
+
+    /// [`Service::receive`] for endpoints without a file descriptor (Zenoh): look at every
+    /// queue, and sleep [`ZENOH_POLL`] between looks until something came or `timeout` passed.
+    fn receive_polling(
+        &mut self,
+        timeout: Duration,
+        realtime_start: Option<Instant>,
+    ) -> Result<()> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let mut taken = self.take_publication_challenges()?;
+            for k in 0..self.inputs.len() {
+                taken += self.drain(k, realtime_start)?;
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if taken > 0 || left.is_zero() || STOP.load(Ordering::SeqCst) {
+                return Ok(());
+            }
+            std::thread::sleep(left.min(ZENOH_POLL));
+        }
     }
 
     /// Run until the duration, the lap count, the race's end or a signal ends it.

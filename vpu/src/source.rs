@@ -411,13 +411,24 @@ impl FrameSource for DirSource {
 /// A Truth this far (s) behind the last one means the simulator restarted.
 const RESTART_S: f64 = 0.5;
 
+/// Where a [`SyntheticSource`]'s Truth arrives.
+enum TruthIn {
+    /// A UDP socket (`source.listen`), with a read timeout.
+    Udp(UdpSocket),
+    /// A transport endpoint (Zenoh: subscribed to the truth key).
+    #[cfg(feature = "zenoh")]
+    Endpoint(Box<racecars_transport::Endpoint>),
+}
+
 /// The synthetic camera, rendering the newest Truth that arrived.
 pub struct SyntheticSource {
     camera: SyntheticCamera,
-    socket: UdpSocket,
+    input: TruthIn,
     receiver: Receiver,
     buf: Vec<u8>,
-    addr: SocketAddr,
+    addr: Option<SocketAddr>,
+    /// Where the Truth comes from, for `describe`.
+    from: String,
     last_sim_time: Option<Timestamp>,
     /// Frames rendered.
     rendered: u64,
@@ -432,26 +443,75 @@ impl SyntheticSource {
             UdpSocket::bind(listen).with_context(|| format!("source.listen: binding {listen}"))?;
         socket.set_read_timeout(Some(Duration::from_millis(100)))?;
         let addr = socket.local_addr()?;
-        Ok(Self {
+        Ok(Self::new(
             camera,
-            socket,
+            TruthIn::Udp(socket),
+            Some(addr),
+            addr.to_string(),
+        ))
+    }
+
+    /// The Truth from a transport endpoint (`--transport zenoh`: subscribed to the truth
+    /// key); `from` names it in `describe`.
+    #[cfg(feature = "zenoh")]
+    pub fn with_endpoint(
+        camera: SyntheticCamera,
+        endpoint: racecars_transport::Endpoint,
+        from: String,
+    ) -> Self {
+        Self::new(camera, TruthIn::Endpoint(Box::new(endpoint)), None, from)
+    }
+
+    fn new(
+        camera: SyntheticCamera,
+        input: TruthIn,
+        addr: Option<SocketAddr>,
+        from: String,
+    ) -> Self {
+        Self {
+            camera,
+            input,
             receiver: Receiver::new(None, 8),
             buf: vec![0; MAX_DATAGRAM_LEN],
             addr,
+            from,
             last_sim_time: None,
             rendered: 0,
             skipped: 0,
-        })
+        }
     }
 
-    /// Where Truth is received (the bound port when 0 was asked).
-    pub fn local_addr(&self) -> SocketAddr {
+    /// Where Truth is received (the bound port when 0 was asked); `None` for an endpoint
+    /// of another transport.
+    pub fn local_addr(&self) -> Option<SocketAddr> {
         self.addr
     }
 
+    // Without the `zenoh` feature the match has one arm.
+    #[cfg_attr(not(feature = "zenoh"), allow(clippy::infallible_destructuring_match))]
     fn take_truth(&mut self, blocking: bool) -> Result<Option<Truth>> {
-        self.socket.set_nonblocking(!blocking)?;
-        match self.socket.recv(&mut self.buf) {
+        let socket = match &self.input {
+            TruthIn::Udp(s) => s,
+            #[cfg(feature = "zenoh")]
+            TruthIn::Endpoint(e) => {
+                use racecars_transport::Transport;
+                let got = if blocking {
+                    e.recv_timeout(&mut self.buf, Duration::from_millis(100))
+                } else {
+                    e.try_recv(&mut self.buf)
+                }
+                .context("receiving Truth")?;
+                return Ok(match got {
+                    Some((n, _)) => match self.receiver.receive(&self.buf[..n]) {
+                        Some((_, Message::Truth(t))) => Some(t),
+                        _ => None,
+                    },
+                    None => None,
+                });
+            }
+        };
+        socket.set_nonblocking(!blocking)?;
+        match socket.recv(&mut self.buf) {
             Ok(n) => Ok(match self.receiver.receive(&self.buf[..n]) {
                 Some((_, Message::Truth(t))) => Some(t),
                 _ => None,
@@ -529,7 +589,7 @@ impl FrameSource for SyntheticSource {
     }
 
     fn describe(&self) -> String {
-        format!("synthetic camera, Truth on {}", self.addr)
+        format!("synthetic camera, Truth on {}", self.from)
     }
 }
 

@@ -32,12 +32,14 @@ use std::net::SocketAddr;
 use std::task::{Context, Poll};
 use std::time::Duration;
 
+pub mod cli;
 pub mod config;
 pub mod keys;
 mod udp;
 #[cfg(feature = "zenoh")]
 mod zenoh_transport;
 
+pub use cli::{TransportArgs, TransportKind, Wire};
 pub use config::{Mode, ZenohConfig};
 pub use keys::{KeyError, Keys};
 pub use udp::{UdpEndpoint, UdpOptions};

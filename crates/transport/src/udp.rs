@@ -101,6 +101,20 @@ impl UdpEndpoint {
         })
     }
 
+    /// An endpoint of a socket the caller bound and set up itself (options this type does
+    /// not set, such as IP_TOS); it is made nonblocking.
+    pub fn from_std(socket: UdpSocket, dest: Option<SocketAddr>) -> io::Result<Self> {
+        socket.set_nonblocking(true)?;
+        let local = socket.local_addr()?;
+        Ok(UdpEndpoint {
+            socket: Arc::new(socket),
+            local,
+            dest,
+            async_fd: OnceLock::new(),
+            registering: Mutex::new(()),
+        })
+    }
+
     /// The address the socket is bound to (the port chosen when `listen` had port 0).
     pub fn local_addr(&self) -> SocketAddr {
         self.local

@@ -366,6 +366,7 @@ fn run_experiments(a: &RunArgs, out: &mut dyn Write) -> Result<()> {
                 record: Some(mcap.clone()),
                 web: None,
                 realtime: Default::default(),
+                transport: Default::default(),
                 identify: Some(kind),
                 track_override,
             };

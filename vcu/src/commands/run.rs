@@ -35,6 +35,7 @@ use link::{CarLink, DryRunLink, LinkGuard, SerialLink, SimLink};
 use racecars_control::{Controller, NmpcTracker, Tracker};
 use racecars_nmpc::{KinematicNmpc, SlipNmpc};
 use racecars_protocol::{Encoder, Key, Receiver};
+use racecars_transport::{Endpoint, UdpEndpoint, Wire};
 use service::{Service, ServiceParts, ServiceReport, StepEnd};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::io::Write;
@@ -94,6 +95,12 @@ pub struct Args {
     /// Real-time flags of the control thread.
     #[command(flatten)]
     pub realtime: RealtimeArgs,
+    /// `--transport udp|zenoh`, `--zenoh-config`, `--zenoh-track`. With zenoh the estimates
+    /// arrive on `<prefix>/<track>/estimates` and the `sim` link puts the commands on
+    /// `<prefix>/<track>/car/<car_id>/command`; `net.listen` and `link.sim.send_to` are then
+    /// unused.
+    #[command(flatten)]
+    pub transport: racecars_transport::TransportArgs,
     /// `vcu identify run`: drive an identification experiment instead of the preset's plan
     /// (not a flag of `vcu run`).
     #[arg(skip)]
@@ -289,6 +296,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     // The recorder's and the web view's threads start before the real-time flags, so that
     // they do not inherit the control thread's scheduling.
     let outputs = outputs(args, &cfg, &setup)?;
+    let wire = args.transport.open("racecars-vcu").context("--transport")?;
     // The control loop runs on this thread (current-thread runtime): the flags go here, after
     // the planning at start and before the first step.
     if cfg.realtime.any() {
@@ -299,6 +307,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     let opts = ServeOptions {
         stats_every: args.stats_every,
         outputs,
+        wire,
     };
     let (report, outputs) = rt.block_on(async {
         if let Some(t) = driver {
@@ -345,6 +354,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
 struct ServeOptions {
     stats_every: Option<f64>,
     outputs: Option<service::Outputs>,
+    /// The transport `--transport` opened (a Zenoh session is opened before the real-time
+    /// flags, so that zenoh's threads do not inherit them).
+    wire: Wire,
 }
 
 /// `--record` and `--web`, started.
@@ -401,14 +413,52 @@ async fn serve<T: Tracker>(
     let ServeOptions {
         stats_every,
         outputs,
+        wire,
     } = opts;
     use tokio::signal::unix::{SignalKind, signal};
-    let sock = udp_socket(cfg.net.listen, &cfg.net, true)?;
-    let socket = tokio::net::UdpSocket::from_std(sock.into())?;
-    let local = socket.local_addr()?;
-    eprintln!("vcu: listening on {local}, link {:?}", cfg.link.kind);
-    let inner: Box<dyn CarLink> = match cfg.link.kind {
-        LinkKind::Sim => {
+    let (socket, zenoh_link): (Endpoint, Option<Box<dyn CarLink>>) = match wire {
+        Wire::Udp => {
+            let sock = udp_socket(cfg.net.listen, &cfg.net, true)?;
+            let socket = UdpEndpoint::from_std(sock.into(), None)?;
+            let local = socket.local_addr();
+            eprintln!("vcu: listening on {local}, link {:?}", cfg.link.kind);
+            (socket.into(), None)
+        }
+        #[cfg(feature = "zenoh")]
+        Wire::Zenoh(session, keys) => {
+            let estimates = keys.estimates();
+            let socket = session
+                .endpoint(&keys, None, Some(&estimates))
+                .context("the Zenoh estimate endpoint")?;
+            let link = match cfg.link.kind {
+                LinkKind::Sim => {
+                    let to = keys.command(cfg.car_id);
+                    let e = session
+                        .endpoint(&keys, Some(&to), None)
+                        .context("the Zenoh command endpoint")?;
+                    eprintln!(
+                        "vcu: listening on zenoh {estimates}, link {:?} on zenoh {to}",
+                        cfg.link.kind
+                    );
+                    Some(
+                        Box::new(link::TransportLink::new(e.into(), key.clone(), "sim-zenoh"))
+                            as Box<dyn CarLink>,
+                    )
+                }
+                _ => {
+                    eprintln!(
+                        "vcu: listening on zenoh {estimates}, link {:?}",
+                        cfg.link.kind
+                    );
+                    None
+                }
+            };
+            (socket.into(), link)
+        }
+    };
+    let inner: Box<dyn CarLink> = match (cfg.link.kind, zenoh_link) {
+        (_, Some(link)) => link,
+        (LinkKind::Sim, None) => {
             let to = cfg.link.sim.send_to;
             let s = udp_socket(to, &cfg.net, false)?;
             Box::new(SimLink::new(
@@ -418,7 +468,7 @@ async fn serve<T: Tracker>(
                 key.clone(),
             )?)
         }
-        LinkKind::Serial => {
+        (LinkKind::Serial, None) => {
             let s = &cfg.link.serial;
             let mut link = SerialLink::new(
                 s.path.clone(),
@@ -443,7 +493,7 @@ async fn serve<T: Tracker>(
             }
             Box::new(link)
         }
-        LinkKind::DryRun => Box::new(DryRunLink::default()),
+        (LinkKind::DryRun, None) => Box::new(DryRunLink::default()),
     };
     let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
     if let Some(a) = setup.avoidance()? {
@@ -493,9 +543,9 @@ async fn serve<T: Tracker>(
                     // Until an estimate of this car arrives (another car's does not make a
                     // step), or the newest turns stale.
                     let until = tokio::time::Instant::now() + svc.idle_timeout();
-                    while tokio::time::timeout_at(until, svc.socket().readable())
-                        .await
-                        .is_ok()
+                    while let Ok(Ok(())) =
+                        tokio::time::timeout_at(until, racecars_transport::readable(svc.socket()))
+                            .await
                     {
                         if svc.prefetch().unwrap_or(true) {
                             break;

@@ -28,6 +28,9 @@
 use racecars_model::Limits;
 use racecars_protocol::carlink::{Calibration, Frame};
 use racecars_protocol::{Command, Encoder, Key, MAX_DATAGRAM_LEN, Message};
+use racecars_transport::Peer;
+#[cfg(feature = "zenoh")]
+use racecars_transport::{Endpoint, Transport};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -52,7 +55,7 @@ pub trait CarLink {
     /// Send `cmd` (already checked by [`LinkGuard`]); returns whether it went out.
     fn send(&mut self, cmd: &Command) -> bool;
     /// The estimates' source address, for links that answer to it.
-    fn peer_seen(&mut self, _addr: SocketAddr) {}
+    fn peer_seen(&mut self, _from: &Peer) {}
     /// Counters.
     fn stats(&self) -> LinkStats;
     /// The kind's name.
@@ -100,8 +103,8 @@ impl LinkGuard {
         c
     }
     /// See [`CarLink::peer_seen`].
-    pub fn peer_seen(&mut self, addr: SocketAddr) {
-        self.inner.peer_seen(addr);
+    pub fn peer_seen(&mut self, from: &Peer) {
+        self.inner.peer_seen(from);
     }
     /// Counters of the link and the guard.
     pub fn stats(&self) -> LinkStats {
@@ -113,6 +116,74 @@ impl LinkGuard {
     /// The kind's name.
     pub fn kind(&self) -> &'static str {
         self.inner.kind()
+    }
+}
+
+/// `sim` over a [`Transport`] endpoint (`--transport zenoh`: puts on car K's command key):
+/// the same datagrams as [`SimLink`]'s, with the simulator's challenges arriving on the
+/// endpoint's own reply key.
+#[cfg(feature = "zenoh")]
+pub struct TransportLink {
+    endpoint: Endpoint,
+    encoder: Encoder,
+    buf: Vec<u8>,
+    stats: LinkStats,
+    kind: &'static str,
+}
+
+#[cfg(feature = "zenoh")]
+impl TransportLink {
+    /// A link that sends every command through `endpoint` (its publish key or address);
+    /// `kind` names it in the report.
+    pub fn new(endpoint: Endpoint, key: Option<Key>, kind: &'static str) -> Self {
+        TransportLink {
+            endpoint,
+            encoder: Encoder::with_random_sender(key),
+            buf: vec![0; MAX_DATAGRAM_LEN],
+            stats: LinkStats::default(),
+            kind,
+        }
+    }
+
+    /// Takes the simulator's challenges queued on the endpoint (see [`SimLink`]).
+    fn take_challenges(&mut self) {
+        while let Ok(Some((n, _))) = self.endpoint.try_recv(&mut self.buf) {
+            if let Ok(true) = self.encoder.take_challenge_datagram(&self.buf[..n]) {
+                self.stats.challenges += 1;
+            }
+        }
+    }
+}
+
+#[cfg(feature = "zenoh")]
+impl CarLink for TransportLink {
+    fn send(&mut self, cmd: &Command) -> bool {
+        self.take_challenges();
+        let n = match self.encoder.encode(&Message::Command(*cmd), &mut self.buf) {
+            Ok(n) => n,
+            Err(e) => {
+                tracing::error!("encoding a command: {e}");
+                self.stats.dropped += 1;
+                return false;
+            }
+        };
+        match self.endpoint.send(&self.buf[..n]) {
+            Ok(()) => {
+                self.stats.sent += 1;
+                true
+            }
+            Err(e) => {
+                tracing::debug!("sending a command: {e}");
+                self.stats.dropped += 1;
+                false
+            }
+        }
+    }
+    fn stats(&self) -> LinkStats {
+        self.stats
+    }
+    fn kind(&self) -> &'static str {
+        self.kind
     }
 }
 
@@ -185,9 +256,9 @@ impl CarLink for SimLink {
             }
         }
     }
-    fn peer_seen(&mut self, addr: SocketAddr) {
-        if self.reply_to_sender {
-            self.to = addr;
+    fn peer_seen(&mut self, from: &Peer) {
+        if let (true, Peer::Udp(addr)) = (self.reply_to_sender, from) {
+            self.to = *addr;
         }
     }
     fn stats(&self) -> LinkStats {

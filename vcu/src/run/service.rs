@@ -21,6 +21,7 @@ use racecars_protocol::{
 };
 use racecars_simulator::geometry::OrientedBox;
 use racecars_track::{Track, Vec2};
+use racecars_transport::{Endpoint, Transport};
 use std::time::Instant;
 
 /// The phase histograms of the steps.
@@ -163,7 +164,7 @@ pub struct ServiceReport {
 /// The service's state.
 pub struct Service<T: Tracker> {
     interval: Option<Interval>,
-    socket: tokio::net::UdpSocket,
+    socket: Endpoint,
     rx: Receiver,
     challenger: Encoder,
     buf: Vec<u8>,
@@ -251,8 +252,9 @@ struct Interval {
 
 /// What a service needs at start.
 pub struct ServiceParts<T: Tracker> {
-    /// The bound estimate socket.
-    pub socket: tokio::net::UdpSocket,
+    /// The estimate input: the bound UDP socket, or a Zenoh endpoint subscribed to the
+    /// estimates key.
+    pub socket: Endpoint,
     /// The receiver (key, senders).
     pub rx: Receiver,
     /// Writes the challenges to new senders (keyed: same key as `rx`).
@@ -431,8 +433,8 @@ impl<T: Tracker> Service<T> {
         }
     }
 
-    /// The socket, to wait on.
-    pub fn socket(&self) -> &tokio::net::UdpSocket {
+    /// The estimate endpoint, to wait on (`racecars_transport::readable`).
+    pub fn socket(&self) -> &Endpoint {
         &self.socket
     }
 
@@ -464,65 +466,52 @@ impl<T: Tracker> Service<T> {
 
     fn drain(&mut self) -> std::io::Result<()> {
         loop {
-            match self.socket.try_recv_from(&mut self.buf) {
-                Ok((n, from)) => {
-                    let e = match self.rx.try_receive(&self.buf[..n]) {
-                        Ok((_, Message::StateEstimate(e), _)) if e.car_id == self.car_id => e,
-                        Ok((_, Message::StateEstimate(_), _)) => {
-                            // Another car's estimate of the same stream (a race): its car is
-                            // in this car's own estimates' obstacles.
-                            self.other_car_estimates += 1;
-                            continue;
-                        }
-                        Ok(_) => continue,
-                        Err(rej) => {
-                            // A keyed sender not on this session yet: challenge its source.
-                            let now = secs(self.start, Instant::now());
-                            if let Some(len) =
-                                self.rx
-                                    .answer(&rej, now, &mut self.challenger, &mut self.reply)
-                            {
-                                // Lost with the socket full: the sender's next datagram asks again.
-                                let _ = self.socket.try_send_to(&self.reply[..len], from);
-                            }
-                            continue;
-                        }
-                    };
-                    let at = Instant::now();
-                    // Freshest by capture time; a newer datagram with an older frame (a second
-                    // VPU, or a restarted one) does not replace a newer frame.
-                    let newer = self
-                        .latest
-                        .as_ref()
-                        .is_none_or(|l| !self.arrived || e.capture_time >= l.capture_time);
-                    // The estimator takes every one, at its capture time on this clock (the
-                    // EKF puts an out-of-order frame where it belongs).
-                    let (age, comparable) =
-                        predict::latency(e.capture_time, e.send_time, realtime_now(), 0.0);
-                    self.filter.on_estimate_read(
-                        &e,
-                        secs(self.start, at),
-                        comparable.then_some(age),
-                    );
-                    if newer {
-                        self.watchdog.on_estimate(secs(self.start, at), e.status);
-                        self.latest_rx = secs(self.start, at);
-                        self.latest_rx_instant = at;
-                        self.latest = Some(e);
-                        self.arrived = true;
-                        self.link.peer_seen(from);
-                    }
+            // The UDP endpoint skips the ICMP reports of earlier sends and signals.
+            let Some((n, from)) = self.socket.try_recv(&mut self.buf)? else {
+                return Ok(());
+            };
+            let e = match self.rx.try_receive(&self.buf[..n]) {
+                Ok((_, Message::StateEstimate(e), _)) if e.car_id == self.car_id => e,
+                Ok((_, Message::StateEstimate(_), _)) => {
+                    // Another car's estimate of the same stream (a race): its car is
+                    // in this car's own estimates' obstacles.
+                    self.other_car_estimates += 1;
+                    continue;
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(()),
-                // ICMP errors of earlier sends, signals: not the socket's end.
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::ConnectionRefused
-                            | std::io::ErrorKind::ConnectionReset
-                            | std::io::ErrorKind::Interrupted
-                    ) => {}
-                Err(e) => return Err(e),
+                Ok(_) => continue,
+                Err(rej) => {
+                    // A keyed sender not on this session yet: challenge its source.
+                    let now = secs(self.start, Instant::now());
+                    if let Some(len) =
+                        self.rx
+                            .answer(&rej, now, &mut self.challenger, &mut self.reply)
+                    {
+                        // Lost with the socket full: the sender's next datagram asks again.
+                        let _ = self.socket.reply(&from, &self.reply[..len]);
+                    }
+                    continue;
+                }
+            };
+            let at = Instant::now();
+            // Freshest by capture time; a newer datagram with an older frame (a second
+            // VPU, or a restarted one) does not replace a newer frame.
+            let newer = self
+                .latest
+                .as_ref()
+                .is_none_or(|l| !self.arrived || e.capture_time >= l.capture_time);
+            // The estimator takes every one, at its capture time on this clock (the
+            // EKF puts an out-of-order frame where it belongs).
+            let (age, comparable) =
+                predict::latency(e.capture_time, e.send_time, realtime_now(), 0.0);
+            self.filter
+                .on_estimate_read(&e, secs(self.start, at), comparable.then_some(age));
+            if newer {
+                self.watchdog.on_estimate(secs(self.start, at), e.status);
+                self.latest_rx = secs(self.start, at);
+                self.latest_rx_instant = at;
+                self.latest = Some(e);
+                self.arrived = true;
+                self.link.peer_seen(&from);
             }
         }
     }

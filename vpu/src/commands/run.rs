@@ -44,6 +44,7 @@ use crate::setup;
 use crate::source::{self, FrameSource, SyntheticSource};
 use crate::stats::{FramePhases, PhaseReport, PhaseStats};
 use crate::video::AnnotatedVideo;
+use racecars_transport::Wire;
 
 /// `vpu run` options.
 #[derive(Debug, Parser)]
@@ -98,6 +99,70 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// `--transport udp|zenoh`, `--zenoh-config`, `--zenoh-track`. With zenoh the estimates
+    /// go out on `<prefix>/<track>/estimates` (one put per estimate, to every VCU) and the
+    /// synthetic source takes the Truth from `<prefix>/<track>/truth`; `--send-to`,
+    /// `--also-send-to` and `--listen` are then unused.
+    #[command(flatten)]
+    pub transport: racecars_transport::TransportArgs,
+}
+
+/// Where the estimates go: UDP (one socket, a datagram per destination address) or one
+/// transport endpoint (a Zenoh put reaches every subscribed VCU).
+enum EstimateOut {
+    Udp {
+        socket: UdpSocket,
+        destinations: Vec<SocketAddr>,
+    },
+    #[cfg(feature = "zenoh")]
+    Endpoint(Box<racecars_transport::Endpoint>),
+}
+
+impl EstimateOut {
+    /// How many destinations (an encoder each: a keyed VCU has a session of its own).
+    fn len(&self) -> usize {
+        match self {
+            EstimateOut::Udp { destinations, .. } => destinations.len(),
+            #[cfg(feature = "zenoh")]
+            EstimateOut::Endpoint(_) => 1,
+        }
+    }
+
+    /// The next datagram that came back (a keyed VCU's challenge), without waiting.
+    fn try_recv(&self, buf: &mut [u8]) -> Option<usize> {
+        match self {
+            EstimateOut::Udp { socket, .. } => socket.recv(buf).ok(),
+            #[cfg(feature = "zenoh")]
+            EstimateOut::Endpoint(e) => {
+                use racecars_transport::Transport;
+                e.try_recv(buf).ok().flatten().map(|(n, _)| n)
+            }
+        }
+    }
+
+    /// Send `datagram` to destination `i`.
+    fn send(&self, i: usize, datagram: &[u8]) -> std::io::Result<()> {
+        match self {
+            EstimateOut::Udp {
+                socket,
+                destinations,
+            } => socket.send_to(datagram, destinations[i]).map(|_| ()),
+            #[cfg(feature = "zenoh")]
+            EstimateOut::Endpoint(e) => {
+                use racecars_transport::Transport;
+                e.send(datagram)
+            }
+        }
+    }
+
+    /// Destination `i`, for messages.
+    fn describe(&self, i: usize) -> String {
+        match self {
+            EstimateOut::Udp { destinations, .. } => destinations[i].to_string(),
+            #[cfg(feature = "zenoh")]
+            EstimateOut::Endpoint(e) => format!("{e:?}"),
+        }
+    }
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -287,6 +352,7 @@ pub fn run(args: &Args) -> Result<()> {
                 .join(", ")
         );
     }
+    let wire = args.transport.open("racecars-vpu").context("--transport")?;
     let (mut src, calibration): (Box<dyn FrameSource>, _) = match &cfg.source {
         SourceConfig::Synthetic { scene, listen } => {
             let scene_cfg = match scene {
@@ -295,8 +361,24 @@ pub fn run(args: &Args) -> Result<()> {
             };
             let camera = SyntheticCamera::new(&scene_cfg, &track)?;
             let cal = setup::calibration(&cfg, Some(&camera), &track)?;
-            let s = SyntheticSource::bind(camera, args.listen.unwrap_or(*listen))?;
-            eprintln!("vpu: truth on {}", s.local_addr());
+            let s = match &wire {
+                Wire::Udp => {
+                    let s = SyntheticSource::bind(camera, args.listen.unwrap_or(*listen))?;
+                    if let Some(a) = s.local_addr() {
+                        eprintln!("vpu: truth on {a}");
+                    }
+                    s
+                }
+                #[cfg(feature = "zenoh")]
+                Wire::Zenoh(session, keys) => {
+                    let truth = keys.truth();
+                    let e = session
+                        .endpoint(keys, None, Some(&truth))
+                        .context("the Zenoh truth endpoint")?;
+                    eprintln!("vpu: truth on zenoh {truth}");
+                    SyntheticSource::with_endpoint(camera, e.into(), format!("zenoh {truth}"))
+                }
+            };
             (Box::new(s), cal)
         }
         other => {
@@ -308,28 +390,43 @@ pub fn run(args: &Args) -> Result<()> {
         src = Box::new(source::Paced::new(src));
     }
     tracing::info!("source: {}", src.describe());
-    let socket = UdpSocket::bind(if send_to.is_ipv4() {
-        "0.0.0.0:0"
-    } else {
-        "[::]:0"
-    })
-    .context("binding the estimate socket")?;
-    // Non-blocking: the VCU's challenges are read from it between frames.
-    socket
-        .set_nonblocking(true)
-        .context("the estimate socket")?;
-    if cfg.net.send_to == send_to.to_string() {
-        eprintln!("vpu: sending to {send_to}");
-    } else {
-        eprintln!("vpu: sending to {send_to} ({})", cfg.net.send_to);
-    }
-    for a in &also {
-        eprintln!("vpu: also sending to {a}");
-    }
+    let out = match &wire {
+        Wire::Udp => {
+            let socket = UdpSocket::bind(if send_to.is_ipv4() {
+                "0.0.0.0:0"
+            } else {
+                "[::]:0"
+            })
+            .context("binding the estimate socket")?;
+            // Non-blocking: the VCU's challenges are read from it between frames.
+            socket
+                .set_nonblocking(true)
+                .context("the estimate socket")?;
+            if cfg.net.send_to == send_to.to_string() {
+                eprintln!("vpu: sending to {send_to}");
+            } else {
+                eprintln!("vpu: sending to {send_to} ({})", cfg.net.send_to);
+            }
+            for a in &also {
+                eprintln!("vpu: also sending to {a}");
+            }
+            EstimateOut::Udp {
+                socket,
+                destinations: std::iter::once(send_to).chain(also).collect(),
+            }
+        }
+        #[cfg(feature = "zenoh")]
+        Wire::Zenoh(session, keys) => {
+            let estimates = keys.estimates();
+            let e = session
+                .endpoint(keys, Some(&estimates), None)
+                .context("the Zenoh estimate endpoint")?;
+            eprintln!("vpu: sending to zenoh {estimates}");
+            EstimateOut::Endpoint(Box::new(e.into()))
+        }
+    };
     // One encoder per destination: a keyed VCU has a session of its own.
-    let destinations: Vec<SocketAddr> = std::iter::once(send_to).chain(also).collect();
-    let mut encoders: Vec<Encoder> = destinations
-        .iter()
+    let mut encoders: Vec<Encoder> = (0..out.len())
         .map(|_| Encoder::with_random_sender(key.clone()))
         .collect();
     let cars: Vec<usize> = cfg
@@ -445,7 +542,7 @@ pub fn run(args: &Args) -> Result<()> {
             source::realtime_now()
         };
         // A keyed VCU answers a sender that is not on its session with a challenge.
-        while let Ok(n) = socket.recv(&mut buf) {
+        while let Some(n) = out.try_recv(&mut buf) {
             for encoder in &mut encoders {
                 if let Ok(true) = encoder.take_challenge_datagram(&buf[..n]) {
                     summary.challenges_taken += 1;
@@ -459,7 +556,7 @@ pub fn run(args: &Args) -> Result<()> {
             if !ok {
                 est = lost_estimate(est);
             }
-            for (encoder, to) in encoders.iter_mut().zip(&destinations) {
+            for (i, encoder) in encoders.iter_mut().enumerate() {
                 let encoded = match encoder.encode(&Message::StateEstimate(est.clone()), &mut buf) {
                     Ok(n) => Ok(n),
                     Err(e) => {
@@ -470,12 +567,12 @@ pub fn run(args: &Args) -> Result<()> {
                     }
                 };
                 match encoded {
-                    Ok(n) => match socket.send_to(&buf[..n], to) {
-                        Ok(_) => summary.sent += 1,
+                    Ok(n) => match out.send(i, &buf[..n]) {
+                        Ok(()) => summary.sent += 1,
                         Err(e) => {
                             summary.send_errors += 1;
                             if summary.send_errors == 1 {
-                                tracing::warn!("sending to {to}: {e}");
+                                tracing::warn!("sending to {}: {e}", out.describe(i));
                             }
                         }
                     },
