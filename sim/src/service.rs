@@ -252,7 +252,7 @@ impl Service {
     /// Bind the command sockets (one per car) and prepare the log.
     pub fn new(args: &Args, world: World, race: &RaceConfig, key: Option<Key>) -> Result<Self> {
         let n = world.car_count();
-        let wire = args.transport.open("racecars-sim").context("--transport")?;
+        let wire = args.transport.open("racecars-sim")?;
         let mut inputs = Vec::with_capacity(n);
         let destinations: Vec<Destination> = match wire {
             Wire::Udp => {

@@ -296,7 +296,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
     // The recorder's and the web view's threads start before the real-time flags, so that
     // they do not inherit the control thread's scheduling.
     let outputs = outputs(args, &cfg, &setup)?;
-    let wire = args.transport.open("racecars-vcu").context("--transport")?;
+    let wire = args.transport.open("racecars-vcu")?;
     // The control loop runs on this thread (current-thread runtime): the flags go here, after
     // the planning at start and before the first step.
     if cfg.realtime.any() {

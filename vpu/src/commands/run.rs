@@ -352,7 +352,7 @@ pub fn run(args: &Args) -> Result<()> {
                 .join(", ")
         );
     }
-    let wire = args.transport.open("racecars-vpu").context("--transport")?;
+    let wire = args.transport.open("racecars-vpu")?;
     let (mut src, calibration): (Box<dyn FrameSource>, _) = match &cfg.source {
         SourceConfig::Synthetic { scene, listen } => {
             let scene_cfg = match scene {
