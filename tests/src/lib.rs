@@ -205,3 +205,57 @@ impl Service {
         }
     }
 }
+
+/// The checks of every race test (tests/tests/race.rs, race_zenoh.rs): what a race must do
+/// whatever the racing (the module docs of race.rs say which and why), then each VCU stopped
+/// and its report checked; each car's figures and each VCU's estimate-in-to-command-out
+/// latency printed under `what`.
+pub fn check_race(what: &str, summary: &serde_json::Value, vcus: Vec<Service>, laps: u64) {
+    let race = &summary["race"];
+    assert_eq!(race["phase"], "finished", "{race:#}");
+    let cars = race["cars"].as_array().expect("cars");
+    assert_eq!(cars.len(), 3);
+    for c in cars {
+        // Every car left the grid and drove a lap (one that left the track for good after a
+        // contact does not finish: that is the racing's figure, reported, not asserted).
+        assert!(!c["laps"].as_array().expect("laps").is_empty(), "{c:#}");
+        eprintln!(
+            "{what}: car {}: position {}, laps {}, contacts {}, off-track steps {}, overtakes {}",
+            c["id"],
+            c["finish_position"],
+            c["laps"],
+            c["contacts"],
+            c["off_track_steps"],
+            c["overtakes"]
+        );
+    }
+    let sum = |k: &str| cars.iter().map(|c| c[k].as_u64().unwrap()).sum::<u64>();
+    assert_eq!(sum("overtakes"), sum("overtaken"));
+    // The winner took the flag after the race's laps, and on a slow-to-fast grid someone
+    // passed.
+    assert_eq!(cars[0]["finished"], true, "{race:#}");
+    assert_eq!(
+        cars[0]["laps"].as_array().unwrap().len() as u64,
+        laps,
+        "{race:#}"
+    );
+    assert!(sum("overtakes") >= 1, "{race:#}");
+    for (k, v) in vcus.into_iter().enumerate() {
+        v.terminate();
+        let out = v.finish(Duration::from_secs(20));
+        let r: serde_json::Value = serde_json::from_str(&out).expect("vcu report");
+        assert_eq!(r["car_id"].as_u64(), Some(k as u64));
+        assert!(
+            r["other_car_estimates"].as_u64().unwrap() > 100,
+            "car {k}'s VCU saw the other cars' estimates: {}",
+            r["other_car_estimates"]
+        );
+        assert!(r["commands"].as_u64().unwrap() > 100, "{r:#}");
+        let p = &r["phases_ms"]["estimate_in_to_command_out"];
+        eprintln!(
+            "{what}: VCU {k} estimate in to command out: median {} ms, p99 {} ms, \
+             max {} ms",
+            p["median"], p["p99"], p["max"]
+        );
+    }
+}

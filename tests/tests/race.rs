@@ -14,7 +14,7 @@
 //! racing cars does not hold them at the goals yet (README, "Racing several cars"),
 //! and real time on a shared machine makes each race different.
 
-use racecars_integration::{Service, repo_file, temp_dir};
+use racecars_integration::{Service, check_race, repo_file, temp_dir};
 use std::time::Duration;
 
 const PACES: [f64; 3] = [0.7, 0.85, 1.0];
@@ -59,50 +59,6 @@ fn free_block(n: u16) -> u16 {
         {
             return base;
         }
-    }
-}
-
-fn check_race(summary: &serde_json::Value, vcus: Vec<Service>, laps: u64) {
-    let race = &summary["race"];
-    assert_eq!(race["phase"], "finished", "{race:#}");
-    let cars = race["cars"].as_array().expect("cars");
-    assert_eq!(cars.len(), 3);
-    for c in cars {
-        // Every car left the grid and drove a lap (one that left the track for good after a
-        // contact does not finish: that is the racing's figure, reported, not asserted).
-        assert!(!c["laps"].as_array().expect("laps").is_empty(), "{c:#}");
-        eprintln!(
-            "car {}: position {}, laps {}, contacts {}, off-track steps {}, overtakes {}",
-            c["id"],
-            c["finish_position"],
-            c["laps"],
-            c["contacts"],
-            c["off_track_steps"],
-            c["overtakes"]
-        );
-    }
-    let sum = |k: &str| cars.iter().map(|c| c[k].as_u64().unwrap()).sum::<u64>();
-    assert_eq!(sum("overtakes"), sum("overtaken"));
-    // The winner took the flag after the race's laps, and on a slow-to-fast grid someone
-    // passed.
-    assert_eq!(cars[0]["finished"], true, "{race:#}");
-    assert_eq!(
-        cars[0]["laps"].as_array().unwrap().len() as u64,
-        laps,
-        "{race:#}"
-    );
-    assert!(sum("overtakes") >= 1, "{race:#}");
-    for (k, v) in vcus.into_iter().enumerate() {
-        v.terminate();
-        let out = v.finish(Duration::from_secs(20));
-        let r: serde_json::Value = serde_json::from_str(&out).expect("vcu report");
-        assert_eq!(r["car_id"].as_u64(), Some(k as u64));
-        assert!(
-            r["other_car_estimates"].as_u64().unwrap() > 100,
-            "car {k}'s VCU saw the other cars' estimates: {}",
-            r["other_car_estimates"]
-        );
-        assert!(r["commands"].as_u64().unwrap() > 100, "{r:#}");
     }
 }
 
@@ -203,7 +159,7 @@ fn three_cars_race_over_udp_and_a_killed_vcu_stops_its_car_and_rejoins() {
         top0.max(top2) > 1.0,
         "a car raced on while car 1 stood: {top0}, {top2}"
     );
-    check_race(&summary, vcus, 3);
+    check_race("udp, fake VPU", &summary, vcus, 3);
 }
 
 #[test]
@@ -259,5 +215,5 @@ fn three_cars_race_from_pixels_one_vpu_tracking_them_all() {
     let v: serde_json::Value =
         serde_json::from_str(&vpu.finish(Duration::from_secs(20))).expect("vpu summary");
     assert!(v["sent"].as_u64().unwrap() > 300, "{v:#}");
-    check_race(&summary, vcus, 2);
+    check_race("udp, pixels", &summary, vcus, 2);
 }

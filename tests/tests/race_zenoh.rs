@@ -14,7 +14,7 @@
 //! estimate-in-to-command-out p99 (the goal is <= 2 ms with 3 cars over Zenoh).
 #![cfg(feature = "zenoh")]
 
-use racecars_integration::{Service, repo_file, temp_dir};
+use racecars_integration::{Service, check_race, repo_file, temp_dir};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -104,56 +104,6 @@ fn sim(mode: &str, config: &Path, track: &str) -> Service {
     s
 }
 
-fn check_race(what: &str, summary: &serde_json::Value, vcus: Vec<Service>, laps: u64) {
-    let race = &summary["race"];
-    assert_eq!(race["phase"], "finished", "{race:#}");
-    let cars = race["cars"].as_array().expect("cars");
-    assert_eq!(cars.len(), 3);
-    for c in cars {
-        // Every car left the grid and drove a lap (one that left the track for good after a
-        // contact does not finish: that is the racing's figure, reported, not asserted).
-        assert!(!c["laps"].as_array().expect("laps").is_empty(), "{c:#}");
-        eprintln!(
-            "{what}: car {}: position {}, laps {}, contacts {}, off-track steps {}, overtakes {}",
-            c["id"],
-            c["finish_position"],
-            c["laps"],
-            c["contacts"],
-            c["off_track_steps"],
-            c["overtakes"]
-        );
-    }
-    let sum = |k: &str| cars.iter().map(|c| c[k].as_u64().unwrap()).sum::<u64>();
-    assert_eq!(sum("overtakes"), sum("overtaken"));
-    // The winner took the flag after the race's laps, and on a slow-to-fast grid someone
-    // passed.
-    assert_eq!(cars[0]["finished"], true, "{race:#}");
-    assert_eq!(
-        cars[0]["laps"].as_array().unwrap().len() as u64,
-        laps,
-        "{race:#}"
-    );
-    assert!(sum("overtakes") >= 1, "{race:#}");
-    for (k, v) in vcus.into_iter().enumerate() {
-        v.terminate();
-        let out = v.finish(Duration::from_secs(20));
-        let r: serde_json::Value = serde_json::from_str(&out).expect("vcu report");
-        assert_eq!(r["car_id"].as_u64(), Some(k as u64));
-        assert!(
-            r["other_car_estimates"].as_u64().unwrap() > 100,
-            "car {k}'s VCU saw the other cars' estimates: {}",
-            r["other_car_estimates"]
-        );
-        assert!(r["commands"].as_u64().unwrap() > 100, "{r:#}");
-        let p = &r["phases_ms"]["estimate_in_to_command_out"];
-        eprintln!(
-            "{what}: VCU {k} over Zenoh: estimate in to command out: median {} ms, p99 {} ms, \
-             max {} ms",
-            p["median"], p["p99"], p["max"]
-        );
-    }
-}
-
 #[test]
 fn three_cars_race_over_zenoh_from_the_fake_vpu() {
     let _one = ONE_RACE.lock().unwrap_or_else(|e| e.into_inner());
@@ -164,7 +114,7 @@ fn three_cars_race_over_zenoh_from_the_fake_vpu() {
     let vcus: Vec<Service> = (0..3).map(|k| vcu(k, &peer, &track)).collect();
     let out = sim.finish(Duration::from_secs(120));
     let summary: serde_json::Value = serde_json::from_str(&out).expect("sim summary");
-    check_race("fake VPU", &summary, vcus, 2);
+    check_race("zenoh, fake VPU", &summary, vcus, 2);
 }
 
 #[test]
@@ -189,5 +139,5 @@ fn three_cars_race_over_zenoh_from_pixels() {
     let v: serde_json::Value =
         serde_json::from_str(&vpu.finish(Duration::from_secs(20))).expect("vpu summary");
     assert!(v["sent"].as_u64().unwrap() > 300, "{v:#}");
-    check_race("pixels", &summary, vcus, 2);
+    check_race("zenoh, pixels", &summary, vcus, 2);
 }
