@@ -4,30 +4,13 @@
 //! a simple line follower in the test (no sockets, no sleeps).
 
 use racecars_model::CarParams;
-use racecars_protocol::{Command, Timestamp};
+use racecars_protocol::Command;
 use racecars_simulator::config::ObstacleConfig;
 use racecars_simulator::race::Phase;
 use racecars_simulator::{RaceDirector, SimConfig, World};
 
-fn track() -> racecars_track::Track {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/tracks/default.csv"
-    );
-    racecars_track::from_file(path)
-        .expect("default track")
-        .track
-}
-
-fn cmd(steering: f64, duty_cycle: f64) -> Command {
-    Command {
-        seq: 0,
-        steering,
-        duty_cycle,
-        estimate_seq: 0,
-        issue_time: Timestamp(0),
-    }
-}
+mod common;
+use common::{cmd, track};
 
 /// A line follower for the tests: steer to the point 0.25 m ahead on the centre line shifted
 /// by `offset`, at duty `duty`.

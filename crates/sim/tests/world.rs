@@ -2,29 +2,11 @@
 //! contacts and laps, on the simulation clock (no sockets, no sleeps).
 
 use racecars_model::CarParams;
-use racecars_protocol::{Command, Timestamp};
 use racecars_simulator::config::ObstacleConfig;
 use racecars_simulator::{SimConfig, World};
 
-fn track() -> racecars_track::Track {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/tracks/default.csv"
-    );
-    racecars_track::from_file(path)
-        .expect("default track")
-        .track
-}
-
-fn cmd(steering: f64, duty_cycle: f64) -> Command {
-    Command {
-        seq: 0,
-        steering,
-        duty_cycle,
-        estimate_seq: 0,
-        issue_time: Timestamp(0),
-    }
-}
+mod common;
+use common::{cmd, track};
 
 /// Drive with a fixed command, repeated every 10 ms (the VCU's rate), until `t_end`.
 fn drive(w: &mut World, steering: f64, duty: f64, t_end: f64) {

@@ -119,6 +119,24 @@ impl LinkGuard {
     }
 }
 
+/// `cmd` encoded into `buf` for a datagram link; an encoding error is logged and counted as
+/// dropped (none).
+fn encode_command(
+    encoder: &mut Encoder,
+    cmd: &Command,
+    buf: &mut [u8],
+    stats: &mut LinkStats,
+) -> Option<usize> {
+    match encoder.encode(&Message::Command(*cmd), buf) {
+        Ok(n) => Some(n),
+        Err(e) => {
+            tracing::error!("encoding a command: {e}");
+            stats.dropped += 1;
+            None
+        }
+    }
+}
+
 /// `sim` over a [`Transport`] endpoint (`--transport zenoh`: puts on car K's command key):
 /// the same datagrams as [`SimLink`]'s, with the simulator's challenges arriving on the
 /// endpoint's own reply key.
@@ -159,13 +177,8 @@ impl TransportLink {
 impl CarLink for TransportLink {
     fn send(&mut self, cmd: &Command) -> bool {
         self.take_challenges();
-        let n = match self.encoder.encode(&Message::Command(*cmd), &mut self.buf) {
-            Ok(n) => n,
-            Err(e) => {
-                tracing::error!("encoding a command: {e}");
-                self.stats.dropped += 1;
-                return false;
-            }
+        let Some(n) = encode_command(&mut self.encoder, cmd, &mut self.buf, &mut self.stats) else {
+            return false;
         };
         match self.endpoint.send(&self.buf[..n]) {
             Ok(()) => {
@@ -235,13 +248,8 @@ impl SimLink {
 impl CarLink for SimLink {
     fn send(&mut self, cmd: &Command) -> bool {
         self.take_challenges();
-        let n = match self.encoder.encode(&Message::Command(*cmd), &mut self.buf) {
-            Ok(n) => n,
-            Err(e) => {
-                tracing::error!("encoding a command: {e}");
-                self.stats.dropped += 1;
-                return false;
-            }
+        let Some(n) = encode_command(&mut self.encoder, cmd, &mut self.buf, &mut self.stats) else {
+            return false;
         };
         match self.socket.send_to(&self.buf[..n], self.to) {
             Ok(_) => {
