@@ -9,7 +9,7 @@
 use core::ops::{Add, Div, Mul, Neg, Sub};
 
 /// The scalar operations the model equations need. Implemented by `f64` and [`Dual<N>`].
-pub(crate) trait Real:
+pub trait Real:
     Copy
     + Add<Output = Self>
     + Sub<Output = Self>
@@ -25,13 +25,20 @@ pub(crate) trait Real:
     fn re(self) -> f64;
     /// A constant (zero gradient).
     fn cst(v: f64) -> Self;
+    /// `sin(x)`.
     fn sin(self) -> Self;
+    /// `cos(x)`.
     fn cos(self) -> Self;
+    /// `tan(x)`.
     fn tan(self) -> Self;
+    /// `atan(x)`.
     fn atan(self) -> Self;
+    /// `tanh(x)`.
     fn tanh(self) -> Self;
     /// `|x|`; its derivative at 0 is taken as 0 (only used in `x |x|`, which is C1).
     fn abs(self) -> Self;
+    /// `sqrt(x)`, for `x > 0`.
+    fn sqrt(self) -> Self;
 }
 
 impl Real for f64 {
@@ -67,21 +74,25 @@ impl Real for f64 {
     fn abs(self) -> Self {
         f64::abs(self)
     }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
 }
 
 /// A value and its gradient with respect to `N` seeded variables.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct Dual<const N: usize> {
+pub struct Dual<const N: usize> {
     /// Value.
-    pub(crate) re: f64,
+    pub re: f64,
     /// Gradient.
-    pub(crate) du: [f64; N],
+    pub du: [f64; N],
 }
 
 impl<const N: usize> Dual<N> {
     /// The `i`-th independent variable with value `re` (gradient = unit vector `e_i`).
     #[inline(always)]
-    pub(crate) fn var(re: f64, i: usize) -> Self {
+    pub fn var(re: f64, i: usize) -> Self {
         let mut du = [0.0; N];
         du[i] = 1.0;
         Self { re, du }
@@ -245,6 +256,11 @@ impl<const N: usize> Real for Dual<N> {
     fn abs(self) -> Self {
         if self.re < 0.0 { -self } else { self }
     }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        let r = self.re.sqrt();
+        self.chain(r, 0.5 / r)
+    }
 }
 
 #[cfg(test)]
@@ -257,7 +273,12 @@ mod tests {
     fn unary_and_binary_rules_match_central_differences() {
         type D = Dual<2>;
         type Case = (&'static str, fn(D, D) -> D, fn(f64, f64) -> f64);
-        let funcs: [Case; 9] = [
+        let funcs: [Case; 10] = [
+            (
+                "sqrt",
+                |a, b| (a * b + 1.0).sqrt(),
+                |a, b| (a * b + 1.0).sqrt(),
+            ),
             ("mul", |a, b| a * b, |a, b| a * b),
             ("div", |a, b| a / b, |a, b| a / b),
             ("sub", |a, b| a - b * 3.0, |a, b| a - b * 3.0),

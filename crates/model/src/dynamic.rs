@@ -4,7 +4,7 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::dual::{Dual, Real};
 use crate::ode::OdeModel;
-use crate::params::{CarParams, Drivetrain, LowSpeed, longitudinal_force};
+use crate::params::{CarParams, CombinedSlip, Drivetrain, LowSpeed};
 use crate::tyre::Pacejka;
 
 /// State of [`DynamicModel`]: `[X, Y, phi, v_x, v_y, omega]`.
@@ -49,6 +49,8 @@ pub struct DynamicModel {
     pub(crate) low: LowSpeed,
     pub(crate) inv_tau: f64,
     pub(crate) inv_blend_width: f64,
+    /// `1 / F_x,max` of the friction ellipse, 0 for pure slip.
+    pub(crate) inv_fx_max: f64,
 }
 
 impl DynamicModel {
@@ -89,6 +91,12 @@ impl DynamicModel {
             low,
             inv_tau: 1.0 / low.kinematic_tau_s,
             inv_blend_width: 1.0 / (low.blend_hi_mps - low.blend_lo_mps),
+            inv_fx_max: match p.tyres.combined {
+                CombinedSlip::Pure => 0.0,
+                CombinedSlip::Ellipse {
+                    longitudinal_peak_n,
+                } => 1.0 / longitudinal_peak_n,
+            },
         }
     }
 
@@ -124,20 +132,55 @@ impl DynamicModel {
         )
     }
 
-    /// Lateral tyre forces `(F_fy, F_ry)` \[N\] at the [`Self::slip_angles`].
+    /// Lateral tyre forces `(F_fy, F_ry)` \[N\] at the [`Self::slip_angles`] (the rear one
+    /// reduced by the friction ellipse with combined slip).
     pub fn tyre_forces(&self, x: &DynamicState, u: &DynamicInput) -> (f64, f64) {
         let (af, ar) = self.slip_angles(x, u);
-        (self.front.force(af), self.rear.force(ar))
+        let vx = x[Self::VX].max(self.low.blend_lo_mps);
+        let (_, grip) = self.rear_drive(vx, u[Self::DUTY]);
+        (self.front.force(af), self.rear.force(ar) * grip)
     }
 
-    /// Derivatives of `[X, Y, phi, v_x, v_y, omega]` given the steering angle and duty cycle.
-    /// Shared with [`crate::AugmentedModel`], where delta and D are states.
+    /// True when the rear axle's forces share a friction ellipse ([`CombinedSlip::Ellipse`]).
+    pub fn combined_slip(&self) -> bool {
+        self.inv_fx_max > 0.0
+    }
+
+    /// The rear axle's longitudinal force \[N\] (motor force, after the friction ellipse's
+    /// saturation with combined slip; rolling resistance and drag not included) and the factor
+    /// `sqrt(1 - (F_rx / F_x,max)^2)` on its lateral force (1 for pure slip), see
+    /// [`CombinedSlip::Ellipse`].
     #[inline(always)]
-    pub(crate) fn rhs<T: Real>(&self, phi: T, vx: T, vy: T, w: T, delta: T, duty: T) -> [T; 6] {
+    pub fn rear_drive<T: Real>(&self, vx: T, duty: T) -> (T, T) {
+        let d = &self.drive;
+        let motor = duty * d.cm1 - duty * vx * d.cm2;
+        if self.inv_fx_max == 0.0 {
+            return (motor, T::cst(1.0));
+        }
+        let z = motor * self.inv_fx_max;
+        let z2 = z * z;
+        let root = (z2 * z2 + 1.0).sqrt();
+        // (F_rx / F_x,max)^2 = z^2 / sqrt(1 + z^4) < 1.
+        let ratio2 = z2 / root;
+        (
+            z / root.sqrt() * (1.0 / self.inv_fx_max),
+            (T::cst(1.0) - ratio2).sqrt(),
+        )
+    }
+
+    /// Derivatives of `[X, Y, phi, v_x, v_y, omega]` given the steering angle and duty cycle,
+    /// generic over [`Real`] (`f64`, or [`crate::Dual`] for exact derivatives). Shared with
+    /// [`crate::AugmentedModel`], where delta and D are states, and with the minimum-time
+    /// planner's spatial model (the velocities do not depend on X, Y, phi).
+    #[inline(always)]
+    pub fn rhs<T: Real>(&self, phi: T, vx: T, vy: T, w: T, delta: T, duty: T) -> [T; 6] {
         let (sp, cp) = (phi.sin(), phi.cos());
         let xdot = vx * cp - vy * sp;
         let ydot = vx * sp + vy * cp;
-        let fx = longitudinal_force(&self.drive, self.low.rolling_eps_mps, vx, duty);
+        let (drive, grip) = self.rear_drive(vx, duty);
+        let fx = drive
+            - (vx / self.low.rolling_eps_mps).tanh() * self.drive.cr0
+            - vx * vx.abs() * self.drive.cr2;
         let blend = self.blend(vx);
         let b = blend.re();
 
@@ -154,7 +197,7 @@ impl DynamicModel {
             if b <= 0.0 {
                 (ax, vydot_kin, wdot_kin)
             } else {
-                let (vxd, vyd, wd) = self.slip_accelerations(vx, vy, w, delta, fx);
+                let (vxd, vyd, wd) = self.slip_accelerations(vx, vy, w, delta, fx, grip);
                 (
                     ax + (vxd - ax) * blend,
                     vydot_kin + (vyd - vydot_kin) * blend,
@@ -162,19 +205,28 @@ impl DynamicModel {
                 )
             }
         } else {
-            self.slip_accelerations(vx, vy, w, delta, fx)
+            self.slip_accelerations(vx, vy, w, delta, fx, grip)
         };
         [xdot, ydot, w, vxdot, vydot, wdot]
     }
 
-    /// Eq 2.38-2.45 (corrected). Only called where `v_x > blend_lo > 0`.
+    /// Eq 2.38-2.45 (corrected), the rear lateral force times `grip` (combined slip). Only
+    /// called where `v_x > blend_lo > 0`.
     #[inline(always)]
-    fn slip_accelerations<T: Real>(&self, vx: T, vy: T, w: T, delta: T, fx: T) -> (T, T, T) {
+    fn slip_accelerations<T: Real>(
+        &self,
+        vx: T,
+        vy: T,
+        w: T,
+        delta: T,
+        fx: T,
+        grip: T,
+    ) -> (T, T, T) {
         let inv_vx = T::cst(1.0) / vx;
         let alpha_f = delta - ((w * self.lf + vy) * inv_vx).atan();
         let alpha_r = ((w * self.lr - vy) * inv_vx).atan();
         let ffy = self.front.force_generic(alpha_f);
-        let fry = self.rear.force_generic(alpha_r);
+        let fry = self.rear.force_generic(alpha_r) * grip;
         let (sd, cd) = (delta.sin(), delta.cos());
         let ffy_cd = ffy * cd;
         (

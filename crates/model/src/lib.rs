@@ -90,6 +90,7 @@ mod ode;
 mod params;
 mod tyre;
 
+pub use dual::{Dual, Real};
 pub use dynamic::{
     AugmentedInput, AugmentedModel, AugmentedState, DynamicInput, DynamicModel, DynamicState,
 };
@@ -99,7 +100,7 @@ pub use integrate::{
 pub use kinematic::{KinematicInput, KinematicModel, KinematicState};
 pub use ode::OdeModel;
 pub use params::{
-    Body, Bounds, CarParams, Chassis, Drivetrain, DrivetrainUnits, GRAVITY, Kinematic, Limits,
-    LowSpeed, ORCA_TOML, ParamError, THESIS_TOML, Tyres,
+    Body, Bounds, CarParams, Chassis, CombinedSlip, Drivetrain, DrivetrainUnits, GRAVITY,
+    Kinematic, Limits, LowSpeed, ORCA_TOML, ParamError, THESIS_TOML, Tyres,
 };
 pub use tyre::Pacejka;

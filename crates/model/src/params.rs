@@ -118,6 +118,47 @@ pub struct Tyres {
     pub front: Pacejka,
     /// Rear axle, F_ry (eq 2.42).
     pub rear: Pacejka,
+    /// How the rear axle's drive force and lateral force share its grip (`[tyres]
+    /// combined_slip`; the thesis's model is [`CombinedSlip::Pure`]).
+    pub combined: CombinedSlip,
+}
+
+/// Coupling of the driven (rear) axle's longitudinal and lateral forces, `[tyres]
+/// combined_slip` in the car file. Not in the thesis (its outlook, section 6, asks for it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CombinedSlip {
+    /// `"pure"` (default): the thesis's model, eq 2.41-2.43. The rear tyre keeps its whole
+    /// lateral force however hard the motor pushes (ORCA's motor gives 1.65 times the rear
+    /// tyre's peak force at rest).
+    Pure,
+    /// `"ellipse"`: a friction ellipse with the drive force taking priority. With the motor's
+    /// force `F_m = C_m1 D - C_m2 D v_x` and the axle's longitudinal peak `F_x,max`
+    /// (`longitudinal_peak_ratio` x `D_r`, default ratio 1), `z = F_m / F_x,max`:
+    ///
+    /// ```text
+    /// F_rx,tyre = F_x,max z / (1 + z^4)^(1/4)              (smooth saturation at F_x,max)
+    /// F_ry      = F_ry,pure sqrt(1 - (F_rx,tyre / F_x,max)^2)
+    /// ```
+    ///
+    /// so `(F_rx,tyre / F_x,max)^2 + (F_ry / D_r)^2 <= 1` always (the pure force is at most
+    /// `D_r`), with equality at the lateral peak. The saturation changes a drive force of half
+    /// the peak by 1.5 %, and the root is never taken of 0 (`1 - z^2 / sqrt(1 + z^4) > 0`), so
+    /// the model stays smooth and its Jacobians exact. Rolling resistance and drag are not
+    /// tyre forces here and are not limited.
+    Ellipse {
+        /// `F_x,max` \[N\].
+        longitudinal_peak_n: f64,
+    },
+}
+
+impl CombinedSlip {
+    /// `"pure"` or `"ellipse"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            CombinedSlip::Pure => "pure",
+            CombinedSlip::Ellipse { .. } => "ellipse",
+        }
+    }
 }
 
 /// Constants of the no-slip model (thesis eq 2.16-2.19, Table 2.1).
@@ -280,6 +321,8 @@ struct RawTyres {
     br: Num,
     cr: Num,
     dr: Num,
+    combined_slip: Option<Spanned<String>>,
+    longitudinal_peak_ratio: Option<Num>,
 }
 
 #[derive(Deserialize)]
@@ -465,7 +508,40 @@ impl CarParams {
                 c: ck.positive("tyres.cr", &t.cr)?,
                 d: ck.positive("tyres.dr", &t.dr)?,
             },
+            combined: CombinedSlip::Pure,
         };
+        let mut tyres = tyres;
+        let ratio = match &t.longitudinal_peak_ratio {
+            Some(v) => ck.in_open("tyres.longitudinal_peak_ratio", v, 0.0, 3.0)?,
+            None => 1.0,
+        };
+        if let Some(kind) = &t.combined_slip {
+            tyres.combined = match kind.get_ref().as_str() {
+                "pure" => CombinedSlip::Pure,
+                "ellipse" => CombinedSlip::Ellipse {
+                    longitudinal_peak_n: ratio * tyres.rear.peak_force(),
+                },
+                other => {
+                    return ck.invalid(
+                        "tyres.combined_slip",
+                        kind.span(),
+                        format!("must be \"pure\" or \"ellipse\", got \"{other}\""),
+                    );
+                }
+            };
+        }
+        if t.longitudinal_peak_ratio.is_some() && tyres.combined == CombinedSlip::Pure {
+            let v = t
+                .longitudinal_peak_ratio
+                .as_ref()
+                .map(|v| v.span())
+                .unwrap_or(0..0);
+            return ck.invalid(
+                "tyres.longitudinal_peak_ratio",
+                v,
+                "only applies with combined_slip = \"ellipse\"".to_owned(),
+            );
+        }
         // Beyond C = 2 the magic formula changes sign within |atan| < pi/2: not a tyre.
         for (key, v) in [("tyres.cf", &t.cf), ("tyres.cr", &t.cr)] {
             ck.in_open(key, v, 0.0, 2.0)?;
