@@ -63,6 +63,9 @@ impl<M: TrackingModel<NX>, const NX: usize> Tracker for NmpcTracker<M, NX> {
                 phi: p.phi,
                 v: p.vx,
                 kappa: p.kappa,
+                full: p
+                    .state
+                    .map(|f| [f.phi, f.vx, f.vy, f.omega, f.delta, f.duty]),
             };
         }
         // A refused reference leaves the previous one, shifted, in use (the NMPC's rule).

@@ -55,6 +55,10 @@ pub enum SpeedProfile {
         /// `V_limit` \[m/s\], or the car's top speed.
         limit_mps: Option<f64>,
     },
+    /// The minimum-time lap of the car's dynamic model (crate racecars-mintime, the planner
+    /// file's `[min_time]`): its path, speed and full state, tracked as feed-forward. Not in
+    /// the thesis.
+    MinTime,
     /// A constant target speed \[m/s\] (`V_const` of section 4.3-4.4).
     Constant {
         /// The target \[m/s\].
@@ -292,11 +296,26 @@ impl Preset {
                     },
                 }
             }
+            "min_time" => {
+                for (v, key) in [
+                    (&raw.speed.target_mps, "speed.target_mps"),
+                    (&raw.speed.limit_mps, "speed.limit_mps"),
+                ] {
+                    if let Some(v) = v {
+                        return Err(cx.invalid(
+                            v.span(),
+                            key,
+                            "not for profile = \"min_time\"".to_string(),
+                        ));
+                    }
+                }
+                SpeedProfile::MinTime
+            }
             other => {
                 return Err(cx.invalid(
                     raw.speed.profile.span(),
                     "speed.profile",
-                    format!("\"{other}\" is neither \"optimal\" nor \"constant\""),
+                    format!("\"{other}\" is none of \"optimal\", \"constant\", \"min_time\""),
                 ));
             }
         };

@@ -14,7 +14,7 @@
 //! let mut reference = Reference::new(nmpc.horizon());
 //! // Every sample: fill the reference (stage k for t_0 + k Ts) ...
 //! for (k, st) in reference.stages_mut().iter_mut().enumerate() {
-//!     *st = StageReference { x: 0.005 * k as f64, y: 0.0, phi: 0.0, v: 0.5, kappa: 0.0 };
+//!     *st = StageReference { x: 0.005 * k as f64, y: 0.0, phi: 0.0, v: 0.5, kappa: 0.0, full: None };
 //! }
 //! // ... prepare before the state arrives, then feed it back.
 //! nmpc.prepare(&reference).unwrap();

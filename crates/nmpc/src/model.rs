@@ -97,6 +97,10 @@ impl TrackingModel<8> for SlipModel {
     /// the path by the slip angle of the centre of gravity); feedforward actuators
     /// `delta_r = atan(l kappa)` and `D_r` = the duty cycle that holds `v` on a straight.
     fn reference_state(&self, r: &StageReference, actuators: ActuatorReference) -> SVector<f64, 8> {
+        if let Some([phi, vx, vy, omega, delta, duty]) = r.full {
+            // A dynamic optimum's state (the minimum-time plan): tracked as it is.
+            return SVector::from([r.x, r.y, phi, vx, vy, omega, delta, duty]);
+        }
         let omega = r.v * r.kappa;
         let vy = self.lr * omega;
         let beta = if r.v.abs() > 1e-3 {
@@ -185,6 +189,9 @@ impl TrackingModel<6> for KinematicTracking {
     /// Feedforward steering `delta_r = kappa / C2` (eq 2.18 in a steady turn), heading
     /// `phi_r = phi_path - C1 delta_r` (the velocity points at `phi + C1 delta`, eq 2.16-2.17).
     fn reference_state(&self, r: &StageReference, actuators: ActuatorReference) -> SVector<f64, 6> {
+        if let Some([phi, _, _, _, delta, duty]) = r.full {
+            return SVector::from([r.x, r.y, phi, r.v, delta, duty]);
+        }
         let steady = r.kappa / self.c2;
         let (delta, duty) = match actuators {
             ActuatorReference::Zero => (0.0, 0.0),

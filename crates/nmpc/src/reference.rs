@@ -17,6 +17,11 @@ pub struct StageReference {
     pub v: f64,
     /// Curvature of the path \[1/m\], positive turning left.
     pub kappa: f64,
+    /// A full reference state `[phi, v_x, v_y, omega, delta, D]` (the body's heading, any
+    /// branch, and the rest of [`racecars_model::AugmentedModel`]'s state) from a dynamic
+    /// optimum: the slip model tracks it instead of the steady-state values for `kappa` and
+    /// `v` (the no-slip model takes its `delta` and `D`).
+    pub full: Option<[f64; 6]>,
 }
 
 /// A fixed-capacity buffer of the `N + 1` stage references of one sample, filled in place
@@ -67,6 +72,7 @@ impl Reference {
                 && s.phi.is_finite()
                 && s.v.is_finite()
                 && s.kappa.is_finite()
+                && s.full.is_none_or(|f| f.iter().all(|v| v.is_finite()))
         })
     }
 }
@@ -105,6 +111,7 @@ pub fn fill_along_path(
             phi: p.phi,
             v,
             kappa: p.kappa,
+            full: None,
         };
         s += v * ts;
         if k == 0 {

@@ -41,11 +41,14 @@ fn every_shipped_preset_loads_and_builds_for_both_cars() {
             "constant_low",
             "constant_mid",
             "constant_short",
+            "min_time",
             "optimal_low",
             "optimal_mid",
             "race"
         ]
     );
+    let p = Preset::from_file(dir.join("min_time.toml")).unwrap();
+    assert_eq!(p.speed, SpeedProfile::MinTime);
 }
 
 #[test]

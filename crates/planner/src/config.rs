@@ -148,6 +148,53 @@ pub struct SpeedConfig {
     pub solver: SolverKind,
 }
 
+/// `[min_time]`: the minimum-time optimal control problem (crate racecars-mintime, `vcu plan
+/// --method min-time`, controller presets with `[speed] profile = "min_time"`); the
+/// formulation is in that crate's documentation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MinTimeConfig {
+    /// Interval length along the centre line, m (rounded to divide the lap).
+    pub spacing_m: f64,
+    /// Distance kept from each border by every corner of the body, m (room for the tracking
+    /// error of the controller that follows the plan).
+    pub margin_m: f64,
+    /// Lower bound of `1 - n kappa` (keeps the car off the centre of curvature where an inner
+    /// border folds).
+    pub min_radius_ratio: f64,
+    /// Lower bound of v_x, m/s.
+    pub v_min_mps: f64,
+    /// Slip-angle bounds as a fraction of each tyre's limit angle (its peak, or 95 % of the
+    /// supremum for a curve without a peak).
+    pub slip_bound_scale: f64,
+    /// An absolute slip-angle bound for both axles, rad, instead of the tyres' limit angles.
+    pub slip_angle_max_rad: Option<f64>,
+    /// Weight of the rate regularisation, s/m.
+    pub rate_weight: f64,
+    /// SQP iterations at most.
+    pub max_iterations: u32,
+    /// Stop when the largest scaled step is below this.
+    pub tolerance: f64,
+    /// Eigenvalue floor of each node's Hessian block, in scaled variables.
+    pub hessian_floor: f64,
+}
+
+impl Default for MinTimeConfig {
+    fn default() -> Self {
+        MinTimeConfig {
+            spacing_m: 0.04,
+            margin_m: 0.0,
+            min_radius_ratio: 0.2,
+            v_min_mps: 0.3,
+            slip_bound_scale: 1.0,
+            slip_angle_max_rad: None,
+            rate_weight: 1e-4,
+            max_iterations: 80,
+            tolerance: 1e-6,
+            hessian_floor: 1e-6,
+        }
+    }
+}
+
 /// All planner settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlannerConfig {
@@ -157,6 +204,8 @@ pub struct PlannerConfig {
     pub horizon: HorizonConfig,
     /// `[speed]`.
     pub speed: SpeedConfig,
+    /// `[min_time]`.
+    pub min_time: MinTimeConfig,
 }
 
 /// The shipped `configs/planner/default.toml` (must equal [`PlannerConfig::default`]; tested).
@@ -196,6 +245,7 @@ impl Default for PlannerConfig {
                 v_min_mps: 0.05,
                 solver: SolverKind::Clarabel,
             },
+            min_time: MinTimeConfig::default(),
         }
     }
 }
@@ -208,6 +258,22 @@ struct RawFile {
     geometry: Option<RawGeometry>,
     horizon: Option<RawHorizon>,
     speed: Option<RawSpeed>,
+    min_time: Option<RawMinTime>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMinTime {
+    spacing_m: Option<Num>,
+    margin_m: Option<Num>,
+    min_radius_ratio: Option<Num>,
+    v_min_mps: Option<Num>,
+    slip_bound_scale: Option<Num>,
+    slip_angle_max_rad: Option<Num>,
+    rate_weight: Option<Num>,
+    max_iterations: Option<Spanned<i64>>,
+    tolerance: Option<Num>,
+    hessian_floor: Option<Num>,
 }
 
 #[derive(Deserialize)]
@@ -533,10 +599,101 @@ impl PlannerConfig {
                 }
             }
         };
+        let min_time = match raw.min_time {
+            None => d.min_time,
+            Some(m) => {
+                let dm = d.min_time;
+                MinTimeConfig {
+                    spacing_m: c.num(
+                        "min_time.spacing_m",
+                        &m.spacing_m,
+                        dm.spacing_m,
+                        0.001,
+                        false,
+                        1.0,
+                    )?,
+                    margin_m: c.num(
+                        "min_time.margin_m",
+                        &m.margin_m,
+                        dm.margin_m,
+                        0.0,
+                        false,
+                        1.0,
+                    )?,
+                    min_radius_ratio: c.num(
+                        "min_time.min_radius_ratio",
+                        &m.min_radius_ratio,
+                        dm.min_radius_ratio,
+                        0.0,
+                        true,
+                        0.99,
+                    )?,
+                    v_min_mps: c.num(
+                        "min_time.v_min_mps",
+                        &m.v_min_mps,
+                        dm.v_min_mps,
+                        0.0,
+                        true,
+                        inf,
+                    )?,
+                    slip_bound_scale: c.num(
+                        "min_time.slip_bound_scale",
+                        &m.slip_bound_scale,
+                        dm.slip_bound_scale,
+                        0.0,
+                        true,
+                        10.0,
+                    )?,
+                    slip_angle_max_rad: match &m.slip_angle_max_rad {
+                        None => None,
+                        Some(_) => Some(c.num(
+                            "min_time.slip_angle_max_rad",
+                            &m.slip_angle_max_rad,
+                            0.0,
+                            0.0,
+                            true,
+                            1.5,
+                        )?),
+                    },
+                    rate_weight: c.num(
+                        "min_time.rate_weight",
+                        &m.rate_weight,
+                        dm.rate_weight,
+                        0.0,
+                        false,
+                        inf,
+                    )?,
+                    max_iterations: c.count(
+                        "min_time.max_iterations",
+                        &m.max_iterations,
+                        dm.max_iterations as u64,
+                        1,
+                        10_000,
+                    )? as u32,
+                    tolerance: c.num(
+                        "min_time.tolerance",
+                        &m.tolerance,
+                        dm.tolerance,
+                        0.0,
+                        true,
+                        1.0,
+                    )?,
+                    hessian_floor: c.num(
+                        "min_time.hessian_floor",
+                        &m.hessian_floor,
+                        dm.hessian_floor,
+                        0.0,
+                        true,
+                        1.0,
+                    )?,
+                }
+            }
+        };
         Ok(PlannerConfig {
             geometry,
             horizon,
             speed,
+            min_time,
         })
     }
 

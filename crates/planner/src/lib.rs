@@ -36,14 +36,14 @@ mod reference;
 pub mod speed;
 
 pub use config::{
-    ConfigError, DEFAULT_TOML, GeometryConfig, HorizonConfig, Lambda, PlannerConfig, SpeedConfig,
-    SpeedMode,
+    ConfigError, DEFAULT_TOML, GeometryConfig, HorizonConfig, Lambda, MinTimeConfig, PlannerConfig,
+    SpeedConfig, SpeedMode,
 };
 pub use error::PlanError;
 pub use geometry::{Corridor, GeometryReport, GeometryWeights};
 pub use horizon::{CarState, HorizonPlanner, Narrowing};
 pub use limits::VehicleLimits;
 pub use output::{RACELINE_HEADER, raceline_csv};
-pub use plan::{AutoLambda, GlobalPlanner, Plan, PlanPoint, PlanReport, wrap_pi};
+pub use plan::{AutoLambda, FeedForward, GlobalPlanner, Plan, PlanPoint, PlanReport, wrap_pi};
 pub use qp::SolverKind;
 pub use reference::{Reference, TrajectoryPoint};

@@ -13,6 +13,25 @@ use crate::limits::VehicleLimits;
 use crate::qp::{QpReport, QpSolver};
 use crate::speed::{SpeedProfiler, limit_profile, travel_time};
 
+/// The full state and inputs of a dynamic optimum at a vertex (the minimum-time planner's), as
+/// feed-forward for the NMPC: it tracks these instead of the steady-state values it derives
+/// from the path's curvature and speed.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FeedForward {
+    /// Heading of the car's body from the x axis, unwrapped along the plan, rad.
+    pub phi: f64,
+    /// Body-frame velocities, m/s.
+    pub vx: f64,
+    /// Body-frame lateral velocity, m/s.
+    pub vy: f64,
+    /// Yaw rate, rad/s.
+    pub omega: f64,
+    /// Steering angle, rad.
+    pub delta: f64,
+    /// Duty cycle.
+    pub duty: f64,
+}
+
 /// One vertex of a planned path.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PlanPoint {
@@ -36,6 +55,9 @@ pub struct PlanPoint {
     pub ax: f64,
     /// Speed of the minimum-time profile, m/s.
     pub v_limit: f64,
+    /// The dynamic optimum's state here (minimum-time plans); `None` for the quasi-steady
+    /// planner's paths.
+    pub state: Option<FeedForward>,
 }
 
 /// How a plan was made.

@@ -10,7 +10,7 @@
 //! [`Reference::sample_into`] says how many points were on the plan.
 
 use crate::error::PlanError;
-use crate::plan::Plan;
+use crate::plan::{FeedForward, Plan};
 
 /// One point of the reference.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -29,6 +29,9 @@ pub struct TrajectoryPoint {
     pub vx: f64,
     /// Path curvature (positive left), 1/m.
     pub kappa: f64,
+    /// The dynamic optimum's state, interpolated like the rest (plans that carry one at every
+    /// vertex: the minimum-time planner's).
+    pub state: Option<FeedForward>,
 }
 
 /// A plan prepared for sampling in time (buffers reused by [`Reference::update`]).
@@ -42,6 +45,8 @@ pub struct Reference {
     v: Vec<f64>,
     kappa: Vec<f64>,
     dl: Vec<f64>,
+    /// Per vertex, when every vertex of the plan has one.
+    ff: Vec<FeedForward>,
     closed: bool,
     /// Lap time (closed) or the time to the last vertex (open).
     duration: f64,
@@ -85,6 +90,8 @@ impl Reference {
         ] {
             v.clear();
         }
+        self.ff.clear();
+        let with_state = plan.points.iter().all(|p| p.state.is_some());
         self.closed = plan.closed;
         self.v_min = v_min;
         self.track_length = plan.track_length;
@@ -100,6 +107,19 @@ impl Reference {
             self.phi.push(p.psi);
             self.v.push(p.vx.max(v_min));
             self.kappa.push(p.kappa);
+            if let (true, Some(f)) = (with_state, p.state) {
+                for (what, v) in [
+                    ("plan heading", f.phi),
+                    ("plan v_x", f.vx),
+                    ("plan v_y", f.vy),
+                    ("plan yaw rate", f.omega),
+                    ("plan steering", f.delta),
+                    ("plan duty cycle", f.duty),
+                ] {
+                    PlanError::check_finite(what, v)?;
+                }
+                self.ff.push(f);
+            }
             let d = plan.segment_length(i);
             self.dl.push(d);
             let next = if i + 1 < n { i + 1 } else { 0 };
@@ -186,6 +206,7 @@ impl Reference {
                 phi: self.phi[k],
                 vx: self.v[k],
                 kappa: 0.0,
+                state: None,
             };
         }
         let tau = tau.max(0.0);
@@ -211,6 +232,22 @@ impl Reference {
             (self.s[j], self.phi[j])
         };
         let lerp = |a: f64, b: f64| a + f * (b - a);
+        let state = (self.ff.len() == n).then(|| {
+            let (a, b) = (&self.ff[i], &self.ff[j]);
+            let phi_b = if j == 0 {
+                b.phi + self.phi_per_lap
+            } else {
+                b.phi
+            };
+            FeedForward {
+                phi: lerp(a.phi, phi_b) + laps * self.phi_per_lap,
+                vx: lerp(a.vx, b.vx),
+                vy: lerp(a.vy, b.vy),
+                omega: lerp(a.omega, b.omega),
+                delta: lerp(a.delta, b.delta),
+                duty: lerp(a.duty, b.duty),
+            }
+        });
         TrajectoryPoint {
             t: tau,
             s: lerp(self.s[i], s1) + laps * self.track_length,
@@ -219,6 +256,7 @@ impl Reference {
             phi: lerp(self.phi[i], phi1) + laps * self.phi_per_lap,
             vx: v,
             kappa: lerp(self.kappa[i], self.kappa[j]),
+            state,
         }
     }
 

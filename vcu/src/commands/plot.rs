@@ -14,8 +14,12 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The trace CSV of `vcu simulate --trace`.
-    #[arg(long, required_unless_present_any = ["log", "race"], conflicts_with_all = ["log", "race"])]
+    #[arg(long, required_unless_present_any = ["log", "race", "optimum"], conflicts_with_all = ["log", "race", "optimum"])]
     pub trace: Option<PathBuf>,
+    /// A minimum-time optimum (`vcu plan --method min-time --nodes-out`): its path over the
+    /// track, its speed and its sideslip along the lap.
+    #[arg(long, conflicts_with_all = ["log", "race"])]
+    pub optimum: Option<PathBuf>,
     /// A race's CSV with a row per car and time (`vcu race --trace`, or `racecars-sim
     /// --cars N --log`): every car's path in a colour of its own, and its speed over time.
     #[arg(long, conflicts_with = "log")]
@@ -513,7 +517,79 @@ where
 }
 
 /// Run `vcu plot`.
+/// A minimum-time optimum's plot: its path, and its speed and sideslip over the centre line's s.
+fn plot_optimum(csv: &Path, track: &Path, out: &Path, font: &Path) -> Result<()> {
+    let rows = read_columns(csv, &["s_m", "x_m", "y_m", "speed_mps", "sideslip_rad"])?;
+    anyhow::ensure!(
+        rows.len() >= 3,
+        "{}: {} nodes, need 3",
+        csv.display(),
+        rows.len()
+    );
+    let (w, h_path) = (1400u32, 900u32);
+    let (_, right, left, (x0, x1, y0, y1)) = frame(track, out, font, w, h_path)?;
+    let root = BitMapBackend::new(out, (w, h_path + 700)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, rest) = root.split_vertically(h_path);
+    let (mid, bottom) = rest.split_vertically(350);
+    let mut path = ChartBuilder::on(&top)
+        .caption("the minimum-time optimum's path", ("sans-serif", 26))
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    path.configure_mesh()
+        .x_desc("X [m]")
+        .y_desc("Y [m]")
+        .draw()?;
+    path.draw_series(LineSeries::new(right, BLACK.stroke_width(2)))?;
+    path.draw_series(LineSeries::new(left, BLACK.stroke_width(2)))?;
+    let mut closed: Vec<(f64, f64)> = rows.iter().map(|r| (r[1], r[2])).collect();
+    closed.push(closed[0]);
+    path.draw_series(LineSeries::new(closed, BLUE.stroke_width(2)))?;
+    let s_end = rows.iter().fold(0.0_f64, |a, r| a.max(r[0])).max(1e-3);
+    let v_top = rows.iter().fold(0.1_f64, |a, r| a.max(r[3])) * 1.1;
+    let mut speed = ChartBuilder::on(&mid)
+        .caption("speed along the lap", ("sans-serif", 24))
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..s_end, 0.0..v_top)?;
+    speed
+        .configure_mesh()
+        .x_desc("centre-line s [m]")
+        .y_desc("|v| [m/s]")
+        .draw()?;
+    speed.draw_series(LineSeries::new(
+        rows.iter().map(|r| (r[0], r[3])),
+        BLUE.stroke_width(2),
+    ))?;
+    let b_top = rows.iter().fold(0.05_f64, |a, r| a.max(r[4].abs())) * 1.1;
+    let mut slip = ChartBuilder::on(&bottom)
+        .caption("sideslip atan(v_y / v_x) along the lap", ("sans-serif", 24))
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..s_end, -b_top..b_top)?;
+    slip.configure_mesh()
+        .x_desc("centre-line s [m]")
+        .y_desc("beta [rad]")
+        .draw()?;
+    slip.draw_series(LineSeries::new(
+        rows.iter().map(|r| (r[0], r[4])),
+        RED.stroke_width(2),
+    ))?;
+    root.present()
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
 pub fn run(args: &Args) -> Result<()> {
+    if let Some(o) = &args.optimum {
+        plot_optimum(o, &args.track, &args.out, &args.font)?;
+        eprintln!("wrote {}", args.out.display());
+        return Ok(());
+    }
     if let Some(r) = &args.race {
         plot_race(r, &args.track, &args.out, &args.font)?;
         eprintln!("wrote {}", args.out.display());

@@ -190,7 +190,11 @@ fn planner_config_from(file: Option<&Path>, preset: &Preset) -> Result<PlannerCo
             cfg.speed.mode = SpeedMode::Qp;
             cfg.speed.v_limit_mps = Some(v);
         }
-        SpeedProfile::Optimal { limit_mps: None } => cfg.speed.mode = SpeedMode::Limit,
+        // The quasi-steady limit profile stays for the receding horizon and obstacles; the
+        // global plan is the minimum-time lap (`Setup::load_with`).
+        SpeedProfile::Optimal { limit_mps: None } | SpeedProfile::MinTime => {
+            cfg.speed.mode = SpeedMode::Limit
+        }
     }
     Ok(cfg)
 }
@@ -383,7 +387,32 @@ impl Setup {
         }
         let limits = VehicleLimits::new(&car, &pcfg.speed)?;
         let mut gp = GlobalPlanner::new(&pcfg, &limits);
-        let plan = gp.plan_track(&track).context("planning the lap")?;
+        let mut plan = gp.plan_track(&track).context("planning the lap")?;
+        if preset.speed == SpeedProfile::MinTime {
+            anyhow::ensure!(
+                extras.pace.is_none(),
+                "--pace does not apply to a min_time preset (its plan is the car's own optimum)"
+            );
+            let sol = racecars_mintime::solve(&track, &car, &pcfg.min_time)
+                .context("the minimum-time lap")?;
+            anyhow::ensure!(
+                sol.max_violation < 1e-4,
+                "the minimum-time lap violates its constraints by {:.2e} after {} SQP iterations",
+                sol.max_violation,
+                sol.iterations
+            );
+            tracing::info!(
+                lap_s = sol.lap_time,
+                iterations = sol.iterations,
+                converged = sol.converged,
+                solve_s = sol.solve_s,
+                "minimum-time plan"
+            );
+            let lambda = plan.lambda;
+            plan = sol.to_plan(&track);
+            // The receding horizon's geometry objective (obstacles) keeps the planner's mix.
+            plan.lambda = lambda;
+        }
         let reference = Reference::new(&plan, pcfg.speed.v_min_mps)?;
         let mut sim = match sim {
             Some(p) => SimConfig::from_file(p)?,
