@@ -102,3 +102,110 @@ fn plan_errors_exit_non_zero_with_the_reason() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// `vcu plan --method min-time`: the JSON keys the issue names, the optimum's nodes for `vcu
+/// plot --optimum`, a warm start from them, and the options that only apply to it.
+#[test]
+fn min_time_plan_reports_nodes_and_warm_starts() {
+    let track = configs().join("tracks/default.csv");
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let nodes = dir.join("min_time_nodes.csv");
+    let o = vcu(&[
+        "plan",
+        "--track",
+        path(&track),
+        "--car",
+        path(&configs().join("cars/thesis.toml")),
+        "--method",
+        "min-time",
+        "--nodes-out",
+        path(&nodes),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON only on stdout");
+    assert_eq!(v["method"], "min-time");
+    for key in ["iterations", "solve_s", "lap_time_s", "max_sideslip_rad"] {
+        assert!(v[key].as_f64().is_some(), "no {key}: {v}");
+    }
+    assert_eq!(v["min_time"]["converged"], true, "{v}");
+    // The thesis car's optimum on the default track: 3.02 s (its quasi-steady plan 3.27 s).
+    let lap = v["lap_time_s"].as_f64().unwrap();
+    assert!(lap > 2.8 && lap < 3.2, "{lap}");
+    // Re-simulated in time, the optimum's inputs keep each interval within 0.1 mm.
+    assert!(
+        v["min_time"]["resimulation"]["interval_max_m"]
+            .as_f64()
+            .unwrap()
+            < 1e-4
+    );
+    let text = std::fs::read_to_string(&nodes).expect("nodes");
+    assert_eq!(
+        text.lines().filter(|l| !l.starts_with('#')).count(),
+        232,
+        "header + 231 nodes"
+    );
+    // The ORCA car from the thesis car's optimum.
+    let o = vcu(&[
+        "plan",
+        "--track",
+        path(&track),
+        "--car",
+        path(&configs().join("cars/orca.toml")),
+        "--method",
+        "min-time",
+        "--warm-start",
+        path(&nodes),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let w: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    assert_eq!(w["min_time"]["warm_start"], path(&nodes));
+    let lap = w["lap_time_s"].as_f64().unwrap();
+    assert!(
+        lap > 3.1 && lap < 3.4,
+        "ORCA's optimum here is 3.27-3.28 s: {lap}"
+    );
+    // The plot of the optimum.
+    let png = dir.join("min_time.png");
+    let o = vcu(&[
+        "plot",
+        "--optimum",
+        path(&nodes),
+        "--track",
+        path(&track),
+        "--out",
+        path(&png),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::metadata(&png).expect("png").len() > 10_000);
+    // Options of the min-time method alone are refused with the quasi-steady one, and a file
+    // that is not an optimum is named.
+    let o = vcu(&[
+        "plan",
+        "--track",
+        path(&track),
+        "--car",
+        path(&configs().join("cars/orca.toml")),
+        "--nodes-out",
+        path(&nodes),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--method min-time"));
+    let bad = dir.join("not_nodes.csv");
+    std::fs::write(&bad, "a,b\n1,2\n").unwrap();
+    let o = vcu(&[
+        "plan",
+        "--track",
+        path(&track),
+        "--car",
+        path(&configs().join("cars/orca.toml")),
+        "--method",
+        "min-time",
+        "--warm-start",
+        path(&bad),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("not_nodes.csv:1") && e.contains("header"), "{e}");
+}

@@ -113,6 +113,58 @@ fn race_flying_lap_on_the_orca_corridor() {
     assert!(v["max_lateral_offset_m"].as_f64().expect("offset") <= 0.14);
 }
 
+/// Issue 18's goal: the min_time preset on the ORCA corridor, pure slip, lock-step: flying laps
+/// of at most 7.5 s (measured 7.45-7.46 s against the plan's 7.451 s; MPCC 8.32 s, the race
+/// preset 8.23 s) with no step off the track, the first lap from a standing start included,
+/// and no fallback.
+#[test]
+fn min_time_flying_lap_on_the_orca_corridor() {
+    let v = simulate(&[
+        "--preset",
+        "min_time",
+        "--car",
+        "configs/cars/orca.toml",
+        "--track",
+        "configs/tracks/orca_corridor.csv",
+        "--laps",
+        "3",
+    ]);
+    assert_eq!(v["completed_laps"], 3);
+    for lap in [1, 2] {
+        let t = v["laps"][lap]["time_s"].as_f64().expect("lap time");
+        assert!(t <= 7.5, "flying lap {lap}: {t} s");
+    }
+    let plan = v["plan_lap_s"].as_f64().expect("plan");
+    assert!(plan < 7.5, "plan {plan}");
+    assert_eq!(v["off_track_steps"], 0, "{v}");
+    assert_eq!(v["fallback_steps"], 0, "{v}");
+}
+
+/// Issue 18 with combined slip, on tracks generated for it and never tuned on (a bounded set of
+/// scripts/limit's): with the friction-ellipse car as plant, planner and NMPC, the flying lap
+/// is within 3 % of the planner's own optimum (measured 0.0-0.4 %), with no step off the track.
+/// And the thesis car (pure slip) on the same tracks: no step off either.
+#[test]
+fn min_time_within_three_percent_on_generated_tracks() {
+    for track in ["hairpins_cw", "chicanes", "sweepers_cw_narrow"] {
+        for car in ["orca_ellipse", "thesis"] {
+            let t = format!("tests/data/tracks/limit/{track}.csv");
+            let c = format!("configs/cars/{car}.toml");
+            let v = simulate(&[
+                "--preset", "min_time", "--car", &c, "--track", &t, "--laps", "2",
+            ]);
+            assert_eq!(v["completed_laps"], 2, "{track} {car}");
+            assert_eq!(v["off_track_steps"], 0, "{track} {car}: {v}");
+            let flying = v["laps"][1]["time_s"].as_f64().expect("lap");
+            let plan = v["plan_lap_s"].as_f64().expect("plan");
+            assert!(
+                flying <= 1.03 * plan,
+                "{track} {car}: flying lap {flying} s against the optimum's {plan} s"
+            );
+        }
+    }
+}
+
 /// `vcu simulate --trace` then `vcu plot`: a PNG of the run.
 #[test]
 fn trace_and_plot_write_a_png() {

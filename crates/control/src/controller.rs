@@ -12,8 +12,8 @@
 use crate::avoidance::{AvoidStep, Avoidance};
 use crate::stats::RunStats;
 use racecars_avoid::ObstacleState;
-use racecars_model::CarParams;
-use racecars_planner::{CarState, HorizonPlanner, Plan, Reference, TrajectoryPoint};
+use racecars_model::{CarParams, DynamicModel};
+use racecars_planner::{CarState, CatchUp, HorizonPlanner, Plan, Reference, TrajectoryPoint};
 use racecars_track::{Track, Vec2};
 
 /// The measured (or estimated) state of the car, world frame positions, body-frame velocities.
@@ -147,6 +147,11 @@ impl Replanner {
     }
 }
 
+/// The share of the car's largest forward acceleration at which a plan at the limit is caught
+/// up from below its speed (a standing start): the rest is the tracker's authority to hold the
+/// line while the car accelerates.
+const LAUNCH_ACCEL_SHARE: f64 = 0.9;
+
 /// Planner reference + tracker + bounds: one control step at a time, no allocation per step.
 pub struct Controller<T: Tracker> {
     tracker: T,
@@ -154,6 +159,8 @@ pub struct Controller<T: Tracker> {
     replanner: Option<Replanner>,
     avoidance: Option<Avoidance>,
     car: CarParams,
+    /// The car's model, for its acceleration when a plan is followed from below its speed.
+    model: DynamicModel,
     buf: Vec<TrajectoryPoint>,
     planned_next: Option<Vec2>,
     s_hint: Option<f64>,
@@ -169,6 +176,7 @@ impl<T: Tracker> Controller<T> {
             replanner: None,
             avoidance: None,
             car: car.clone(),
+            model: DynamicModel::new(car),
             buf: Vec::with_capacity(n),
             planned_next: None,
             s_hint: None,
@@ -264,10 +272,27 @@ impl<T: Tracker> Controller<T> {
                 r.failures += 1;
             }
         }
-        if reference
-            .sample_into(pr.s, t, ts, n, &mut self.buf)
-            .is_err()
-        {
+        // A plan with a dynamic optimum's state (the minimum-time plan) is followed from the
+        // car's own speed up to the plan's (see Reference::sample_catching_up): at the limit a
+        // standing start asked for flying-lap speed leaves the line.
+        let sampled = if reference.has_state() {
+            let (model, duty) = (&self.model, self.car.limits.duty_cycle.hi);
+            let (inv_m, d) = (1.0 / self.car.chassis.mass_kg, self.car.drivetrain);
+            let accel = move |v: f64| {
+                let (drive, _) = model.rear_drive(v, duty);
+                LAUNCH_ACCEL_SHARE * (drive - d.cr0 - d.cr2 * v * v) * inv_m
+            };
+            let speed = m.vx.hypot(m.vy);
+            let catch_up = CatchUp {
+                accel: &accel,
+                lr_m: self.car.chassis.lr_m,
+                wheelbase_m: self.car.chassis.wheelbase_m(),
+            };
+            reference.sample_catching_up(pr.s, t, ts, n, speed, &catch_up, &mut self.buf)
+        } else {
+            reference.sample_into(pr.s, t, ts, n, &mut self.buf)
+        };
+        if sampled.is_err() {
             // Only non-finite input fails; the state was checked by the caller, so this is
             // a defect: stop the car rather than track garbage.
             return StepOutcome {

@@ -49,7 +49,7 @@ pub mod spatial;
 mod sqp;
 mod verify;
 
-pub use sqp::{MinTimeError, MinTimeProblem};
+pub use sqp::{MinTimeError, MinTimeProblem, Multipliers};
 pub use verify::{Resimulation, resimulate};
 
 use racecars_model::CarParams;
@@ -93,6 +93,8 @@ pub struct MinTimeSolution {
     pub log: Vec<IterationLog>,
     /// Why the SQP stopped.
     pub stop: StopReason,
+    /// The final multipliers (none for a solution read back from its nodes).
+    pub multipliers: Option<Multipliers>,
     /// "pure" or "ellipse".
     pub model: &'static str,
 }
@@ -120,7 +122,7 @@ pub enum StopReason {
     /// (converged).
     Step,
     /// The lap time changed by less than 1e-6 of itself over three iterations with the
-    /// l1 constraint violation below 1e-6 (converged).
+    /// l1 constraint violation below 1e-4 over all nodes (converged).
     Objective,
     /// No step decreased the merit function, with the constraints met to 1e-6: rounding
     /// level (not counted as converged).
@@ -185,6 +187,7 @@ impl MinTimeSolution {
             history: Vec::new(),
             log: Vec::new(),
             stop: StopReason::Iterations,
+            multipliers: None,
             model: "unknown",
         }
     }
@@ -325,5 +328,6 @@ pub fn solve_from(
 ) -> Result<MinTimeSolution, MinTimeError> {
     let problem = MinTimeProblem::new(track, car, config)?;
     let init = problem.resample(previous);
-    problem.solve(init)
+    let multipliers = problem.resample_multipliers(previous);
+    problem.solve_with_multipliers(init, multipliers)
 }

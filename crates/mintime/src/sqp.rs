@@ -50,7 +50,17 @@ pub enum MinTimeError {
 
 /// Nonlinear inequalities per node (`g <= 0`): 4 body corners, 4 slip-angle bounds,
 /// 1 - n kappa bound.
-const NG: usize = 9;
+pub const NG: usize = 9;
+
+/// The multipliers of a solution: of the dynamics (7 per interval) and of the nonlinear
+/// inequalities (9 per node), for a warm start.
+#[derive(Debug, Clone)]
+pub struct Multipliers {
+    /// Per interval.
+    pub dynamics: Vec<[f64; NX]>,
+    /// Per node.
+    pub constraints: Vec<[f64; NG]>,
+}
 /// Linear bound rows per node: v_min, and both sides of delta, D and the two rates.
 const NB: usize = 9;
 /// Variable scales for the Hessian floor, the proximal term and the step test.
@@ -454,7 +464,49 @@ impl<'a> MinTimeProblem<'a> {
     }
 
     /// Solves from `z` (one entry per node).
-    pub fn solve(&self, mut z: Vec<[f64; NZ]>) -> Result<MinTimeSolution, MinTimeError> {
+    pub fn solve(&self, z: Vec<[f64; NZ]>) -> Result<MinTimeSolution, MinTimeError> {
+        self.solve_with_multipliers(z, None)
+    }
+
+    /// The multipliers of a previous solution resampled on these nodes (as [`Self::resample`]),
+    /// when it has them.
+    pub fn resample_multipliers(&self, prev: &MinTimeSolution) -> Option<Multipliers> {
+        let m = prev.multipliers.as_ref()?;
+        let len = m.dynamics.len();
+        if len == 0 || m.constraints.len() != len {
+            return None;
+        }
+        let pick = |k: usize| -> (usize, usize, f64) {
+            let pos = k as f64 / self.n as f64 * len as f64;
+            let i = (pos.floor() as usize).min(len - 1);
+            (i, (i + 1) % len, pos - i as f64)
+        };
+        // A multiplier is a price per unit of its constraint over an interval: scaled by the
+        // ratio of the interval lengths when the grid changes.
+        let scale = self.h / prev.h;
+        let mut out = Multipliers {
+            dynamics: Vec::with_capacity(self.n),
+            constraints: Vec::with_capacity(self.n),
+        };
+        for k in 0..self.n {
+            let (i, j, f) = pick(k);
+            let (a, b) = (&m.dynamics[i], &m.dynamics[j]);
+            out.dynamics
+                .push(core::array::from_fn(|r| (a[r] + (b[r] - a[r]) * f) * scale));
+            let (a, b) = (&m.constraints[i], &m.constraints[j]);
+            out.constraints
+                .push(core::array::from_fn(|r| (a[r] + (b[r] - a[r]) * f) * scale));
+        }
+        Some(out)
+    }
+
+    /// Solves from `z` (one entry per node) and, when given, the multipliers of a previous
+    /// solution (a warm start: the first QP then has the Lagrangian's curvature).
+    pub fn solve_with_multipliers(
+        &self,
+        mut z: Vec<[f64; NZ]>,
+        multipliers: Option<Multipliers>,
+    ) -> Result<MinTimeSolution, MinTimeError> {
         let t0 = Instant::now();
         let nn = self.n;
         assert_eq!(z.len(), nn, "one initial value per node");
@@ -466,8 +518,12 @@ impl<'a> MinTimeProblem<'a> {
             g: vec![[0.0; NG]; nn],
             dg: vec![[[0.0; NZ]; NG]; nn],
         };
-        let mut y = vec![[0.0; NX]; nn];
-        let mut yg = vec![[0.0; NG]; nn];
+        let (mut y, mut yg) = match multipliers {
+            Some(m) if m.dynamics.len() == nn && m.constraints.len() == nn => {
+                (m.dynamics, m.constraints)
+            }
+            _ => (vec![[0.0; NX]; nn], vec![[0.0; NG]; nn]),
+        };
         let mut nu: f64 = 1.0;
         let nvar = NZ * nn;
         let settings = DefaultSettingsBuilder::default()
@@ -661,11 +717,11 @@ impl<'a> MinTimeProblem<'a> {
                 break;
             }
             // The lap time still to 1e-6 of itself over three iterations, constraints met to
-            // 1e-6 (l1 over all nodes): the SQP's linear tail (its Hessian is modified where the Lagrangian's is
+            // 1e-4 (l1 over all nodes and constraints: 0.1 mm, a few microradians): the SQP's linear tail (its Hessian is modified where the Lagrangian's is
             // not convex) would only move the digits below microseconds.
             if history.len() > 3 {
                 let old = history[history.len() - 4];
-                if (old - time).abs() < 1e-6 * time && viol < 1e-6 {
+                if (old - time).abs() < 1e-6 * time && viol < 1e-4 {
                     converged = true;
                     stop = StopReason::Objective;
                     break;
@@ -701,6 +757,10 @@ impl<'a> MinTimeProblem<'a> {
             history,
             log,
             stop,
+            multipliers: Some(Multipliers {
+                dynamics: y,
+                constraints: yg,
+            }),
             model: self.car.tyres.combined.name(),
         })
     }

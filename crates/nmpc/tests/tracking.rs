@@ -123,3 +123,35 @@ fn converges_from_a_5_cm_and_0_2_rad_offset() {
         }
     }
 }
+
+/// A stage with a full reference state (a dynamic optimum's) is tracked as it is: the slip
+/// model's reference state is the stage's position with that state, not the steady-state
+/// values for the curvature; the no-slip model takes its heading, steering and duty cycle.
+#[test]
+fn a_full_reference_state_is_used_as_it_is() {
+    use racecars_nmpc::{
+        ActuatorReference, KinematicTracking, SlipModel, StageReference, TrackingModel,
+    };
+    let car = racecars_model::CarParams::orca();
+    let full = [0.3, 2.0, -0.4, 5.0, 0.2, 0.7];
+    let r = StageReference {
+        x: 1.0,
+        y: 2.0,
+        phi: 0.5,
+        v: 2.1,
+        kappa: 2.0,
+        full: Some(full),
+    };
+    let x = SlipModel::new(&car).reference_state(&r, ActuatorReference::Feedforward);
+    assert_eq!(x.as_slice(), &[1.0, 2.0, 0.3, 2.0, -0.4, 5.0, 0.2, 0.7]);
+    let steady = SlipModel::new(&car).reference_state(
+        &StageReference { full: None, ..r },
+        ActuatorReference::Feedforward,
+    );
+    assert!(
+        (steady[5] - 2.1 * 2.0).abs() < 1e-12,
+        "omega = v kappa without it"
+    );
+    let k = KinematicTracking::new(&car).reference_state(&r, ActuatorReference::Feedforward);
+    assert_eq!(k.as_slice(), &[1.0, 2.0, 0.3, 2.1, 0.2, 0.7]);
+}

@@ -46,4 +46,4 @@ pub use limits::VehicleLimits;
 pub use output::{RACELINE_HEADER, raceline_csv};
 pub use plan::{AutoLambda, FeedForward, GlobalPlanner, Plan, PlanPoint, PlanReport, wrap_pi};
 pub use qp::SolverKind;
-pub use reference::{Reference, TrajectoryPoint};
+pub use reference::{CatchUp, Reference, TrajectoryPoint};

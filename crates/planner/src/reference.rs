@@ -34,6 +34,17 @@ pub struct TrajectoryPoint {
     pub state: Option<FeedForward>,
 }
 
+/// What [`Reference::sample_catching_up`] needs of the car.
+pub struct CatchUp<'a> {
+    /// The car's largest forward acceleration at speed v, m/s^2 (the caller may keep a share
+    /// of it in reserve).
+    pub accel: &'a dyn Fn(f64) -> f64,
+    /// Distance from the centre of gravity to the rear axle, m.
+    pub lr_m: f64,
+    /// Wheelbase, m.
+    pub wheelbase_m: f64,
+}
+
 /// A plan prepared for sampling in time (buffers reused by [`Reference::update`]).
 #[derive(Debug, Clone, Default)]
 pub struct Reference {
@@ -138,6 +149,76 @@ impl Reference {
             self.phi_per_lap = 0.0;
         }
         Ok(())
+    }
+
+    /// True when every vertex carries a dynamic optimum's state (a minimum-time plan).
+    pub fn has_state(&self) -> bool {
+        !self.ff.is_empty()
+    }
+
+    /// As [`Reference::sample_into`], for a car slower than the plan: a plan at the limit
+    /// starts at the speed of a flying lap, and a car from rest (or slowed down) that is asked
+    /// for it falls behind the reference and is pulled off its line. Here the stages run along
+    /// the plan's path at the speed the car can reach, `v_0 = max(v_now, v_min)`, `v_(k+1) =
+    /// min(v_k + accel(v_k) ts, plan speed)`, and the plan time advances by `ts v_k / v_plan`.
+    /// Below the plan's speed, at `r = v_k / v_plan`, the optimum's state is scaled to the
+    /// same path at the lower speed: the yaw rate by r; the steering and the sideslip beyond
+    /// their no-slip values (`atan(l kappa)`, `v_y = l_r omega`) by r^2, as the lateral
+    /// acceleration; the heading turned to the path's heading less that sideslip. Once the
+    /// car has caught up the stages are the plan's, as `sample_into` gives them. Allocates
+    /// nothing within `out`'s capacity.
+    // sample_into's five plus the car's speed and model: grouping them would only rename them.
+    #[allow(clippy::too_many_arguments)]
+    pub fn sample_catching_up(
+        &self,
+        s_start: f64,
+        t_start: f64,
+        ts: f64,
+        count: usize,
+        v_now: f64,
+        car: &CatchUp<'_>,
+        out: &mut Vec<TrajectoryPoint>,
+    ) -> Result<usize, PlanError> {
+        let on_plan = self.sample_into(s_start, t_start, ts, count, out)?;
+        PlanError::check_finite("car speed", v_now)?;
+        let Some(first) = out.first() else {
+            return Ok(on_plan);
+        };
+        if v_now.max(self.v_min) >= first.vx || !self.closed {
+            return Ok(on_plan);
+        }
+        let tau0 = self.time_at_s(s_start);
+        let s_shift = out[0].s - self.at_time(tau0).s;
+        let mut tau = tau0;
+        let mut v = v_now.max(self.v_min);
+        for (k, slot) in out.iter_mut().enumerate() {
+            let mut p = self.at_time(tau);
+            let v_plan = p.vx.max(self.v_min);
+            if v >= v_plan {
+                v = v_plan;
+            } else {
+                let r = v / v_plan;
+                p.vx = v;
+                if let Some(f) = &mut p.state {
+                    let omega = f.omega * r;
+                    let vy_ns = car.lr_m * f.omega;
+                    let vy = r * (vy_ns + r * r * (f.vy - vy_ns));
+                    let delta_ns = (car.wheelbase_m * p.kappa).atan();
+                    f.delta = delta_ns + r * r * (f.delta - delta_ns);
+                    let vx = (v * v - vy * vy).max(0.0).sqrt();
+                    // The body's heading: the path's, less the sideslip at this speed.
+                    f.phi = p.phi - vy.atan2(vx.max(1e-6));
+                    (f.vx, f.vy, f.omega) = (vx, vy, omega);
+                }
+            }
+            p.t = t_start + k as f64 * ts;
+            p.s += s_shift;
+            *slot = p;
+            tau += ts * v / v_plan;
+            let a = (car.accel)(v);
+            v += if a.is_finite() { a.max(0.0) * ts } else { 0.0 };
+        }
+        Ok(on_plan)
     }
 
     /// Lap time (closed) or the time to the end of the plan (open), seconds.

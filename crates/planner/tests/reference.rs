@@ -58,3 +58,80 @@ fn resampling_is_continuous_across_the_seam() {
     );
     assert!(reference.sample_into(0.0, 0.0, 0.0, 10, &mut out).is_err());
 }
+
+/// A plan carrying a dynamic state (here: a quasi-steady plan with a made-up drifting state
+/// on every vertex), caught up from rest: the stages' speeds grow by accel x Ts from the car's
+/// speed, the positions stay on the plan's path, the state is scaled to the lower speed (yaw
+/// rate by r, sideslip beyond the no-slip value by r^3 in v_y), and a car at the plan's speed
+/// gets exactly `sample_into`'s stages.
+#[test]
+fn catching_up_from_rest_follows_the_path_at_the_cars_speed() {
+    use racecars_planner::{CatchUp, FeedForward};
+    let track = shipped_track("default.csv");
+    let config = PlannerConfig::default();
+    let limits = orca_limits(&config);
+    let mut plan = GlobalPlanner::new(&config, &limits)
+        .plan_track(&track)
+        .expect("plan");
+    let (lr, l) = (0.033, 0.062);
+    for p in &mut plan.points {
+        let omega = p.vx * p.kappa;
+        p.state = Some(FeedForward {
+            phi: p.psi - 0.1,
+            vx: p.vx * 0.1_f64.cos(),
+            vy: p.vx * 0.1_f64.sin(),
+            omega,
+            delta: (l * p.kappa).atan() + 0.05,
+            duty: 0.5,
+        });
+    }
+    let reference = Reference::new(&plan, 0.05).expect("reference");
+    assert!(reference.has_state());
+    let accel = |_v: f64| 5.0;
+    let car = CatchUp {
+        accel: &accel,
+        lr_m: lr,
+        wheelbase_m: l,
+    };
+    let (ts, n) = (0.01, 41);
+    let (mut slow, mut plain) = (Vec::new(), Vec::new());
+    reference
+        .sample_catching_up(0.0, 0.0, ts, n, 0.0, &car, &mut slow)
+        .expect("sample");
+    reference.sample_into(0.0, 0.0, ts, n, &mut plain).unwrap();
+    assert_eq!(slow.len(), n);
+    for (k, p) in slow.iter().enumerate() {
+        // v_min (0.05) then + 5 m/s^2 x 10 ms per stage, below the plan's speed here.
+        let v = 0.05 + 0.05 * k as f64;
+        assert!((p.vx - v).abs() < 1e-9, "stage {k}: {} vs {v}", p.vx);
+        // On the plan's path: within 1 mm of the polyline through its vertices.
+        let d = plan
+            .points
+            .windows(2)
+            .map(|w| {
+                let (a, b) = (&w[0], &w[1]);
+                let (ex, ey) = (b.x - a.x, b.y - a.y);
+                let t =
+                    (((p.x - a.x) * ex + (p.y - a.y) * ey) / (ex * ex + ey * ey)).clamp(0.0, 1.0);
+                (p.x - a.x - t * ex).hypot(p.y - a.y - t * ey)
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(d < 1e-3, "stage {k}: {d} m off the path");
+        let f = p.state.expect("scaled state");
+        let planned = plain.iter().map(|q| q.vx).fold(0.0, f64::max);
+        assert!(f.vx.hypot(f.vy) <= planned);
+        assert!(
+            (f.vx.hypot(f.vy) - p.vx).abs() < 1e-9,
+            "the state's speed is the stage's"
+        );
+    }
+    // Slower stages cover less of the path than the plan's.
+    assert!(slow[n - 1].s < plain[n - 1].s);
+    // At the plan's speed nothing changes.
+    let v_plan = plain[0].vx;
+    let mut same = Vec::new();
+    reference
+        .sample_catching_up(0.0, 0.0, ts, n, v_plan, &car, &mut same)
+        .unwrap();
+    assert_eq!(same, plain);
+}

@@ -64,6 +64,11 @@ pub struct Args {
     /// Car parameter file.
     #[arg(long, default_value = "configs/cars/orca.toml")]
     pub car: PathBuf,
+    /// The simulated car, when it differs from `--car` (the one the planner and the NMPC know):
+    /// model mismatch, e.g. a plant with combined slip (`configs/cars/orca_ellipse.toml`)
+    /// under a controller that assumes pure slip.
+    #[arg(long, value_name = "FILE")]
+    pub plant_car: Option<PathBuf>,
     /// Controller preset: a name in configs/controllers/ or a file.
     #[arg(long, default_value = "constant_low")]
     pub preset: String,
@@ -969,6 +974,9 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             pace: args.pace,
         },
     )?;
+    if let Some(p) = &args.plant_car {
+        setup.plant_car = Some(CarParams::from_file(p)?);
+    }
     if args.estimator == Some(crate::commands::run::config::EstimatorKind::Ekf) {
         if !args.estimates {
             bail!("--estimator ekf fuses the fake VPU's poses: it needs --estimates");
