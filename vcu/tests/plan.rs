@@ -209,3 +209,30 @@ fn min_time_plan_reports_nodes_and_warm_starts() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("not_nodes.csv:1") && e.contains("header"), "{e}");
 }
+
+/// `vcu bench min-time --json`: a row per car and start with the solve time's median and
+/// maximum (no timing is asserted: speed is the benchmark's to report, not a test's).
+#[test]
+fn bench_min_time_reports_rows() {
+    let o = Command::new(env!("CARGO_BIN_EXE_vcu"))
+        .args([
+            "bench",
+            "min-time",
+            "--runs",
+            "1",
+            "--cars",
+            "configs/cars/thesis.toml",
+            "--json",
+        ])
+        .current_dir(configs().join(".."))
+        .output()
+        .expect("vcu runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON only on stdout");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0]["start"], "cold");
+    assert_eq!(rows[0]["converged"], true);
+    assert!(rows[0]["median_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["intervals"], 231);
+}

@@ -49,7 +49,7 @@ pub mod spatial;
 mod sqp;
 mod verify;
 
-pub use sqp::{MinTimeError, MinTimeProblem, Multipliers};
+pub use sqp::{MinTimeError, MinTimeProblem, Multipliers, NG, ProblemData};
 pub use verify::{Resimulation, resimulate};
 
 use racecars_model::CarParams;

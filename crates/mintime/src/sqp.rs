@@ -52,6 +52,74 @@ pub enum MinTimeError {
 /// 1 - n kappa bound.
 pub const NG: usize = 9;
 
+/// The discretised problem, every number an independent solver needs (the crate documentation
+/// states the formulation; scripts/mintime_check.py builds it from this in CasADi). Infinite
+/// bounds are written as +-1e20. Curvature at interval k: `kappa_start[k]` at s_k,
+/// `kappa_mid[k]` at s_k + h/2, `kappa_start[k + 1 mod N]` at s_k + h.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ProblemData {
+    /// N.
+    pub intervals: usize,
+    /// h, m.
+    pub h_m: f64,
+    /// Curvature at the nodes, 1/m.
+    pub kappa_start: Vec<f64>,
+    /// Curvature at the intervals' middles, 1/m.
+    pub kappa_mid: Vec<f64>,
+    /// Widths at the nodes, m.
+    pub width_left_m: Vec<f64>,
+    /// Widths at the nodes, m.
+    pub width_right_m: Vec<f64>,
+    /// The body's margin, m.
+    pub margin_m: f64,
+    /// Lower bound of 1 - n kappa.
+    pub min_radius_ratio: f64,
+    /// Lower bound of v_x.
+    pub v_min_mps: f64,
+    /// (front, rear), rad.
+    pub slip_bounds_rad: (f64, f64),
+    /// s/m.
+    pub rate_weight: f64,
+    /// Bounds of the 9 node variables `[n, mu, v_x, v_y, omega, delta, D, d delta/dt, dD/dt]`.
+    pub lower: [f64; NZ],
+    /// Bounds of the 9 node variables.
+    pub upper: [f64; NZ],
+    /// The car.
+    pub mass_kg: f64,
+    /// The car.
+    pub yaw_inertia_kgm2: f64,
+    /// The car.
+    pub lf_m: f64,
+    /// The car.
+    pub lr_m: f64,
+    /// Drivetrain, N (racecars_model's form).
+    pub cm1: f64,
+    /// N s/m.
+    pub cm2: f64,
+    /// N.
+    pub cr0: f64,
+    /// N s^2/m^2.
+    pub cr2: f64,
+    /// Pacejka B, C, D of the front axle.
+    pub front_bcd: [f64; 3],
+    /// Pacejka B, C, D of the rear axle.
+    pub rear_bcd: [f64; 3],
+    /// F_x,max of the friction ellipse, N; none: pure slip.
+    pub longitudinal_peak_n: Option<f64>,
+    /// The low-speed treatment (racecars_model's crate documentation).
+    pub blend_lo_mps: f64,
+    /// See `blend_lo_mps`.
+    pub blend_hi_mps: f64,
+    /// See `blend_lo_mps`.
+    pub rolling_eps_mps: f64,
+    /// See `blend_lo_mps`.
+    pub kinematic_tau_s: f64,
+    /// Body box, m.
+    pub body_length_m: f64,
+    /// Body box, m.
+    pub body_width_m: f64,
+}
+
 /// The multipliers of a solution: of the dynamics (7 per interval) and of the nonlinear
 /// inequalities (9 per node), for a warm start.
 #[derive(Debug, Clone)]
@@ -215,6 +283,50 @@ impl<'a> MinTimeProblem<'a> {
             lo,
             hi,
         })
+    }
+
+    /// The discretised problem as data (`vcu plan --problem-out`), for an independent solver to
+    /// solve the same problem (scripts/mintime_check).
+    pub fn export(&self) -> ProblemData {
+        let c = self.car;
+        let t = &c.tyres;
+        ProblemData {
+            intervals: self.n,
+            h_m: self.h,
+            kappa_start: (0..self.n).map(|k| self.kappa[2 * k]).collect(),
+            kappa_mid: (0..self.n).map(|k| self.kappa[2 * k + 1]).collect(),
+            width_left_m: self.wl.clone(),
+            width_right_m: self.wr.clone(),
+            margin_m: self.config.margin_m,
+            min_radius_ratio: self.config.min_radius_ratio,
+            v_min_mps: self.config.v_min_mps,
+            slip_bounds_rad: self.alpha_max,
+            rate_weight: self.config.rate_weight,
+            lower: self.lo.map(|v| if v.is_finite() { v } else { -1e20 }),
+            upper: self.hi.map(|v| if v.is_finite() { v } else { 1e20 }),
+            mass_kg: c.chassis.mass_kg,
+            yaw_inertia_kgm2: c.chassis.yaw_inertia_kgm2,
+            lf_m: c.chassis.lf_m,
+            lr_m: c.chassis.lr_m,
+            cm1: c.drivetrain.cm1,
+            cm2: c.drivetrain.cm2,
+            cr0: c.drivetrain.cr0,
+            cr2: c.drivetrain.cr2,
+            front_bcd: [t.front.b, t.front.c, t.front.d],
+            rear_bcd: [t.rear.b, t.rear.c, t.rear.d],
+            longitudinal_peak_n: match t.combined {
+                racecars_model::CombinedSlip::Pure => None,
+                racecars_model::CombinedSlip::Ellipse {
+                    longitudinal_peak_n,
+                } => Some(longitudinal_peak_n),
+            },
+            blend_lo_mps: c.low_speed.blend_lo_mps,
+            blend_hi_mps: c.low_speed.blend_hi_mps,
+            rolling_eps_mps: c.low_speed.rolling_eps_mps,
+            kinematic_tau_s: c.low_speed.kinematic_tau_s,
+            body_length_m: c.body.length_m,
+            body_width_m: c.body.width_m,
+        }
     }
 
     /// Number of intervals.

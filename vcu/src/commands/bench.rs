@@ -57,6 +57,8 @@ pub enum What {
     /// What `--record` costs: the service over loopback for N minutes without recording,
     /// then N minutes with it; step p99 ratio, dropped records, file size (issue 12).
     Record(super::bench_record::RecordArgs),
+    /// The minimum-time planner's solve time on a track, each car cold and warm (issue 18).
+    MinTime(super::bench_min_time::MinTimeArgs),
 }
 
 /// Arguments of `vcu bench nmpc`.
@@ -390,5 +392,6 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         What::Step(a) => super::bench_avoid::bench_step(a, out),
         What::Soak(a) => super::bench_soak::run(a, out),
         What::Record(a) => super::bench_record::run(a, out),
+        What::MinTime(a) => super::bench_min_time::run(a, out),
     }
 }

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_avoid;
 pub mod bench_loop;
+pub mod bench_min_time;
 pub mod bench_record;
 pub mod bench_soak;
 pub mod estimates;

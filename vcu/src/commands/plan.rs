@@ -58,6 +58,11 @@ pub struct Args {
     /// quasi-steady plan.
     #[arg(long, value_name = "FILE.csv")]
     pub warm_start: Option<PathBuf>,
+    /// With `min-time`: write the discretised problem as JSON (curvatures, widths, bounds,
+    /// the car), for an independent solver (`scripts/mintime_check` solves it with CasADi and
+    /// IPOPT).
+    #[arg(long, value_name = "FILE.json")]
+    pub problem_out: Option<PathBuf>,
 }
 
 /// Which planner `vcu plan` runs.
@@ -262,8 +267,11 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         .corridor(&track)
         .with_context(|| format!("{}: corridor", args.track.display()))?;
     anyhow::ensure!(
-        args.method == Method::MinTime || (args.nodes_out.is_none() && args.warm_start.is_none()),
-        "--nodes-out and --warm-start are for --method min-time"
+        args.method == Method::MinTime
+            || (args.nodes_out.is_none()
+                && args.warm_start.is_none()
+                && args.problem_out.is_none()),
+        "--nodes-out, --warm-start and --problem-out are for --method min-time"
     );
     let mut min_time = None;
     let (plan, search, spacing_m, margin_m) = match (args.method, config.geometry.lambda) {
@@ -308,6 +316,11 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
                     .with_context(|| format!("{}: cannot write", path.display()))?;
             }
             let problem = racecars_mintime::MinTimeProblem::new(&track, &car, &config.min_time)?;
+            if let Some(path) = &args.problem_out {
+                let text = serde_json::to_string_pretty(&problem.export())?;
+                std::fs::write(path, text)
+                    .with_context(|| format!("{}: cannot write", path.display()))?;
+            }
             Some(MinTimeReport {
                 model: sol.model,
                 converged: sol.converged,
