@@ -43,12 +43,12 @@ def polar(r_of_t, samples=20000):
     return pts
 
 
-def write(name, pts, width, clockwise=False):
+def write(name, pts, width, clockwise=False, out=None):
     """`width`: a number, or a function of the fraction of the lap (0..1) for a width that
     changes along the track (split equally left and right)."""
     if clockwise:
         pts = list(reversed(pts))
-    with open(OUT + name, "w") as f:
+    with open((out or OUT) + name, "w") as f:
         f.write("# x_m,y_m,w_tr_right_m,w_tr_left_m\n")
         for i, (x, y) in enumerate(pts):
             w = width(i / len(pts)) if callable(width) else width
@@ -72,5 +72,25 @@ def main():
           clockwise=True)
 
 
+def holdout():
+    """tests/data/tracks/holdout/: a second set of the same kinds, made after the controller's
+    settings were fixed and run once, as they came out (issue 18's held-out check)."""
+    out = "tests/data/tracks/holdout/"
+    write("ring_tight.csv", polar(lambda t: 1.0), 0.35, out=out)
+    write("hairpins_ccw.csv", paperclip(1.5, 1.0, 0.35, 0.3), 0.35, out=out)
+    write("hairpins_cw.csv", [(x, -y) for x, y in paperclip(2.2, 0.6, 0.3, 0.4)], 0.30, out=out)
+    write("sweepers_ccw.csv", polar(lambda t: 1.5 * (1 + 0.12 * math.cos(3 * t))), 0.30, out=out)
+    write("sweepers_cw_wide.csv", polar(lambda t: 1.3 * (1 + 0.2 * math.cos(2 * t))), 0.45,
+          clockwise=True, out=out)
+    write("chicanes.csv", polar(lambda t: 1.5 * (1 + 0.04 * math.cos(8 * t))), 0.30, out=out)
+    write("varying_width.csv",
+          polar(lambda t: 1.5 * (1 + 0.1 * math.cos(2 * t) + 0.05 * math.sin(3 * t))),
+          lambda f: 0.35 + 0.10 * math.cos(2 * math.pi * 2 * f), out=out)
+    write("mixed_cw.csv",
+          polar(lambda t: 1.4 * (1 + 0.18 * math.cos(3 * t) + 0.04 * math.cos(7 * t))), 0.30,
+          clockwise=True, out=out)
+
+
 if __name__ == "__main__":
     main()
+    holdout()
