@@ -195,7 +195,7 @@ impl<'a> MinTimeProblem<'a> {
         config: &MinTimeConfig,
     ) -> Result<Self, MinTimeError> {
         let bad = |key, problem: String| Err(MinTimeError::Setting { key, problem });
-        if !(config.spacing_m.is_finite() && config.spacing_m > 0.001) {
+        if !(config.spacing_m.is_finite() && config.spacing_m >= 0.001) {
             return bad(
                 "spacing_m",
                 format!("must be > 0.001 m, got {}", config.spacing_m),
