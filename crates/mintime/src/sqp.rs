@@ -198,7 +198,7 @@ impl<'a> MinTimeProblem<'a> {
         if !(config.spacing_m.is_finite() && config.spacing_m >= 0.001) {
             return bad(
                 "spacing_m",
-                format!("must be > 0.001 m, got {}", config.spacing_m),
+                format!("must be >= 0.001 m, got {}", config.spacing_m),
             );
         }
         if !(config.margin_m.is_finite() && config.margin_m >= 0.0) {
