@@ -277,10 +277,10 @@ impl<T: Tracker> Controller<T> {
         // standing start asked for flying-lap speed leaves the line.
         let sampled = if reference.has_state() {
             let (model, duty) = (&self.model, self.car.limits.duty_cycle.hi);
-            let (inv_m, d) = (1.0 / self.car.chassis.mass_kg, self.car.drivetrain);
+            // The model's own v_x' on a straight at full duty (drive force after the friction
+            // ellipse, rolling resistance and drag).
             let accel = move |v: f64| {
-                let (drive, _) = model.rear_drive(v, duty);
-                LAUNCH_ACCEL_SHARE * (drive - d.cr0 - d.cr2 * v * v) * inv_m
+                LAUNCH_ACCEL_SHARE * model.rhs(0.0, v, 0.0, 0.0, 0.0, duty)[DynamicModel::VX]
             };
             let speed = m.vx.hypot(m.vy);
             let catch_up = CatchUp {

@@ -108,16 +108,6 @@ pub fn seed(z: &[f64; NZ]) -> ([Dual<NZ>; NX], [Dual<NZ>; NU]) {
     (x, [Dual::var(z[NX], NX), Dual::var(z[NX + 1], NX + 1)])
 }
 
-/// Slip angles `(alpha_f, alpha_r)` of eq 2.44-2.45 in a node's variables.
-#[inline(always)]
-pub fn slip_angles<T: Real>(lf: f64, lr: f64, x: &[T; NX]) -> (T, T) {
-    let (vx, vy, w, delta) = (x[VX], x[VY], x[OMEGA], x[DELTA]);
-    (
-        delta - ((w * lf + vy) / vx).atan(),
-        ((w * lr - vy) / vx).atan(),
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

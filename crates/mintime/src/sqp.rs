@@ -446,7 +446,9 @@ impl<'a> MinTimeProblem<'a> {
         let (smu, cmu) = (mu.sin(), mu.cos());
         let wl = self.wl[k] - self.config.margin_m;
         let wr = self.wr[k] - self.config.margin_m;
-        let (af, ar) = spatial::slip_angles(self.car.chassis.lf_m, self.car.chassis.lr_m, x);
+        let (af, ar) =
+            self.model
+                .slip_angles_of(x[VX], x[VY], x[spatial::OMEGA], x[spatial::DELTA]);
         let (fa, ra) = self.alpha_max;
         [
             n + cmu * hw + smu * hl - wl,

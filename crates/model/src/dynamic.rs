@@ -125,10 +125,16 @@ impl DynamicModel {
     /// `blend_lo` (where the model no longer uses them) so that they stay finite at rest.
     pub fn slip_angles(&self, x: &DynamicState, u: &DynamicInput) -> (f64, f64) {
         let vx = x[Self::VX].max(self.low.blend_lo_mps);
-        let (vy, w, delta) = (x[Self::VY], x[Self::OMEGA], u[Self::STEERING]);
+        self.slip_angles_of(vx, x[Self::VY], x[Self::OMEGA], u[Self::STEERING])
+    }
+
+    /// Eq 2.44-2.45, generic over [`Real`], for `v_x > 0` (no floor): `(alpha_f, alpha_r)`.
+    #[inline(always)]
+    pub fn slip_angles_of<T: Real>(&self, vx: T, vy: T, w: T, delta: T) -> (T, T) {
+        let inv_vx = T::cst(1.0) / vx;
         (
-            delta - ((w * self.lf + vy) / vx).atan(),
-            ((w * self.lr - vy) / vx).atan(),
+            delta - ((w * self.lf + vy) * inv_vx).atan(),
+            ((w * self.lr - vy) * inv_vx).atan(),
         )
     }
 
@@ -222,9 +228,7 @@ impl DynamicModel {
         fx: T,
         grip: T,
     ) -> (T, T, T) {
-        let inv_vx = T::cst(1.0) / vx;
-        let alpha_f = delta - ((w * self.lf + vy) * inv_vx).atan();
-        let alpha_r = ((w * self.lr - vy) * inv_vx).atan();
+        let (alpha_f, alpha_r) = self.slip_angles_of(vx, vy, w, delta);
         let ffy = self.front.force_generic(alpha_f);
         let fry = self.rear.force_generic(alpha_r) * grip;
         let (sd, cd) = (delta.sin(), delta.cos());
