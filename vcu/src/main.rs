@@ -3,16 +3,10 @@
 
 mod cli;
 mod commands;
-mod estimator;
-mod web;
+mod lockstep;
+mod output;
 
 use std::process::ExitCode;
-
-// The unit tests' "allocates nothing" checks count the allocations of the thread that arms
-// the counter (racecars_testkit); other threads are not disturbed.
-#[cfg(test)]
-#[global_allocator]
-static GLOBAL: racecars_testkit::CountingAllocator = racecars_testkit::CountingAllocator;
 
 use clap::Parser;
 

@@ -38,6 +38,9 @@ use racecars_model::CarParams;
 use racecars_planner::TrajectoryPoint;
 use racecars_track::Track;
 
+/// Speed levels of the steady-state experiment (`vcu identify`, `vcu run` driving one).
+pub const SPEED_LEVELS: usize = 6;
+
 /// The body's distance to a border that abandons a level, m.
 pub const BORDER_MARGIN_M: f64 = 0.02;
 /// Rear slip angle (eq 2.44) that abandons a level (a slide beginning), at least, rad; more

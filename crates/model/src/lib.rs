@@ -82,6 +82,7 @@
 //! - Table 2.1: `C_r0 = 0.1 m/s^2`, `C_r2 = 0.6 1/m` (units printed swapped).
 #![warn(missing_docs)]
 
+pub mod body;
 mod dual;
 mod dynamic;
 mod integrate;

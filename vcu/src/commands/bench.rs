@@ -52,12 +52,12 @@ pub enum What {
     /// closed loop.
     Step(super::bench_avoid::StepArgs),
     /// The service left running with faults on loopback: RSS, step p99 and counters sampled
-    /// every minute (issue 13's soak).
+    /// every minute.
     Soak(super::bench_soak::SoakArgs),
     /// What `--record` costs: the service over loopback for N minutes without recording,
-    /// then N minutes with it; step p99 ratio, dropped records, file size (issue 12).
+    /// then N minutes with it; step p99 ratio, dropped records, file size.
     Record(super::bench_record::RecordArgs),
-    /// The minimum-time planner's solve time on a track, each car cold and warm (issue 18).
+    /// The minimum-time planner's solve time on a track, each car cold and warm.
     MinTime(super::bench_min_time::MinTimeArgs),
 }
 

@@ -11,7 +11,7 @@
 //!   timed around `Controller::step` by the wall clock and by the thread's CPU clock (the
 //!   figure preemption on a shared machine does not inflate).
 
-use super::simulate::{Extras, Setup, StartAt};
+use crate::lockstep::{Extras, Scenario, StartAt};
 use anyhow::{Context, Result};
 use racecars_avoid::{AvoidConfig, Avoider, EgoState, HorizonSpec, ObstacleState};
 use racecars_control::{Controller, NmpcTracker, thread_cpu_seconds};
@@ -106,7 +106,7 @@ fn parked(track: &racecars_track::Track, id: u32, s: f64, off: f64) -> ObstacleS
 
 /// `vcu bench avoid`.
 pub fn bench_avoid(args: &AvoidArgs, out: &mut dyn Write) -> Result<()> {
-    let setup = Setup::load(
+    let setup = Scenario::load(
         &args.track,
         &args.car,
         "constant_mid",
@@ -270,7 +270,7 @@ pub fn bench_step(args: &StepArgs, out: &mut dyn Write) -> Result<()> {
     std::fs::create_dir_all(&dir).context("temp dir")?;
     let scene_path = dir.join("scene.toml");
     std::fs::write(&scene_path, scene).context("writing the scene")?;
-    let setup = Setup::load_with(
+    let setup = Scenario::load_with(
         &args.track,
         &args.car,
         &args.preset,
@@ -303,7 +303,7 @@ pub fn bench_step(args: &StepArgs, out: &mut dyn Write) -> Result<()> {
     let mut seq = 0;
     while world.stats().lap_times_s.len() < args.laps as usize && wall.len() < max_steps {
         let t = world.time();
-        let m = super::simulate::measured(&world.car());
+        let m = crate::lockstep::measured(&world.car());
         racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
         let (w0, c0) = (Instant::now(), thread_cpu_seconds());
         let o = ctl.step(t, &m, &setup.track, &obstacles);

@@ -4,7 +4,7 @@
 //! ports, lets the car drive N laps (default 10: about 85 s with `constant_mid`), and reads
 //! both JSON summaries: the VCU's datagram-in -> command-out latency (p50, p99, max), its
 //! step times, overruns (steps whose work exceeded Ts), watchdog stops, datagram counters and
-//! lap times, and the simulator's lap times and off-track count. The goal (issue 5): p99 of
+//! lap times, and the simulator's lap times and off-track count. The goal: p99 of
 //! datagram in -> command out <= 2 ms at N = 40 and zero overruns at 100 Hz. Run it in
 //! release: `cargo run --release -p racecars-vcu -- bench loop` (build `racecars-sim` in the
 //! same profile first).
@@ -378,7 +378,7 @@ pub(crate) fn abs(p: &Path) -> Result<String> {
 /// The preset for a config the child reads from another directory: a name as it is, a file
 /// as an absolute path (a config's relative paths are its directory's).
 pub(crate) fn preset_for_config(preset: &str) -> Result<String> {
-    if super::run::config::is_preset_file(preset) {
+    if racecars_vcu_runtime::config::is_preset_file(preset) {
         abs(Path::new(preset))
     } else {
         Ok(preset.to_string())
@@ -410,8 +410,10 @@ pub fn run(args: &Args, out: &mut impl Write) -> Result<()> {
         "{} not found: build it in the same profile (cargo build --release -p racecars-sim)",
         sim_exe.display()
     );
-    let ts_s = racecars_nmpc::Preset::from_file(super::simulate::preset_path(&args.setup.preset))?
-        .sample_time_s;
+    let ts_s = racecars_nmpc::Preset::from_file(racecars_vcu_runtime::setup::preset_path(
+        &args.setup.preset,
+    ))?
+    .sample_time_s;
     let tmp = std::env::temp_dir().join(format!("racecars-bench-loop-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let cfg = write_config(&tmp, args)?;

@@ -1,4 +1,4 @@
-//! `vcu bench min-time [--runs N] [--json]`: the minimum-time planner's solve time (issue 18's
+//! `vcu bench min-time [--runs N] [--json]`: the minimum-time planner's solve time (the
 //! goal: the default track's optimum in <= 10 s, for the ORCA car and the thesis car), cold
 //! from the quasi-steady plan, and warm from the other car's optimum.
 

@@ -4,7 +4,7 @@
 //! `--minutes`; first without `--record`, then with it. Reported: each run's step p50/p99/max
 //! (the exit report, every step), the median of its per-interval p99s (`--stats-every`, so a
 //! burst of machine noise moves one interval, not the figure), the recorded run's records,
-//! drops and file size, and the ratios. The goals (issue 12): 0 dropped records and step p99
+//! drops and file size, and the ratios. The goals: 0 dropped records and step p99
 //! within 5 % of the run without recording. On a shared machine, compare the ratio of one
 //! invocation, not figures of different ones.
 

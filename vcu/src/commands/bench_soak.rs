@@ -7,7 +7,7 @@
 //! step p50/p99/max of the interval, steps, datagrams accepted and refused, overruns, watchdog
 //! stops; and the proxies' fault counts.
 //!
-//! The goals (issue 13): RSS growth <= 1 MiB from the first sample to the last (the first is
+//! The goals: RSS growth <= 1 MiB from the first sample to the last (the first is
 //! taken after one interval, when start-up is over), and no drift of the step p99: the median
 //! p99 of the second half of the intervals at most 1.25 times the first half's (a shared,
 //! noisy machine: a single slow interval moves neither median). Also reported: the

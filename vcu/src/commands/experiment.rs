@@ -25,7 +25,7 @@
 //!   `constant_mid` weights, N = 40) drives both laps with no step off the track; the same
 //!   search with the lateral-slip NMPC is the row it is compared with.
 
-use super::simulate::{Extras, LoopOptions, LoopResult, Setup, StartAt, run_loop};
+use crate::lockstep::{Extras, LoopOptions, LoopResult, Scenario, StartAt, run_loop};
 use anyhow::{Context, Result, bail};
 use racecars_control::NmpcTracker;
 use racecars_model::CarParams;
@@ -264,7 +264,7 @@ fn distance_to_path(line: &[(f64, f64)], p: (f64, f64)) -> f64 {
 
 fn run_job(args: &Args, job: &Job) -> Result<CaseReport> {
     let sim = (job.variant == Variant::Vpu).then_some(args.vpu_sim_config.as_path());
-    let mut setup = Setup::load_with(
+    let mut setup = Scenario::load_with(
         &args.track,
         &args.car,
         &job.preset,
@@ -297,10 +297,10 @@ fn run_job(args: &Args, job: &Job) -> Result<CaseReport> {
             if let Some(d) = p.parent() {
                 std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
             }
-            Some(super::record::start(
+            Some(racecars_vcu_runtime::record::start(
                 p,
                 &setup,
-                &super::record::SpecArgs {
+                &racecars_vcu_runtime::record::SpecArgs {
                     command: "simulate",
                     model: if job.kinematic { "kinematic" } else { "slip" },
                     replan: false,
@@ -319,7 +319,7 @@ fn run_job(args: &Args, job: &Job) -> Result<CaseReport> {
         run_loop(&setup, t, &opts, None, recorder.as_mut(), None)?
     };
     if let (Some(rec), Some(p)) = (recorder, &job.record) {
-        super::record::finish(rec, p)?;
+        racecars_vcu_runtime::record::finish(rec, p)?;
     }
     let lap = r.run.laps.get(1);
     // The flying lap's steps: after the first lap's time.

@@ -27,7 +27,7 @@
 
 use super::print_json;
 use super::report::{Chart, Series, register_font, save};
-use super::simulate::{Extras, LoopOptions, Setup, StartAt, run_loop};
+use crate::lockstep::{Extras, LoopOptions, Scenario, StartAt, run_loop};
 use anyhow::{Context, Result, bail};
 use clap::{Subcommand, ValueEnum};
 use racecars_ident::experiment::{ExperimentDriver, Kind};
@@ -38,8 +38,7 @@ use racecars_telemetry::{Recording, TOPIC_STEP, VcuStep};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// Speed levels of the steady-state experiment.
-pub const SPEED_LEVELS: usize = 6;
+use racecars_ident::experiment::SPEED_LEVELS;
 
 /// `vcu identify`.
 #[derive(Debug, clap::Args)]
@@ -346,7 +345,7 @@ fn run_experiments(a: &RunArgs, out: &mut dyn Write) -> Result<()> {
             let mcap = base.with_extension("mcap");
             let mut track_override = None;
             if a.reverse {
-                let cfg = super::run::config::RunConfig::from_file(cfg_path)?;
+                let cfg = racecars_vcu_runtime::config::RunConfig::from_file(cfg_path)?;
                 std::fs::create_dir_all(a.out.join("track"))?;
                 let t = a.out.join("track").join("reversed.csv");
                 reversed_track(&cfg.track, &t)?;
@@ -422,7 +421,7 @@ fn run_experiments(a: &RunArgs, out: &mut dyn Write) -> Result<()> {
 }
 
 fn simulate_experiment(a: &RunArgs, kind: Kind, track: &Path, base: &Path) -> Result<RunRecord> {
-    let mut setup = Setup::load_with(
+    let mut setup = Scenario::load_with(
         track,
         &a.car,
         "constant_low",
@@ -444,10 +443,10 @@ fn simulate_experiment(a: &RunArgs, kind: Kind, track: &Path, base: &Path) -> Re
     );
     let max_time = driver.max_duration_s();
     let mcap = base.with_extension("mcap");
-    let mut recorder = super::record::start(
+    let mut recorder = racecars_vcu_runtime::record::start(
         &mcap,
         &setup,
-        &super::record::SpecArgs {
+        &racecars_vcu_runtime::record::SpecArgs {
             command: "simulate",
             model: "identify",
             replan: false,
@@ -475,7 +474,7 @@ fn simulate_experiment(a: &RunArgs, kind: Kind, track: &Path, base: &Path) -> Re
         Some(&mut recorder),
         None,
     )?;
-    super::record::finish(recorder, &mcap)?;
+    racecars_vcu_runtime::record::finish(recorder, &mcap)?;
     let log = log_from_recording(&mcap)?;
     let csv = base.with_extension("csv");
     write_csv(&csv, &log)?;
@@ -1017,7 +1016,7 @@ fn run_validate(a: &ValidateArgs, out: &mut dyn Write) -> Result<()> {
         let truth = CarParams::from_file(tp)?;
         report.position_rms_true_m = Some(open_loop(&truth, &a.log, a.window_s)?.1);
         let lap = |known: &Path| -> Result<(f64, u64)> {
-            let mut setup = Setup::load(&a.track, known, "race", None, None, StartAt::Line)?;
+            let mut setup = Scenario::load(&a.track, known, "race", None, None, StartAt::Line)?;
             setup.plant_car = Some(truth.clone());
             let tracker = racecars_control::NmpcTracker::new(racecars_nmpc::SlipNmpc::new(
                 &setup.car,

@@ -13,7 +13,6 @@ pub mod identify;
 pub mod plan;
 pub mod plot;
 pub mod race;
-pub mod record;
 pub mod replay;
 pub mod report;
 pub mod run;
@@ -43,23 +42,4 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     }
 }
 
-/// Log lines (tracing) on stderr, at `RUST_LOG` or `info`; a second call does nothing.
-pub fn init_tracing() {
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .try_init();
-}
-
-/// `value` as pretty JSON and a newline: what `--json` prints.
-pub fn print_json(
-    out: &mut dyn std::io::Write,
-    value: &impl serde::Serialize,
-) -> anyhow::Result<()> {
-    serde_json::to_writer_pretty(&mut *out, value)?;
-    writeln!(out)?;
-    Ok(())
-}
+pub use crate::output::{init_tracing, print_json};

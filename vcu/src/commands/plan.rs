@@ -241,8 +241,9 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     let car = CarParams::from_file(&args.car)?;
     let mut config = match (&args.preset, &args.config) {
         (Some(name), config) => {
-            let preset = racecars_nmpc::Preset::from_file(super::simulate::preset_path(name))?;
-            super::simulate::planner_config(config.as_deref(), &preset)?
+            let preset =
+                racecars_nmpc::Preset::from_file(racecars_vcu_runtime::setup::preset_path(name))?;
+            racecars_vcu_runtime::setup::planner_config(config.as_deref(), &preset)?
         }
         (None, Some(path)) => PlannerConfig::from_file(path)?,
         (None, None) => PlannerConfig::default(),
@@ -343,7 +344,7 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))?;
     }
     let reference = racecars_planner::Reference::new(&plan, config.speed.v_min_mps)?;
-    let (_, start_offset_m, start_heading_rad) = super::simulate::start_on_line(&reference, &track);
+    let (_, start_offset_m, start_heading_rad) = crate::lockstep::start_on_line(&reference, &track);
     let report = Report {
         start_offset_m,
         start_heading_rad,

@@ -14,12 +14,13 @@
 //! wall time of a whole lock-step round (all N controllers and the plant) per car, to show
 //! how the cost grows with N.
 
-use super::simulate::{Extras, Setup, StartAt, measured};
+use crate::lockstep::{Extras, Scenario, StartAt, measured};
 use anyhow::{Context, Result, bail};
-use racecars_control::{CarMeasurement, Controller, Histogram, NmpcTracker, Percentiles, Tracker};
+use racecars_control::{CarMeasurement, Histogram, NmpcTracker, Percentiles, Tracker};
 use racecars_nmpc::SlipNmpc;
 use racecars_protocol::{Command, ObstacleList, Timestamp};
 use racecars_simulator::{RaceDirector, RaceResult, SimConfig, World};
+use racecars_vcu_runtime::{Driver, StateInput};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -54,7 +55,7 @@ pub struct Args {
     /// The state each controller gets: the EKF fusing its car's estimates with its commands
     /// (as `vcu run` does by default), or the estimate as it is.
     #[arg(long, value_enum, default_value = "ekf")]
-    pub estimator: crate::commands::run::config::EstimatorKind,
+    pub estimator: racecars_vcu_runtime::config::EstimatorKind,
     /// Give up after this much simulation time, s (default: 30 s a lap).
     #[arg(long)]
     pub max_time: Option<f64>,
@@ -97,11 +98,10 @@ pub fn default_paces(n: usize) -> Vec<f64> {
 }
 
 struct Racer {
-    setup: Setup,
-    ctl: Controller<NmpcTracker<racecars_nmpc::SlipModel, 8>>,
-    filter: crate::estimator::StateFilter,
+    setup: Scenario,
+    /// The control step every way of driving runs.
+    driver: Driver<NmpcTracker<racecars_nmpc::SlipModel, 8>>,
     last: Option<(CarMeasurement, ObstacleList)>,
-    obstacles: Vec<racecars_avoid::ObstacleState>,
     cpu: Histogram,
     seq: u64,
 }
@@ -140,7 +140,7 @@ pub fn race(args: &Args) -> Result<RaceReport> {
     let sim = SimConfig::from_file(&args.sim_config)?;
     let mut racers = Vec::with_capacity(n);
     for &pace in &paces {
-        let mut setup = Setup::load_with(
+        let mut setup = Scenario::load_with(
             &args.track,
             &args.car,
             &args.preset,
@@ -156,20 +156,16 @@ pub fn race(args: &Args) -> Result<RaceReport> {
         )
         .with_context(|| format!("the car at pace {pace}"))?;
         setup.sim = sim.clone();
-        if args.estimator == crate::commands::run::config::EstimatorKind::Ekf {
+        if args.estimator == racecars_vcu_runtime::config::EstimatorKind::Ekf {
             setup.estimator = Some(racecars_estimation::EkfConfig::default());
         }
         let tracker = NmpcTracker::new(SlipNmpc::new(&setup.car, &setup.preset)?);
-        let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
-        if let Some(a) = setup.avoidance()? {
-            ctl = ctl.with_avoidance(a);
-        }
+        let ctl = setup.controller(tracker, false)?;
+        let filter = racecars_vcu_runtime::estimator::StateFilter::new(&setup.car, setup.estimator);
         racers.push(Racer {
-            filter: crate::estimator::StateFilter::new(&setup.car, setup.estimator),
-            ctl,
+            driver: Driver::new(ctl, filter, &setup.car),
             setup,
             last: None,
-            obstacles: Vec::with_capacity(racecars_avoid::MAX_OBSTACLES),
             cpu: Histogram::new(),
             seq: 0,
         });
@@ -178,7 +174,7 @@ pub fn race(args: &Args) -> Result<RaceReport> {
     let track = racers[0].setup.track.clone();
     let mut world = World::with_cars(&cars, track.clone(), &sim, None)?;
     let mut director = RaceDirector::new(&sim.race, args.laps, &mut world);
-    let ts = racers[0].ctl.tracker().ts();
+    let ts = racers[0].driver.controller().tracker().ts();
     let max_time = args.max_time.unwrap_or(30.0 * f64::from(args.laps) + 10.0);
     let mut trace = match &args.trace {
         Some(p) => {
@@ -220,21 +216,26 @@ pub fn race(args: &Args) -> Result<RaceReport> {
                 continue;
             }
             while let Some(e) = world.pop_estimate_of(k) {
-                r.filter.on_estimate(&e, e.capture_time.as_secs_f64());
+                r.driver
+                    .filter_mut()
+                    .on_estimate(&e, e.capture_time.as_secs_f64());
                 let m = CarMeasurement::from_estimate(&e, truth.steering, truth.duty_cycle);
                 r.last = Some((m, e.obstacles));
             }
             let Some((m, list)) = &r.last else {
                 continue;
             };
-            racecars_control::obstacles_into(list, &mut r.obstacles);
-            let m = r.filter.state(t, m);
-            let o = r.ctl.step(t, &m, &track, &r.obstacles);
+            r.driver.obstacles_from_list(list);
+            let input = StateInput::Estimated {
+                measured: m,
+                latency_s: 0.0,
+            };
+            let (_, o) = r.driver.drive(t, input, &track);
             r.cpu
                 .record(o.answer.cpu_s + o.avoid.avoid_s + o.avoid.plan_s);
             active[k] = o.avoid.active;
             r.seq += 1;
-            r.filter
+            r.driver
                 .on_command(t, o.answer.steering, o.answer.duty_cycle);
             world.command_car(
                 k,

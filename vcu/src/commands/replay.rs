@@ -24,15 +24,14 @@
 //! input and is taken from the recording. The first difference is reported with its step and
 //! field, and the command fails.
 
-use super::record::{measurement, obstacles_from, state};
-use super::run::link::sanitize;
-use super::simulate::{Extras, Setup, StartAt};
 use anyhow::{Context, Result, bail};
-use racecars_control::{Controller, NmpcTracker, Tracker};
-use racecars_model::DynamicModel;
+use racecars_control::{NmpcTracker, Tracker};
 use racecars_nmpc::{KinematicNmpc, SlipNmpc};
 use racecars_protocol::{Command, Timestamp};
 use racecars_telemetry::{Recording, RunSpec, TOPIC_STEP, VcuStep};
+use racecars_vcu_runtime::link::sanitize;
+use racecars_vcu_runtime::record::{measurement, state};
+use racecars_vcu_runtime::{Driver, Setup, SetupOptions, StateInput};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -108,19 +107,15 @@ pub fn restore(rec: &Recording, dir: &Path) -> Result<(RunSpec, Setup)> {
     let preset = path_of("preset", "toml")?.context("no preset attached")?;
     let planner = path_of("planner", "toml")?;
     let avoid = path_of("avoid", "toml")?;
-    let setup = Setup::load_with(
+    let setup = Setup::load(
         &track,
         &car,
         preset.to_str().context("temporary path")?,
         planner.as_deref(),
-        None,
-        StartAt::Config,
-        &Extras {
+        &SetupOptions {
             constant_speed: spec.constant_speed_mps,
-            scene: None,
             avoid_config: avoid,
-            no_avoid: !spec.avoid,
-            always: spec.avoid,
+            avoid: spec.avoid,
             exact_files: true,
             pace: None,
         },
@@ -136,24 +131,22 @@ fn replay<T: Tracker>(
     tracker: T,
     steps: &[VcuStep],
 ) -> Result<(usize, Option<Difference>)> {
-    let mut ctl = Controller::new(tracker, setup.reference.clone(), &setup.car);
-    if spec.replan {
-        ctl = ctl.with_replanner(setup.replanner()?);
-    }
-    if let Some(a) = setup.avoidance()? {
-        ctl = ctl.with_avoidance(a);
-    }
-    let model = DynamicModel::new(&setup.car);
+    let ctl = setup.controller(tracker, spec.replan)?;
     let ekf_cfg: Option<racecars_estimation::EkfConfig> = spec
         .estimator
         .clone()
         .map(serde_json::from_value)
         .transpose()
         .context("the recording's estimator settings")?;
-    let mut filter = crate::estimator::StateFilter::new(&setup.car, ekf_cfg);
+    let filter = racecars_vcu_runtime::estimator::StateFilter::new(&setup.car, ekf_cfg);
+    let mut driver = Driver::new(ctl, filter, &setup.car);
     let limits = setup.car.limits;
     let is_run = spec.command == "run";
-    let mut obstacles = Vec::with_capacity(racecars_avoid::MAX_OBSTACLES);
+    // `vcu run` resets its controller on every start of driving, its first step included;
+    // `vcu simulate` after an e-stop.
+    if is_run {
+        driver.hold();
+    }
     let mut last = Command {
         seq: 0,
         steering: limits.steering_rad.clamp(0.0),
@@ -161,10 +154,6 @@ fn replay<T: Tracker>(
         estimate_seq: 0,
         issue_time: Timestamp(0),
     };
-    let mut driving = false;
-    // A stop step since the last driving one: `vcu simulate` resets its controller after an
-    // e-stop; `vcu run` resets it on every start of driving (its first step included).
-    let mut stopped = false;
     let differ = |step: u64, field: &str, a: f64, b: f64| -> Option<Difference> {
         (a.to_bits() != b.to_bits()).then(|| Difference {
             step,
@@ -174,7 +163,7 @@ fn replay<T: Tracker>(
         })
     };
     for (i, st) in steps.iter().enumerate() {
-        if filter.ekf().is_some() {
+        if driver.filter().ekf().is_some() {
             if st.received_dropped > 0 {
                 bail!(
                     "step {}: {} estimates were not recorded (more than {} in one step): the \
@@ -185,11 +174,13 @@ fn replay<T: Tracker>(
                 );
             }
             for (k, rec) in st.received.iter().enumerate() {
-                let again = filter.on_received(racecars_telemetry::ReceivedEstimate {
-                    fused: false,
-                    posterior: None,
-                    ..*rec
-                });
+                let again = driver
+                    .filter_mut()
+                    .on_received(racecars_telemetry::ReceivedEstimate {
+                        fused: false,
+                        posterior: None,
+                        ..*rec
+                    });
                 if again.fused != rec.fused {
                     return Ok((
                         i,
@@ -216,18 +207,12 @@ fn replay<T: Tracker>(
                     }
                 }
             }
-            filter.clear_received();
+            driver.filter_mut().clear_received();
         }
         let (steering, duty, estimate_seq) = if !st.driving {
-            driving = false;
-            stopped = true;
+            driver.hold();
             (last.steering, limits.duty_cycle.clamp(0.0), 0)
         } else {
-            if (is_run && !driving) || (!is_run && stopped) {
-                ctl.reset();
-            }
-            driving = true;
-            stopped = false;
             let m = if is_run {
                 // The estimate's state, with the actuators of the command last sent.
                 if let Some(d) = differ(st.step, "measured.steering", st.measured[6], last.steering)
@@ -246,7 +231,13 @@ fn replay<T: Tracker>(
                 let lat = st
                     .latency_s
                     .context("a `vcu run` step without its latency")?;
-                filter.controller_state(st.t_s, &measured, &model, lat)
+                driver.state(
+                    st.t_s,
+                    StateInput::Estimated {
+                        measured: &measured,
+                        latency_s: lat,
+                    },
+                )
             } else {
                 measurement(&st.measured)
             };
@@ -273,8 +264,8 @@ fn replay<T: Tracker>(
                     return Ok((i, Some(d)));
                 }
             }
-            obstacles_from(&st.obstacles, &mut obstacles);
-            let out = ctl.step(st.t_s, &m, &setup.track, &obstacles);
+            driver.obstacles_from_records(&st.obstacles);
+            let (_, out) = driver.drive(st.t_s, StateInput::Exact(&m), &setup.track);
             if st.overrun {
                 (last.steering, last.duty_cycle, last.estimate_seq)
             } else {
@@ -307,7 +298,7 @@ fn replay<T: Tracker>(
         if d.is_some() {
             return Ok((i, d));
         }
-        filter.on_command(st.t_s, sent.steering, sent.duty_cycle);
+        driver.on_command(st.t_s, sent.steering, sent.duty_cycle);
         last = sent;
     }
     Ok((steps.len(), None))

@@ -7,7 +7,7 @@
 //! run on the empty track. `blocked.toml` is left out by default: its cars are removed at 8 s
 //! and it is a test of stopping, not of laps.
 
-use super::simulate::{Extras, LoopOptions, Setup, StartAt, run_loop};
+use crate::lockstep::{Extras, LoopOptions, Scenario, StartAt, run_loop};
 use anyhow::Result;
 use racecars_control::NmpcTracker;
 use racecars_nmpc::SlipNmpc;
@@ -103,7 +103,7 @@ fn run_one(
             Some(v),
         )
     };
-    let setup = Setup::load_with(
+    let setup = Scenario::load_with(
         &args.track,
         car,
         preset,

@@ -2,7 +2,7 @@
 //! record (see `racecars_telemetry` for the file's channels), and the recording's start.
 //! Filling a record copies into vectors sized at start: nothing is allocated per step.
 
-use super::simulate::Setup;
+use crate::setup::Setup;
 use anyhow::{Context, Result};
 use racecars_control::{CarMeasurement, Controller, StepOutcome, Tracker};
 use racecars_telemetry::vcu::{TrackScene, VcuRecord};

@@ -7,7 +7,11 @@
 pub mod config;
 pub mod delay;
 pub mod fake_vpu;
-pub mod geometry;
+/// The car bodies as oriented rectangles (the box type lives in `racecars_model::body`, which
+/// the VCU uses without the simulator).
+pub mod geometry {
+    pub use racecars_model::body::*;
+}
 pub mod noise;
 pub mod plant;
 pub mod race;

@@ -12,7 +12,7 @@
 //! command finds them, under the working directory; `link.serial.path` is a device, taken
 //! as it is.
 
-use super::realtime::RealtimeConfig;
+use crate::realtime::RealtimeConfig;
 use anyhow::{Context, Result, bail};
 use racecars_protocol::carlink::Calibration;
 use serde::Deserialize;
@@ -385,7 +385,7 @@ mod tests {
     #[test]
     fn the_shipped_default_file_is_the_defaults() {
         let p =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/vcu/default.toml");
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/vcu/default.toml");
         let c = RunConfig::from_file(&p).expect("the shipped default config");
         assert_eq!(c.estimator.kind, EstimatorKind::default());
         assert_eq!(c.estimator.ekf, racecars_estimation::EkfConfig::default());
@@ -452,7 +452,7 @@ mod tests {
         // The shipped file names existing files whatever the working directory (cargo test
         // runs in vcu/).
         let p =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/vcu/default.toml");
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/vcu/default.toml");
         let c = RunConfig::from_file(&p).expect("shipped");
         assert!(c.track.is_file() && c.car.is_file(), "{c:?}");
     }
@@ -499,7 +499,7 @@ mod tests {
 
     #[test]
     fn calibration_keys_are_optional_and_checked() {
-        // One key given: the others keep their defaults (issue 13: this used to fail with
+        // One key given: the others keep their defaults (this once failed with
         // "missing field `steering_trim`").
         let c = RunConfig::from_toml_str(
             &format!("{MIN}[link.serial.calibration]\nsteering_counts_per_rad = -2400\n"),

@@ -1,6 +1,6 @@
 //! The VCU's state estimator, one code path for `vcu run`, `vcu simulate` and `vcu replay`:
 //! - `vpu` (pass-through): the VPU's latest estimate as it is, predicted over its latency by
-//!   the caller (`vcu run`'s [`crate::commands::run::predict`]);
+//!   the caller (`vcu run`'s [`crate::predict`]);
 //! - `ekf`: the extended Kalman filter of `racecars-estimation`, fusing every pose the VPU saw
 //!   with the commands this VCU sent, at the poses' capture times; the controller gets its
 //!   state predicted to the step's time (the EKF is its own latency compensation).
@@ -8,7 +8,7 @@
 //! **Capture times on the VCU's clock.** The EKF needs each pose's capture time on the step
 //! clock, precisely: 10 ms of error at 3 m/s is 3 cm. The time a datagram is read is not it
 //! (it may wait in the socket for up to a step). When the VPU's clock and the VCU's are
-//! comparable ([`crate::commands::run::predict::latency`]), the capture time is the step
+//! comparable ([`crate::predict::latency`]), the capture time is the step
 //! clock's now minus the estimate's age on the shared clock, both taken at the same instant.
 //! Otherwise (the simulator stamps simulated time) it is the capture stamp plus the clocks'
 //! offset, estimated as the smallest `read time - capture stamp - the VPU's own part` seen
@@ -91,7 +91,7 @@ impl StateFilter {
                 let part = e
                     .send_time
                     .seconds_since(e.capture_time)
-                    .clamp(0.0, crate::commands::run::predict::COMPARABLE_WITHIN_S);
+                    .clamp(0.0, crate::predict::COMPARABLE_WITHIN_S);
                 self.clock.map(e.capture_time.as_secs_f64(), part, read_s)
             }
         };
@@ -152,7 +152,7 @@ impl StateFilter {
         match self.ekf.as_deref().and_then(|e| e.state_at(now)) {
             Some(e) => {
                 let [x, y, yaw, vx, vy, w] = e.state;
-                crate::commands::record::measurement(&[
+                crate::record::measurement(&[
                     x,
                     y,
                     yaw,
@@ -180,7 +180,7 @@ impl StateFilter {
         if self.ekf().is_some_and(|k| k.started()) {
             self.state(now, measured)
         } else {
-            crate::commands::run::predict::predict(model, measured, lat)
+            crate::predict::predict(model, measured, lat)
         }
     }
 

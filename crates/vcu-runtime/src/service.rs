@@ -3,23 +3,24 @@
 //! Each step: drain the estimate socket and keep the freshest valid StateEstimate (the
 //! [`Receiver`] drops and counts garbage, duplicates and replays); feed the watchdog with
 //! the arrival time on the VCU's clock; predict the state over the latency
-//! ([`super::predict`]); run the controller; send through the link. While the watchdog says
+//! ([`crate::predict`]); run the controller; send through the link. While the watchdog says
 //! stop, the Command is D = 0 with the steering held, and the controller is reset before it
 //! drives again. A step whose work took longer than Ts sends the previous command again and
 //! counts an overrun (as the thesis did). Nothing is allocated per step: the buffers, the
 //! receiver, the controller and the histograms are made at start.
 
-use super::link::{LinkGuard, LinkStats};
-use super::predict;
+use crate::link::{LinkGuard, LinkStats};
+use crate::predict;
+use crate::step::{Driver, StateInput};
 use racecars_control::{
     CarMeasurement, Controller, Histogram, Percentiles, RunReport, RunStats, Tracker, Watchdog,
 };
-use racecars_model::{CarParams, DynamicModel};
+use racecars_model::CarParams;
+use racecars_model::body::OrientedBox;
 use racecars_protocol::{
     Command, Encoder, MAX_DATAGRAM_LEN, Message, ReceiveCounters, Receiver, StateEstimate,
     Timestamp,
 };
-use racecars_simulator::geometry::OrientedBox;
 use racecars_track::{Track, Vec2};
 use racecars_transport::{Endpoint, Transport};
 use std::time::Instant;
@@ -147,7 +148,7 @@ pub struct ServiceReport {
     /// Obstacle avoidance's counters (none when it is off).
     pub avoidance: Option<racecars_control::AvoidStats>,
     /// What went wrong while it ran, each cause with its count (see [`super::alarms`]).
-    pub alarms: Vec<super::alarms::AlarmReport>,
+    pub alarms: Vec<crate::alarms::AlarmReport>,
     /// `--web`: steps sent as D = 0 with the e-stop latched.
     pub estop_steps: u64,
     /// `--web`: e-stop requests refused (no or a wrong token).
@@ -170,10 +171,10 @@ pub struct Service<T: Tracker> {
     buf: Vec<u8>,
     reply: Vec<u8>,
     link: LinkGuard,
-    ctl: Controller<T>,
+    /// The control step (controller, estimator, obstacles).
+    driver: Driver<T>,
     track: Track,
     car: CarParams,
-    model: DynamicModel,
     watchdog: Watchdog,
     stale_after: f64,
     stats: Option<RunStats>,
@@ -198,13 +199,11 @@ pub struct Service<T: Tracker> {
     clock_fallbacks: u64,
     preset: String,
     loop_mode: &'static str,
-    obstacles: Vec<racecars_avoid::ObstacleState>,
     min_gap: Option<f64>,
     touching: u64,
-    alarms: super::alarms::Alarms,
+    alarms: crate::alarms::Alarms,
     outputs: Option<Outputs>,
     estop_steps: u64,
-    filter: crate::estimator::StateFilter,
 }
 
 /// `--record` and `--web`: each step is filled once into `scratch` (sized at start), then
@@ -216,7 +215,7 @@ pub struct Outputs {
     /// The web view (`--web`).
     pub web: Option<crate::web::Publisher>,
     /// For the narrowed borders.
-    pub geometry: crate::commands::record::BorderGeometry,
+    pub geometry: crate::record::BorderGeometry,
     /// This step's record.
     pub scratch: Box<racecars_telemetry::vcu::VcuRecord>,
 }
@@ -289,6 +288,9 @@ impl<T: Tracker> Service<T> {
     /// The service, not yet running.
     pub fn new(p: ServiceParts<T>) -> Self {
         let ts = p.ctl.tracker().ts();
+        let mut driver = Driver::new(p.ctl, p.filter, &p.car);
+        // The first driving step starts the controller afresh, as every resumption does.
+        driver.hold();
         let now = Instant::now();
         let steer0 = p.car.limits.steering_rad.clamp(0.0);
         let duty0 = p.car.limits.duty_cycle.clamp(0.0);
@@ -305,9 +307,8 @@ impl<T: Tracker> Service<T> {
             buf: vec![0; MAX_DATAGRAM_LEN + 1],
             reply: vec![0; MAX_DATAGRAM_LEN],
             link: p.link,
-            ctl: p.ctl,
+            driver,
             track: p.track,
-            model: DynamicModel::new(&p.car),
             car: p.car,
             watchdog: Watchdog::new(p.stale_after),
             stale_after: p.stale_after,
@@ -338,13 +339,11 @@ impl<T: Tracker> Service<T> {
             clock_fallbacks: 0,
             preset: p.preset,
             loop_mode: p.loop_mode,
-            obstacles: Vec::with_capacity(racecars_avoid::MAX_OBSTACLES),
             min_gap: None,
             touching: 0,
-            alarms: super::alarms::Alarms::default(),
+            alarms: crate::alarms::Alarms::default(),
             outputs: p.outputs,
             estop_steps: 0,
-            filter: p.filter,
         }
     }
 
@@ -503,8 +502,11 @@ impl<T: Tracker> Service<T> {
             // EKF puts an out-of-order frame where it belongs).
             let (age, comparable) =
                 predict::latency(e.capture_time, e.send_time, realtime_now(), 0.0);
-            self.filter
-                .on_estimate_read(&e, secs(self.start, at), comparable.then_some(age));
+            self.driver.filter_mut().on_estimate_read(
+                &e,
+                secs(self.start, at),
+                comparable.then_some(age),
+            );
             if newer {
                 self.watchdog.on_estimate(secs(self.start, at), e.status);
                 self.latest_rx = secs(self.start, at);
@@ -528,7 +530,7 @@ impl<T: Tracker> Service<T> {
         };
         let sent = self.link.send(&cmd);
         self.last = sent;
-        self.filter.on_command(t, sent.steering, sent.duty_cycle);
+        self.driver.on_command(t, sent.steering, sent.duty_cycle);
         sent
     }
 
@@ -569,6 +571,7 @@ impl<T: Tracker> Service<T> {
                 }
             }
             self.driving = false;
+            self.driver.hold();
             self.stopped_steps += 1;
             self.stop_at(now);
             if estop {
@@ -586,8 +589,8 @@ impl<T: Tracker> Service<T> {
             return Ok(StepEnd::Continue);
         };
         if !self.driving {
-            // Resuming (or starting): no warm start from before the stop.
-            self.ctl.reset();
+            // Resuming (or starting): the driver resets the controller (no warm start from
+            // before the stop).
             self.driving = true;
             tracing::info!("estimates fresh: driving");
         }
@@ -602,13 +605,17 @@ impl<T: Tracker> Service<T> {
         );
         self.clock_fallbacks += u64::from(!comparable);
         self.latency.record(lat);
-        let m = self
-            .filter
-            .controller_state(now, &measured, &self.model, lat);
+        self.driver.obstacles_from_list(&e.obstacles);
+        let m = self.driver.state(
+            now,
+            StateInput::Estimated {
+                measured: &measured,
+                latency_s: lat,
+            },
+        );
         let t2 = Instant::now();
         self.phases.predict.record(secs(t1, t2));
-        racecars_control::obstacles_into(&e.obstacles, &mut self.obstacles);
-        let out = self.ctl.step(now, &m, &self.track, &self.obstacles);
+        let (_, out) = self.driver.drive(now, StateInput::Exact(&m), &self.track);
         let t3 = Instant::now();
         let a = out.answer;
         self.phases.prepare.record(a.prepare_s);
@@ -641,7 +648,7 @@ impl<T: Tracker> Service<T> {
         // The run is judged from the state the controller was given (the VCU sees no truth).
         let off = self.body_off_track(&m, out.s);
         if let Some(o) = self.outputs.as_mut() {
-            use crate::commands::record as r;
+            use crate::record as r;
             let st = &mut o.scratch.step;
             st.step = self.phases.step.count() - 1;
             st.t_s = now;
@@ -651,14 +658,21 @@ impl<T: Tracker> Service<T> {
             st.state = r::state(&m);
             st.frame_seq = frame_seq;
             st.capture_time_ns = capture_ns;
-            r::obstacles_into(&self.obstacles, &mut st.obstacles);
+            r::obstacles_into(self.driver.obstacles(), &mut st.obstacles);
             st.overrun = overrun;
             st.command = command_record(&sent);
             st.off_track = off;
             st.truth = None;
-            self.filter
+            self.driver
+                .filter_mut()
                 .take_received(&mut st.received, &mut st.received_dropped);
-            r::fill_controller(&mut o.scratch, &o.geometry, &self.track, &self.ctl, &out);
+            r::fill_controller(
+                &mut o.scratch,
+                &o.geometry,
+                &self.track,
+                self.driver.controller(),
+                &out,
+            );
             let ph = &mut o.scratch.step.phases_ms;
             ph.receive = secs(t0, t1) * 1e3;
             ph.predict = secs(t1, t2) * 1e3;
@@ -666,7 +680,7 @@ impl<T: Tracker> Service<T> {
             ph.send = secs(t3, t4) * 1e3;
             ph.step = secs(t0, t4) * 1e3;
         }
-        self.filter.clear_received();
+        self.driver.filter_mut().clear_received();
         let contacts = self.contacts(&m);
         let max_laps = self.laps.map_or(64, |l| l as usize + 1);
         let stats = self
@@ -718,7 +732,7 @@ impl<T: Tracker> Service<T> {
         // estimate. Not a replay input: a stop step's command does not depend on it.
         let seen = self.latest.as_ref().map(|e| {
             (
-                crate::commands::record::state(&CarMeasurement::from_estimate(
+                crate::record::state(&CarMeasurement::from_estimate(
                     e,
                     last.steering,
                     last.duty_cycle,
@@ -728,12 +742,13 @@ impl<T: Tracker> Service<T> {
             )
         });
         let Some(o) = self.outputs.as_mut() else {
-            self.filter.clear_received();
+            self.driver.filter_mut().clear_received();
             return;
         };
         let slot = &mut o.scratch;
         let st = &mut slot.step;
-        self.filter
+        self.driver
+            .filter_mut()
             .take_received(&mut st.received, &mut st.received_dropped);
         st.step = step;
         st.t_s = now;
@@ -783,7 +798,7 @@ impl<T: Tracker> Service<T> {
             width: self.car.body.width_m,
         };
         let mut touching = 0u64;
-        for (i, o) in self.obstacles.iter().enumerate() {
+        for (i, o) in self.driver.obstacles().iter().enumerate() {
             let gap = car.distance(&OrientedBox {
                 x: o.x,
                 y: o.y,
@@ -825,7 +840,7 @@ impl<T: Tracker> Service<T> {
             car_id: self.car_id,
             other_car_estimates: self.other_car_estimates,
             preset: self.preset.clone(),
-            horizon: self.ctl.tracker().horizon(),
+            horizon: self.driver.controller().tracker().horizon(),
             loop_mode: self.loop_mode,
             link: self.link.kind(),
             run,
@@ -839,7 +854,7 @@ impl<T: Tracker> Service<T> {
             commands: self.seq,
             link_stats: self.link.stats(),
             min_gap_m: self.min_gap,
-            avoidance: self.ctl.avoidance().map(|a| *a.stats()),
+            avoidance: self.driver.controller().avoidance().map(|a| *a.stats()),
             alarms: self.alarms.report(),
             estop_steps: self.estop_steps,
             estop_refused: self.web_ref().map_or(0, |w| w.refused()),
