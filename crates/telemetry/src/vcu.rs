@@ -12,9 +12,10 @@ use crate::{
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Buffers in a recorder's pool: 2 s of steps at 100 Hz. The writer needs well under a
-/// millisecond a step; the pool covers a stall of the disk of that long.
-pub const POOL: usize = 200;
+/// Buffers in a recorder's pool: 5 s of steps at 100 Hz. The writer needs well under a
+/// millisecond a step; the pool covers a stall of the disk, or of a machine whose cores are
+/// all busy, of that long.
+pub const POOL: usize = 500;
 
 /// The track as drawn on `/track`.
 #[derive(Debug, Clone, Default)]

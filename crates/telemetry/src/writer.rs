@@ -156,18 +156,21 @@ impl McapSink {
     }
 }
 
-/// The writer thread yields the CPU to everything else: SCHED_IDLE (it runs only on a core
-/// nothing else wants; the pool gives it seconds of slack), else nice 19 (Linux sets both per
-/// thread). Refused (a sandbox): it runs at the process's priority.
+/// The writer thread runs below the control thread but is never starved: nice
+/// [`WRITER_NICE`] under the ordinary scheduler (Linux sets it per thread). Not SCHED_IDLE,
+/// which runs only on a core that nothing else wants: with both cores of a lab PC busy (the
+/// VPU, the VCU and a viewer on one machine, or a build beside them) it got no time at all and
+/// the pool filled. At nice 5 the scheduler's weights (335 against 1024 at nice 0) give it at
+/// least a quarter of a core against a CPU-bound process, far more than the well under a
+/// millisecond a record needs every 10 ms step; a control thread with `--sched-fifo` is ahead
+/// of it anyway. Refused (a sandbox): it runs at the process's priority.
+pub const WRITER_NICE: i32 = 5;
+
 fn lower_priority() {
-    // SAFETY: plain system calls on this thread (id 0: the caller); the sched_param lives on
-    // the stack for the call.
+    // SAFETY: a plain system call on this thread (its own thread id).
     unsafe {
-        let param = libc::sched_param { sched_priority: 0 };
-        if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) != 0 {
-            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-            let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 19);
-        }
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, WRITER_NICE);
     }
 }
 
