@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes the tracks of tests/data/tracks/limit/ (TUM layout: x_m, y_m, w_tr_right_m,
-w_tr_left_m; points 2.5 cm apart along the centre line), the set on which issue 18's
+w_tr_left_m; points 2.5 cm apart along the centre line), the set on which the
 minimum-time planner and the min_time preset are checked and which no setting was tuned on.
 Run from the repository root: python3 scripts/gen_limit_tracks.py. The files are committed;
 this is how they were made. Kinds: a ring, hairpins both ways, sweepers both ways, chicanes,
@@ -74,7 +74,7 @@ def main():
 
 def holdout():
     """tests/data/tracks/holdout/: a second set of the same kinds, made after the controller's
-    settings were fixed and run once, as they came out (issue 18's held-out check)."""
+    settings were fixed and run once, as they came out."""
     out = "tests/data/tracks/holdout/"
     write("ring_tight.csv", polar(lambda t: 1.0), 0.35, out=out)
     write("hairpins_ccw.csv", paperclip(1.5, 1.0, 0.35, 0.3), 0.35, out=out)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""An independent solver for racecars' minimum-time problem (issue 18): CasADi builds the NLP
+"""An independent solver for racecars' minimum-time problem: CasADi builds the NLP
 from the problem file that `vcu plan --method min-time --problem-out FILE.json` writes, from the
 formulation stated in crates/mintime/src/lib.rs and spatial.rs (written again here from those
 equations, not from the Rust code), and IPOPT solves it with exact Hessians. Two starts: from

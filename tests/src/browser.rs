@@ -1,4 +1,4 @@
-//! The web view in a real browser (issue 17): headless Chromium driven over W3C WebDriver
+//! The web view in a real browser: headless Chromium driven over W3C WebDriver
 //! (Debian's `chromium` and `chromium-driver`), against `vcu simulate --web` and `vcu run
 //! --web` with `racecars-sim` as processes. `scripts/browser` runs it (the `racecars-browser`
 //! binary); CI runs the bounded version through `tests/tests/browser.rs`.

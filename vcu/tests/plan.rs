@@ -10,6 +10,21 @@ fn vcu(args: &[&str]) -> Output {
         .expect("vcu runs")
 }
 
+/// IPOPT's lap time for a track and car of `tests/data/mintime/ipopt_reference.json`.
+fn ipopt_reference(track: &str, car: &str) -> f64 {
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/mintime/ipopt_reference.json");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).expect("the reference")).expect("JSON");
+    v["cases"]
+        .as_array()
+        .expect("cases")
+        .iter()
+        .find(|c| c["track"] == track && c["car"] == car)
+        .and_then(|c| c["ipopt_lap_s"].as_f64())
+        .unwrap_or_else(|| panic!("no reference for {track} with {car}"))
+}
+
 fn configs() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs"))
 }
@@ -129,9 +144,15 @@ fn min_time_plan_reports_nodes_and_warm_starts() {
         assert!(v[key].as_f64().is_some(), "no {key}: {v}");
     }
     assert_eq!(v["min_time"]["converged"], true, "{v}");
-    // The thesis car's optimum on the default track: 3.02 s (its quasi-steady plan 3.27 s).
+    // The thesis car's optimum on the default track against IPOPT's on the same problem
+    // (tests/data/mintime: 5 digits). 2e-4 relative: the reference's rounding is 2e-6, and
+    // the SQP stops once the lap is stable to 1e-6 s over 3 iterations; the goal is 0.5 %.
     let lap = v["lap_time_s"].as_f64().unwrap();
-    assert!(lap > 2.8 && lap < 3.2, "{lap}");
+    let want = ipopt_reference("configs/tracks/default.csv", "configs/cars/thesis.toml");
+    assert!(
+        ((lap - want) / want).abs() <= 2e-4,
+        "racecars {lap} s, IPOPT {want} s"
+    );
     // Re-simulated in time, the optimum's inputs keep each interval within 0.1 mm.
     assert!(
         v["min_time"]["resimulation"]["interval_max_m"]
@@ -161,10 +182,13 @@ fn min_time_plan_reports_nodes_and_warm_starts() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let w: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
     assert_eq!(w["min_time"]["warm_start"], path(&nodes));
+    // Warm from another car's optimum the SQP ends at the same optimum as IPOPT's, within
+    // 1e-3 relative (a warm start's stop test sees a different iterate history).
     let lap = w["lap_time_s"].as_f64().unwrap();
+    let want = ipopt_reference("configs/tracks/default.csv", "configs/cars/orca.toml");
     assert!(
-        lap > 3.1 && lap < 3.4,
-        "ORCA's optimum here is 3.27-3.28 s: {lap}"
+        ((lap - want) / want).abs() <= 1e-3,
+        "racecars {lap} s, IPOPT {want} s"
     );
     // The plot of the optimum.
     let png = dir.join("min_time.png");

@@ -117,7 +117,7 @@ pub struct StepOutcome {
 
 /// The receding-horizon planner of thesis section 3.2 in the loop: every step the geometry
 /// and velocity QPs over the next samples from the car's actual state, joined to the global
-/// line at their end (issue 3's [`HorizonPlanner`]); its plan is what the tracker follows.
+/// line at their end ([`HorizonPlanner`]); its plan is what the tracker follows.
 pub struct Replanner {
     planner: HorizonPlanner,
     global: Plan,

@@ -245,7 +245,7 @@ mod tests {
         assert!((laps[0].time_s - 10.0).abs() < 0.011);
     }
 
-    /// Found by the 30-minute soak (issue 13): a run without a lap limit keeps 64 lap records,
+    /// Found by the 30-minute soak: a run without a lap limit keeps 64 lap records,
     /// and `completed_laps` stopped at 64 although the car drove about 210.
     #[test]
     fn laps_beyond_the_kept_records_are_still_counted() {

@@ -118,7 +118,7 @@ fn converges_from_5_cm_and_0_3_rad_and_tracks_the_yaw_rate() {
             [0.05, 0.05, 0.3, 1.0, 0.5, 3.0],
         ));
         let rms = run(&mut ekf, &frames, 0.5);
-        // Goals of the filter (issue 14): yaw rate <= 0.1 rad/s and v_y <= 0.01 m/s RMS. Here
+        // Goals of the filter: yaw rate <= 0.1 rad/s and v_y <= 0.01 m/s RMS. Here
         // the model is the plant's, so the default settings must meet them with a margin:
         // 0.08 and 0.008 (they give 0.054-0.071 rad/s and 0.005 m/s).
         assert!(rms[5] < 0.08, "{}: yaw rate RMS {} rad/s", car.name, rms[5]);

@@ -1,4 +1,4 @@
-//! The minimum-time lap of the car's dynamic model on a known track (issue 18; not in the
+//! The minimum-time lap of the car's dynamic model on a known track (not in the
 //! thesis, whose planner, section 3.2, is the quasi-steady curvature/length QP with a velocity
 //! profile).
 //!

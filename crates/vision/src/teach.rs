@@ -1,4 +1,4 @@
-//! Teaching a target (issue 15's `vpu teach`): its colour range and apparent size measured
+//! Teaching a target (`vpu teach`): its colour range and apparent size measured
 //! from frames of the real car, so a user does not have to know HSV or OpenCV's hue scale.
 //!
 //! 1. **Where the car is**: a box given in pixels, or the moving object: each frame against
