@@ -1,7 +1,7 @@
-//! Command-line interface: one subcommand per tool. To add one (`plan`,
-//! `simulate`, `run`, `bench`, ...): write `commands/<name>.rs` with an
-//! `Args` struct (clap `Args` derive) and a `run(&Args) -> anyhow::Result<()>`,
-//! add a variant here and a match arm in `commands::run`.
+//! Command-line interface: one subcommand per tool, and the dispatch. To add one (`plan`,
+//! `simulate`, `run`, `bench`, ...): write `commands/<name>.rs` with an `Args` struct (clap
+//! `Args` derive) and a `run(&Args, out) -> anyhow::Result<()>` that calls into the
+//! libraries, then add a variant and a match arm here.
 
 use clap::{Parser, Subcommand};
 
@@ -54,4 +54,27 @@ pub enum Command {
     /// The thesis's chapter-4 cases in lock-step simulation on the thesis track, beside the
     /// thesis's figures (run in release).
     Experiment(commands::experiment::Args),
+}
+
+impl Command {
+    /// Runs the subcommand, its output on stdout.
+    pub fn exec(self) -> anyhow::Result<()> {
+        let out = &mut std::io::stdout().lock();
+        match self {
+            Command::TrackInfo(args) => commands::track_info::run(&args, out),
+            Command::Plan(args) => commands::plan::run(&args, out),
+            Command::Plot(args) => commands::plot::run(&args),
+            Command::Simulate(args) => commands::simulate::run(&args, out),
+            Command::Run(args) => commands::run::run(&args, out),
+            Command::Scenes(args) => commands::scenes::run(&args, out),
+            Command::Race(args) => commands::race::run(&args, out),
+            Command::Bench(args) => commands::bench::run(&args, out),
+            Command::Replay(args) => commands::replay::run(&args, out),
+            Command::Export(args) => commands::export::run(&args, out),
+            Command::Identify(args) => commands::identify::run(&args, out),
+            Command::Estimates(args) => commands::estimates::run(&args, out),
+            Command::Report(args) => commands::report::run(&args, out),
+            Command::Experiment(args) => commands::experiment::run(&args, out),
+        }
+    }
 }

@@ -151,14 +151,7 @@ fn pin_to(cpu: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Nearest-rank percentile of sorted values.
-pub(crate) fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    sorted[rank - 1]
-}
+use crate::output::percentile;
 
 fn centre(track: &Track, s: f64) -> PathPoint {
     let p = track.position(s);

@@ -85,7 +85,7 @@ struct AvoidReport {
 
 fn ms(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
-    1e3 * super::bench::percentile(v, q)
+    1e3 * crate::output::percentile(v, q)
 }
 
 /// A parked car-sized obstacle at arc length `s`, `off` right of the centre line.
