@@ -3,7 +3,6 @@
 
 mod cli;
 mod commands;
-mod lockstep;
 mod output;
 
 use std::process::ExitCode;

@@ -38,11 +38,4 @@ pub fn write_lap_table(laps: &[racecars_control::LapRecord], out: &mut dyn Write
     Ok(())
 }
 
-/// Nearest-rank percentile of sorted values (NaN for none).
-pub fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    sorted[rank - 1]
-}
+pub use racecars_lab::bench::percentile;

@@ -1,11 +1,6 @@
 //! One module per subcommand.
 
 pub mod bench;
-pub mod bench_avoid;
-pub mod bench_loop;
-pub mod bench_min_time;
-pub mod bench_record;
-pub mod bench_soak;
 pub mod estimates;
 pub mod experiment;
 pub mod export;

@@ -344,7 +344,8 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))?;
     }
     let reference = racecars_planner::Reference::new(&plan, config.speed.v_min_mps)?;
-    let (_, start_offset_m, start_heading_rad) = crate::lockstep::start_on_line(&reference, &track);
+    let (_, start_offset_m, start_heading_rad) =
+        racecars_lab::lockstep::start_on_line(&reference, &track);
     let report = Report {
         start_offset_m,
         start_heading_rad,

@@ -14,9 +14,9 @@
 //! wall time of a whole lock-step round (all N controllers and the plant) per car, to show
 //! how the cost grows with N.
 
-use crate::lockstep::{Extras, Scenario, StartAt, measured};
 use anyhow::{Context, Result, bail};
 use racecars_control::{CarMeasurement, Histogram, NmpcTracker, Percentiles, Tracker};
+use racecars_lab::lockstep::{Extras, Scenario, StartAt, measured};
 use racecars_nmpc::SlipNmpc;
 use racecars_protocol::{Command, ObstacleList, Timestamp};
 use racecars_simulator::{RaceDirector, RaceResult, SimConfig, World};

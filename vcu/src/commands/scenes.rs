@@ -7,9 +7,9 @@
 //! run on the empty track. `blocked.toml` is left out by default: its cars are removed at 8 s
 //! and it is a test of stopping, not of laps.
 
-use crate::lockstep::{Extras, LoopOptions, Scenario, StartAt, run_loop};
 use anyhow::Result;
 use racecars_control::NmpcTracker;
+use racecars_lab::lockstep::{Extras, LoopOptions, Scenario, StartAt, run_loop};
 use racecars_nmpc::SlipNmpc;
 use serde::Serialize;
 use std::io::Write;

@@ -9,12 +9,12 @@
 //! with that V_limit; `"optimal"` without a limit (the `race` preset) -> the forward/backward
 //! minimum-time profile at the car's own limit.
 
-use crate::lockstep::{
-    AvoidReport, Extras, GridRequest, LoopOptions, LoopResult, Scenario, StartAt, run_loop,
-};
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use racecars_control::{NmpcTracker, RunReport, Tracker};
+use racecars_lab::lockstep::{
+    AvoidReport, Extras, GridRequest, LoopOptions, LoopResult, Scenario, StartAt, run_loop,
+};
 use racecars_model::CarParams;
 use racecars_nmpc::{KinematicNmpc, SlipNmpc};
 use racecars_telemetry::Recorder;

@@ -11,10 +11,10 @@
 //!   timed around `Controller::step` by the wall clock and by the thread's CPU clock (the
 //!   figure preemption on a shared machine does not inflate).
 
-use crate::lockstep::{Extras, Scenario, StartAt};
 use anyhow::{Context, Result};
 use racecars_avoid::{AvoidConfig, Avoider, EgoState, HorizonSpec, ObstacleState};
 use racecars_control::{Controller, NmpcTracker, thread_cpu_seconds};
+use racecars_lab::lockstep::{Extras, Scenario, StartAt};
 use racecars_nmpc::SlipNmpc;
 use racecars_protocol::{Command, Timestamp};
 use serde::Serialize;
@@ -303,7 +303,7 @@ pub fn bench_step(args: &StepArgs, out: &mut dyn Write) -> Result<()> {
     let mut seq = 0;
     while world.stats().lap_times_s.len() < args.laps as usize && wall.len() < max_steps {
         let t = world.time();
-        let m = crate::lockstep::measured(&world.car());
+        let m = racecars_lab::lockstep::measured(&world.car());
         racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
         let (w0, c0) = (Instant::now(), thread_cpu_seconds());
         let o = ctl.step(t, &m, &setup.track, &obstacles);

@@ -8,7 +8,7 @@
 //! within 5 % of the run without recording. On a shared machine, compare the ratio of one
 //! invocation, not figures of different ones.
 
-use super::bench_loop::{LoopSetup, Proc, abs, fake_vpu_args};
+use super::loopback::{LoopSetup, Proc, abs, fake_vpu_args};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use serde_json::Value;
@@ -83,7 +83,7 @@ pub struct RecordReport {
 }
 
 fn one_run(args: &RecordArgs, tmp: &Path, record: Option<&Path>) -> Result<(RunFigures, Value)> {
-    let (vcu_exe, sim_exe) = super::bench_loop::exes()?;
+    let (vcu_exe, sim_exe) = super::loopback::exes()?;
     let cfg = tmp.join("vcu.toml");
     std::fs::write(
         &cfg,
@@ -91,7 +91,7 @@ fn one_run(args: &RecordArgs, tmp: &Path, record: Option<&Path>) -> Result<(RunF
             "track = {:?}\ncar = {:?}\npreset = {:?}\n\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\nreply_to_sender = true\n",
             abs(&args.setup.track)?,
             abs(&args.setup.car)?,
-            super::bench_loop::preset_for_config(&args.setup.preset)?,
+            super::loopback::preset_for_config(&args.setup.preset)?,
         ),
     )
     .context("writing the benchmark's vcu config")?;

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn race(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_vcu"))
+    Command::new(racecars_integration::binary("vcu"))
         .arg("race")
         .args(args)
         .current_dir(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".."))

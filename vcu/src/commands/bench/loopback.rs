@@ -87,7 +87,7 @@ pub struct Args {
     pub r#loop: String,
     /// The VCU's real-time flags, passed on to `vcu run`.
     #[command(flatten)]
-    pub realtime: super::run::RealtimeArgs,
+    pub realtime: crate::commands::run::RealtimeArgs,
     /// Print one JSON object (the figures plus both summaries) instead of a table.
     #[arg(long)]
     pub json: bool,

@@ -8,7 +8,7 @@ fn repo() -> PathBuf {
 }
 
 fn simulate(args: &[&str]) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+    let out = Command::new(racecars_integration::binary("vcu"))
         .arg("simulate")
         .args(args)
         .arg("--json")
@@ -80,7 +80,7 @@ fn kinematic_baseline_completes_a_lap() {
 /// Bad input: an unknown preset names the file it looked for.
 #[test]
 fn unknown_preset_is_a_clear_error() {
-    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+    let out = Command::new(racecars_integration::binary("vcu"))
         .args(["simulate", "--preset", "no_such_preset"])
         .current_dir(repo())
         .output()
@@ -188,7 +188,7 @@ fn trace_and_plot_write_a_png() {
         .count();
     // One row per 10 ms step of a ~8.5 s lap, plus the header.
     assert!(rows > 800 && rows < 1000, "{rows} rows");
-    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+    let out = Command::new(racecars_integration::binary("vcu"))
         .args([
             "plot",
             "--trace",
@@ -220,7 +220,7 @@ fn plot_from_a_simulator_log_and_a_raceline() {
     let dir = std::env::temp_dir().join(format!("racecars-plotlog-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let raceline = dir.join("line.csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+    let out = Command::new(racecars_integration::binary("vcu"))
         .args([
             "plan",
             "--track",
@@ -254,7 +254,7 @@ fn plot_from_a_simulator_log_and_a_raceline() {
     std::fs::write(&log, text).expect("write log");
     let png = dir.join("run.png");
     let plot = |log: &std::path::Path| {
-        Command::new(env!("CARGO_BIN_EXE_vcu"))
+        Command::new(racecars_integration::binary("vcu"))
             .args(["plot", "--log", log.to_str().expect("utf-8")])
             .args(["--raceline", raceline.to_str().expect("utf-8")])
             .args(["--out", png.to_str().expect("utf-8")])

@@ -18,7 +18,7 @@ fn temp_dir(name: &str) -> PathBuf {
 }
 
 fn vcu(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_vcu"))
+    Command::new(racecars_integration::binary("vcu"))
         .args(args)
         .current_dir(repo())
         .output()

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn vcu(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vcu"))
+    Command::new(racecars_integration::binary("vcu"))
         .args(args)
         .output()
         .expect("vcu runs")

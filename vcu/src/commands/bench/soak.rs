@@ -14,7 +14,7 @@
 //! simulator's plant steps off the track. A goal not met is printed as NOT met and in
 //! `goals` of the JSON; the command fails only when a process fails.
 
-use super::bench_loop::{Proc, abs};
+use super::loopback::{Proc, abs};
 use anyhow::{Context, Result};
 use racecars_faultproxy::{Faults, Proxy, ProxyCounts};
 use serde::Serialize;
@@ -33,7 +33,7 @@ pub struct SoakArgs {
     pub sample_s: f64,
     /// Preset, track and car.
     #[command(flatten)]
-    pub setup: super::bench_loop::LoopSetup,
+    pub setup: super::loopback::LoopSetup,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -150,7 +150,7 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
         args.sample_s.is_finite() && args.sample_s >= 1.0,
         "--sample-s must be at least 1"
     );
-    let (vcu_exe, sim_exe) = super::bench_loop::exes()?;
+    let (vcu_exe, sim_exe) = super::loopback::exes()?;
     let tmp = std::env::temp_dir().join(format!("racecars-soak-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let key_path = tmp.join("key.hex");
@@ -169,7 +169,7 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
             "track = {:?}\ncar = {:?}\npreset = {:?}\nkey_file = {:?}\n\n[net]\nlisten = \"127.0.0.1:0\"\n\n[link.sim]\nsend_to = \"{}\"\n",
             abs(&args.setup.track)?,
             abs(&args.setup.car)?,
-            super::bench_loop::preset_for_config(&args.setup.preset)?,
+            super::loopback::preset_for_config(&args.setup.preset)?,
             key_path.display().to_string(),
             cmd.addr()
         ),
@@ -198,7 +198,7 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
     est.set_to(vcu.listening_addr(Duration::from_secs(60))?);
     let total = Duration::from_secs_f64(args.minutes * 60.0);
     let key_arg = key_path.display().to_string();
-    let sim_args = super::bench_loop::fake_vpu_args(
+    let sim_args = super::loopback::fake_vpu_args(
         &est.addr().to_string(),
         &args.setup,
         total.as_secs_f64() + 120.0,

@@ -1,6 +1,6 @@
-//! `vcu bench loop`: the closed loop over sockets, see [`super::bench_loop`].
+//! Benchmark scenarios of `vcu bench` that run in-process.
 //!
-//! `vcu bench nmpc [--json]`: the NMPC's step time (preparation + feedback) in closed loop on
+//! `nmpc`: the NMPC's step time (preparation + feedback) in closed loop on
 //! the simulator, for N in {20, 25, 30, 35, 40, 50} at Ts = 0.01 s, for the slip model and
 //! the no-slip baseline. Run it in release:
 //! `cargo run --release -p racecars-vcu -- bench nmpc`.
@@ -11,10 +11,6 @@
 //! around `prepare` and `feedback` only (not the reference, not the plant) by the wall clock
 //! and by the thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`): the machine is shared and
 //! preempts, so the p99 is read on CPU time. The first steps (the start) are timed too.
-
-use std::io::Write;
-use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::Context;
 use racecars_model::CarParams;
@@ -28,130 +24,95 @@ use racecars_simulator::config::StartConfig;
 use racecars_simulator::{SimConfig, World};
 use racecars_track::{Track, Vec2};
 use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
 
-/// Arguments of `vcu bench`.
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    /// What to benchmark.
-    #[command(subcommand)]
-    pub what: What,
-}
-
-/// The benchmarks.
-#[derive(Debug, clap::Subcommand)]
-pub enum What {
-    /// NMPC step time in closed loop, both models, N = 20 ... 50.
-    Nmpc(NmpcArgs),
-    /// The service over loopback: `vcu run` + `racecars-sim` as processes, datagram in ->
-    /// command out latency, overruns at 100 Hz, over N laps.
-    Loop(super::bench_loop::Args),
-    /// The obstacle avoidance's step (threats, grid, DP, borders) for grid sizes 30 x 8 to
-    /// 50 x 14 with 1-3 obstacles on the grid.
-    Avoid(super::bench_avoid::AvoidArgs),
-    /// The whole control step with parked obstacles (avoidance + horizon QPs + NMPC) in
-    /// closed loop.
-    Step(super::bench_avoid::StepArgs),
-    /// The service left running with faults on loopback: RSS, step p99 and counters sampled
-    /// every minute.
-    Soak(super::bench_soak::SoakArgs),
-    /// What `--record` costs: the service over loopback for N minutes without recording,
-    /// then N minutes with it; step p99 ratio, dropped records, file size.
-    Record(super::bench_record::RecordArgs),
-    /// The minimum-time planner's solve time on a track, each car cold and warm.
-    MinTime(super::bench_min_time::MinTimeArgs),
-}
-
-/// Arguments of `vcu bench nmpc`.
-#[derive(Debug, clap::Args)]
-pub struct NmpcArgs {
+/// What `vcu bench nmpc` runs.
+#[derive(Debug, Clone)]
+pub struct NmpcBench {
     /// Track file.
-    #[arg(
-        long,
-        value_name = "FILE",
-        default_value = "configs/tracks/default.csv"
-    )]
     pub track: PathBuf,
     /// Car parameter file.
-    #[arg(long, value_name = "FILE", default_value = "configs/cars/thesis.toml")]
     pub car: PathBuf,
     /// Controller preset (its N is replaced by each of the benchmark's).
-    #[arg(
-        long,
-        value_name = "FILE",
-        default_value = "configs/controllers/constant_mid.toml"
-    )]
     pub preset: PathBuf,
-    /// Reference speed along the centre line [m/s].
-    #[arg(long, default_value_t = 1.0)]
+    /// Reference speed along the centre line, m/s.
     pub speed: f64,
-    /// Control steps per row (1000 steps = 10 s, a lap of the default track at 1 m/s).
-    #[arg(long, default_value_t = 1000)]
+    /// Control steps per row.
     pub steps: usize,
-    /// Horizons to run (comma-separated).
-    #[arg(long, value_delimiter = ',', default_value = "20,25,30,35,40,50")]
+    /// Horizons to run.
     pub horizons: Vec<usize>,
-    /// Pin the benchmark thread to this CPU (Linux).
-    #[arg(long, value_name = "CPU")]
+    /// The CPU the benchmark thread is pinned to (reported).
     pub cpu: Option<usize>,
-    /// Print one JSON object instead of a table.
-    #[arg(long)]
-    pub json: bool,
+}
+
+/// Nearest-rank percentile of sorted values (NaN for none).
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1]
 }
 
 /// One row: a model at one horizon.
 #[derive(Debug, Serialize)]
-struct Row {
-    model: &'static str,
+pub struct Row {
+    /// `slip` or `kinematic`.
+    pub model: &'static str,
+    /// The horizon.
     #[serde(rename = "N")]
-    n: usize,
-    steps: usize,
-    median_ms: f64,
-    p99_ms: f64,
-    max_ms: f64,
-    cpu_median_ms: f64,
-    cpu_p99_ms: f64,
-    cpu_max_ms: f64,
+    pub n: usize,
+    /// Steps timed.
+    pub steps: usize,
+    /// Wall-clock step time, ms: median, p99, max.
+    pub median_ms: f64,
+    /// See `median_ms`.
+    pub p99_ms: f64,
+    /// See `median_ms`.
+    pub max_ms: f64,
+    /// The thread's CPU time per step, ms: median, p99, max.
+    pub cpu_median_ms: f64,
+    /// See `cpu_median_ms`.
+    pub cpu_p99_ms: f64,
+    /// See `cpu_median_ms`.
+    pub cpu_max_ms: f64,
     /// Share of steps over 5 ms (wall clock), %.
-    over_5ms_pct: f64,
-    preparation_median_ms: f64,
-    feedback_median_ms: f64,
-    qp_iterations_median: f64,
-    qp_iterations_max: u32,
+    pub over_5ms_pct: f64,
+    /// The preparation phase's median, ms.
+    pub preparation_median_ms: f64,
+    /// The feedback phase's median, ms.
+    pub feedback_median_ms: f64,
+    /// QP iterations per step: median and max.
+    pub qp_iterations_median: f64,
+    /// See `qp_iterations_median`.
+    pub qp_iterations_max: u32,
     /// Steps not solved (fallback or stop).
-    not_solved: usize,
+    pub not_solved: usize,
     /// Mean distance between the reference's stage 0 and the car [m] (a sanity check).
-    err_mean_m: f64,
-    off_track_steps: u64,
+    pub err_mean_m: f64,
+    /// Plant steps off the track.
+    pub off_track_steps: u64,
 }
 
+/// The benchmark's report.
 #[derive(Debug, Serialize)]
-struct Report {
-    track: String,
-    car: String,
-    preset: String,
-    reference: String,
-    ts_s: f64,
-    cpu_pinned: Option<usize>,
-    rows: Vec<Row>,
+pub struct Report {
+    /// The track file.
+    pub track: String,
+    /// The car's name.
+    pub car: String,
+    /// The preset's name.
+    pub preset: String,
+    /// What the reference is.
+    pub reference: String,
+    /// Sample time, s.
+    pub ts_s: f64,
+    /// The CPU the thread was pinned to.
+    pub cpu_pinned: Option<usize>,
+    /// One row per model and horizon.
+    pub rows: Vec<Row>,
 }
-
-fn pin_to(cpu: usize) -> anyhow::Result<()> {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET and sched_setaffinity only
-    // touch the set we own, for the calling thread (pid 0).
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            anyhow::bail!(
-                "cannot pin to CPU {cpu}: {}",
-                std::io::Error::last_os_error()
-            );
-        }
-    }
-    Ok(())
-}
-
-use crate::output::percentile;
 
 fn centre(track: &Track, s: f64) -> PathPoint {
     let p = track.position(s);
@@ -262,10 +223,8 @@ fn run_one<M: TrackingModel<NX>, const NX: usize>(
     })
 }
 
-fn bench_nmpc(args: &NmpcArgs, out: &mut impl Write) -> anyhow::Result<()> {
-    if let Some(cpu) = args.cpu {
-        pin_to(cpu)?;
-    }
+/// Run the benchmark: every model at every horizon.
+pub fn nmpc(args: &NmpcBench) -> anyhow::Result<Report> {
     anyhow::ensure!(
         args.speed.is_finite() && args.speed > 0.0,
         "--speed must be positive"
@@ -310,81 +269,5 @@ fn bench_nmpc(args: &NmpcArgs, out: &mut impl Write) -> anyhow::Result<()> {
         cpu_pinned: args.cpu,
         rows,
     };
-    if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report).context("writing JSON")?;
-        writeln!(out)?;
-        return Ok(());
-    }
-    writeln!(
-        out,
-        "NMPC step (prepare + feedback), closed loop on {} ({}), car {}, preset {} with N varied, Ts {} s, {} steps per row{}",
-        report.track,
-        report.reference,
-        report.car,
-        report.preset,
-        report.ts_s,
-        args.steps,
-        args.cpu
-            .map(|c| format!(", pinned to CPU {c}"))
-            .unwrap_or_default()
-    )?;
-    writeln!(
-        out,
-        "{:<10} {:>3} | {:>7} {:>7} {:>7} | {:>7} {:>7} | {:>6} | {:>6} {:>6} | {:>5} {:>4} | {:>6} {:>7} {:>5}",
-        "model",
-        "N",
-        "median",
-        "p99",
-        "max",
-        "cpu med",
-        "cpu p99",
-        ">5ms",
-        "prep",
-        "fb",
-        "QP it",
-        "max",
-        "failed",
-        "E_rr mm",
-        "off"
-    )?;
-    writeln!(
-        out,
-        "{:<10} {:>3} | {:>7} {:>7} {:>7} | {:>7} {:>7} | {:>6} | {:>6} {:>6} | {:>5} {:>4} | {:>6} {:>7} {:>5}",
-        "", "", "ms", "ms", "ms", "ms", "ms", "%", "ms", "ms", "med", "", "steps", "", "steps"
-    )?;
-    for r in &report.rows {
-        writeln!(
-            out,
-            "{:<10} {:>3} | {:>7.3} {:>7.3} {:>7.3} | {:>7.3} {:>7.3} | {:>6.2} | {:>6.3} {:>6.3} | {:>5.0} {:>4} | {:>6} {:>7.2} {:>5}",
-            r.model,
-            r.n,
-            r.median_ms,
-            r.p99_ms,
-            r.max_ms,
-            r.cpu_median_ms,
-            r.cpu_p99_ms,
-            r.over_5ms_pct,
-            r.preparation_median_ms,
-            r.feedback_median_ms,
-            r.qp_iterations_median,
-            r.qp_iterations_max,
-            r.not_solved,
-            1e3 * r.err_mean_m,
-            r.off_track_steps
-        )?;
-    }
-    Ok(())
-}
-
-/// Runs `vcu bench`.
-pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
-    match &args.what {
-        What::Nmpc(a) => bench_nmpc(a, out),
-        What::Loop(a) => super::bench_loop::run(a, out),
-        What::Avoid(a) => super::bench_avoid::bench_avoid(a, out),
-        What::Step(a) => super::bench_avoid::bench_step(a, out),
-        What::Soak(a) => super::bench_soak::run(a, out),
-        What::Record(a) => super::bench_record::run(a, out),
-        What::MinTime(a) => super::bench_min_time::run(a, out),
-    }
+    Ok(report)
 }

@@ -11,7 +11,7 @@ fn configs() -> PathBuf {
 #[test]
 fn bench_nmpc_json_has_a_row_per_model_and_horizon() {
     let c = configs();
-    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+    let out = Command::new(racecars_integration::binary("vcu"))
         .args([
             "bench",
             "nmpc",
@@ -75,7 +75,7 @@ fn bench_nmpc_json_has_a_row_per_model_and_horizon() {
 
 #[test]
 fn bench_nmpc_names_a_missing_file() {
-    let out = Command::new(env!("CARGO_BIN_EXE_vcu"))
+    let out = Command::new(racecars_integration::binary("vcu"))
         .args([
             "bench",
             "nmpc",

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn vcu(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vcu"))
+    Command::new(racecars_integration::binary("vcu"))
         .args(args)
         .output()
         .expect("vcu runs")
@@ -238,7 +238,7 @@ fn min_time_plan_reports_nodes_and_warm_starts() {
 /// maximum (no timing is asserted: speed is the benchmark's to report, not a test's).
 #[test]
 fn bench_min_time_reports_rows() {
-    let o = Command::new(env!("CARGO_BIN_EXE_vcu"))
+    let o = Command::new(racecars_integration::binary("vcu"))
         .args([
             "bench",
             "min-time",
