@@ -20,7 +20,7 @@
 
 use racecars_avoid::{AvoidOutcome, Avoider, EgoState, HorizonSpec, ObstacleState};
 use racecars_model::CarParams;
-use racecars_planner::{CarState, HorizonPlanner, Plan, Reference};
+use racecars_planner::{HorizonPlanner, HorizonStart, Plan, Reference};
 use racecars_track::Track;
 
 /// Counters of the avoidance over a run.
@@ -143,7 +143,7 @@ impl Avoidance {
         &mut self,
         t: f64,
         track: &Track,
-        car: &CarState,
+        car: &HorizonStart,
         s: f64,
         offset: f64,
         obstacles: &[ObstacleState],

@@ -13,48 +13,29 @@ use crate::avoidance::{AvoidStep, Avoidance};
 use crate::stats::RunStats;
 use racecars_avoid::ObstacleState;
 use racecars_model::{CarParams, DynamicModel};
-use racecars_planner::{CarState, CatchUp, HorizonPlanner, Plan, Reference, TrajectoryPoint};
+use racecars_planner::{CatchUp, HorizonPlanner, HorizonStart, Plan, Reference, TrajectoryPoint};
 use racecars_track::{Track, Vec2};
 
-/// The measured (or estimated) state of the car, world frame positions, body-frame velocities.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct CarMeasurement {
-    /// X, m.
-    pub x: f64,
-    /// Y, m.
-    pub y: f64,
-    /// Yaw, rad (any branch: the tracker unwraps it against its reference).
-    pub yaw: f64,
-    /// Body-frame longitudinal velocity, m/s.
-    pub vx: f64,
-    /// Body-frame lateral velocity, m/s.
-    pub vy: f64,
-    /// Yaw rate, rad/s.
-    pub yaw_rate: f64,
-    /// Steering angle now (the last command), rad.
-    pub steering: f64,
-    /// Duty cycle now (the last command).
-    pub duty_cycle: f64,
-}
+/// The measured (or estimated) state of the car as the controller takes it: the workspace's
+/// one car state type ([`racecars_model::CarState`]); its actuators are the last command.
+pub type CarMeasurement = racecars_model::CarState;
 
-impl CarMeasurement {
-    /// The car as a VPU estimated it (pose, body-frame velocities, yaw rate), with the
-    /// actuator state the VCU knows itself (the last command it applied).
-    pub fn from_estimate(
-        e: &racecars_protocol::StateEstimate,
-        steering: f64,
-        duty_cycle: f64,
-    ) -> Self {
-        CarMeasurement {
-            x: e.pose.x,
-            y: e.pose.y,
-            yaw: e.pose.yaw,
-            vx: e.vx,
-            vy: e.vy,
-            yaw_rate: e.yaw_rate,
-            steering,
-            duty_cycle,
-        }
+/// The car as a VPU estimated it (pose, body-frame velocities, yaw rate), with the actuator
+/// state the VCU knows itself (the last command it applied).
+pub fn state_from_estimate(
+    e: &racecars_protocol::StateEstimate,
+    steering: f64,
+    duty_cycle: f64,
+) -> CarMeasurement {
+    CarMeasurement {
+        x: e.pose.x,
+        y: e.pose.y,
+        yaw: e.pose.yaw,
+        vx: e.vx,
+        vy: e.vy,
+        yaw_rate: e.yaw_rate,
+        steering,
+        duty_cycle,
     }
 }
 
@@ -245,7 +226,7 @@ impl<T: Tracker> Controller<T> {
         // The path starts in the direction the car moves (its course: the heading plus the
         // sideslip angle), which at the limit differs from where its nose points.
         let slip = if m.vx > 0.3 { m.vy.atan2(m.vx) } else { 0.0 };
-        let car = CarState {
+        let car = HorizonStart {
             x: m.x,
             y: m.y,
             phi: m.yaw + slip,

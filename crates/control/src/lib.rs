@@ -12,7 +12,9 @@ pub mod stats;
 pub mod watchdog;
 
 pub use avoidance::{AvoidStats, AvoidStep, Avoidance, obstacles_into};
-pub use controller::{CarMeasurement, Controller, Replanner, StepOutcome, Tracker, TrackerAnswer};
+pub use controller::{
+    CarMeasurement, Controller, Replanner, StepOutcome, Tracker, TrackerAnswer, state_from_estimate,
+};
 pub use histogram::{Histogram, Percentiles};
 pub use nmpc_tracker::{NmpcTracker, thread_cpu_seconds};
 pub use stats::{JUMP_GAP_S, JUMP_SPEED_MPS, LapRecord, RunReport, RunStats};

@@ -171,20 +171,6 @@ pub struct AvoidReport {
     pub plan_ms: racecars_control::Percentiles,
 }
 
-/// The simulated car's true state as the controller takes it.
-pub fn measured(c: &racecars_simulator::CarState) -> CarMeasurement {
-    CarMeasurement {
-        x: c.x,
-        y: c.y,
-        yaw: c.yaw,
-        vx: c.vx,
-        vy: c.vy,
-        yaw_rate: c.yaw_rate,
-        steering: c.steering,
-        duty_cycle: c.duty_cycle,
-    }
-}
-
 /// How [`run_loop`] runs.
 pub struct LoopOptions {
     /// Laps to drive.
@@ -345,13 +331,13 @@ pub fn run_loop<T: Tracker>(
     while stats.completed_laps() < laps as usize && world.time() < max_time {
         let t = world.time();
         let car = world.car();
-        let truth = measured(&car);
+        let truth = car;
         let m = if estimates {
             while let Some(e) = world.pop_estimate() {
                 driver
                     .filter_mut()
                     .on_estimate(&e, e.capture_time.as_secs_f64());
-                let m = CarMeasurement::from_estimate(&e, truth.steering, truth.duty_cycle);
+                let m = racecars_control::state_from_estimate(&e, truth.steering, truth.duty_cycle);
                 last_estimate = Some((m, e.obstacles));
             }
             match &last_estimate {
@@ -453,7 +439,7 @@ pub fn run_loop<T: Tracker>(
             st.step = seq - 1;
             st.t_s = t;
             st.driving = !estop;
-            st.measured = rec::state(&m);
+            st.measured = m.to_array();
             st.latency_s = None;
             st.state = st.measured;
             st.frame_seq = 0;
@@ -467,7 +453,7 @@ pub fn run_loop<T: Tracker>(
                 estimate_seq: seq,
             };
             st.off_track = world.is_off_track();
-            st.truth = Some(rec::state(&measured(&world.car())));
+            st.truth = Some(world.car().to_array());
             driver
                 .filter_mut()
                 .take_received(&mut st.received, &mut st.received_dropped);

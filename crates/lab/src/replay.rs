@@ -27,12 +27,11 @@
 //! field, and the command fails.
 
 use anyhow::{Context, Result, bail};
-use racecars_control::{NmpcTracker, Tracker};
+use racecars_control::{CarMeasurement, NmpcTracker, Tracker};
 use racecars_nmpc::{KinematicNmpc, SlipNmpc};
 use racecars_protocol::{Command, Timestamp};
 use racecars_telemetry::{Recording, RunSpec, TOPIC_STEP, VcuStep};
 use racecars_vcu_runtime::link::sanitize;
-use racecars_vcu_runtime::record::{measurement, state};
 use racecars_vcu_runtime::{Driver, Setup, SetupOptions, StateInput};
 use std::path::{Path, PathBuf};
 
@@ -218,7 +217,7 @@ pub fn replay<T: Tracker>(
                 {
                     return Ok((i, Some(d)));
                 }
-                let measured = measurement(&st.measured);
+                let measured = CarMeasurement::from_array(&st.measured);
                 let lat = st
                     .latency_s
                     .context("a `vcu run` step without its latency")?;
@@ -230,9 +229,9 @@ pub fn replay<T: Tracker>(
                     },
                 )
             } else {
-                measurement(&st.measured)
+                CarMeasurement::from_array(&st.measured)
             };
-            let replayed_state = state(&m);
+            let replayed_state = m.to_array();
             for (k, name) in [
                 "x",
                 "y",

@@ -89,6 +89,7 @@ mod integrate;
 mod kinematic;
 mod ode;
 mod params;
+mod state;
 mod tyre;
 
 pub use dual::{Dual, Real};
@@ -104,4 +105,5 @@ pub use params::{
     Body, Bounds, CarParams, Chassis, CombinedSlip, Drivetrain, DrivetrainUnits, GRAVITY,
     Kinematic, Limits, LowSpeed, ORCA_TOML, ParamError, THESIS_TOML, Tyres,
 };
+pub use state::CarState;
 pub use tyre::Pacejka;

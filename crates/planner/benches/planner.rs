@@ -12,7 +12,7 @@ use racecars_planner::geometry::{
 use racecars_planner::qp::{QpSolver, SolverKind};
 use racecars_planner::speed::SpeedProfiler;
 use racecars_planner::{
-    CarState, GlobalPlanner, HorizonPlanner, Plan, PlannerConfig, VehicleLimits,
+    GlobalPlanner, HorizonPlanner, HorizonStart, Plan, PlannerConfig, VehicleLimits,
 };
 use racecars_track::{Track, Vec2};
 
@@ -54,14 +54,14 @@ fn time(
     }
 }
 
-fn cars(track: &Track, n: usize) -> Vec<CarState> {
+fn cars(track: &Track, n: usize) -> Vec<HorizonStart> {
     (0..n)
         .map(|k| {
             let s = track.length() * k as f64 / n as f64;
             let alpha = 0.3 + 0.4 * ((k * 7) % 11) as f64 / 10.0;
             let p = track.point_at(s, alpha);
             let t = track.tangent(s);
-            CarState {
+            HorizonStart {
                 x: p.x,
                 y: p.y,
                 phi: t.y.atan2(t.x) + 0.1 * (((k * 3) % 5) as f64 - 2.0) / 2.0,

@@ -19,7 +19,7 @@ fn main() {
     let mut worst_dv = 0.0f64;
     for i in (0..plan.points.len()).step_by(10) {
         let p = plan.points[i];
-        let st = CarState {
+        let st = HorizonStart {
             x: p.x,
             y: p.y,
             phi: p.psi,

@@ -32,9 +32,10 @@ use crate::plan::{Plan, PlanReport};
 use crate::qp::QpSolver;
 use crate::speed::{SpeedProfiler, limit_profile};
 
-/// The car's state as the horizon planner needs it.
+/// Where the horizon plan starts: the car's position, heading and forward speed (what the
+/// horizon planner needs of its state).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CarState {
+pub struct HorizonStart {
     /// Position, metres.
     pub x: f64,
     /// Position, metres.
@@ -141,7 +142,7 @@ impl HorizonPlanner {
         &mut self,
         track: &Track,
         global: &Plan,
-        car: &CarState,
+        car: &HorizonStart,
         narrow: &[Narrowing],
     ) -> Result<&Plan, PlanError> {
         let t0 = Instant::now();

@@ -41,7 +41,7 @@ pub use config::{
 };
 pub use error::PlanError;
 pub use geometry::{Corridor, GeometryReport, GeometryWeights};
-pub use horizon::{CarState, HorizonPlanner, Narrowing};
+pub use horizon::{HorizonPlanner, HorizonStart, Narrowing};
 pub use limits::VehicleLimits;
 pub use output::{RACELINE_HEADER, raceline_csv};
 pub use plan::{AutoLambda, FeedForward, GlobalPlanner, Plan, PlanPoint, PlanReport, wrap_pi};

@@ -5,7 +5,7 @@ mod common;
 
 use common::{orca_limits, shipped_track};
 use racecars_planner::{
-    CarState, GeometryWeights, GlobalPlanner, HorizonPlanner, Narrowing, Plan, PlanError,
+    GeometryWeights, GlobalPlanner, HorizonPlanner, HorizonStart, Narrowing, Plan, PlanError,
     PlannerConfig, SolverKind,
 };
 use racecars_track::{Track, Vec2};
@@ -21,7 +21,7 @@ fn setup() -> (Track, PlannerConfig, Plan, GeometryWeights) {
 }
 
 /// The car on the global line at s, with its heading and speed.
-fn car_on_line(track: &Track, plan: &Plan, s: f64) -> CarState {
+fn car_on_line(track: &Track, plan: &Plan, s: f64) -> HorizonStart {
     let alpha = plan.alpha_at(s);
     let p = track.point_at(s, alpha);
     let i = plan
@@ -35,7 +35,7 @@ fn car_on_line(track: &Track, plan: &Plan, s: f64) -> CarState {
         })
         .map(|(i, _)| i)
         .unwrap_or(0);
-    CarState {
+    HorizonStart {
         x: p.x,
         y: p.y,
         phi: plan.points[i].psi,
@@ -81,7 +81,7 @@ fn far_off_the_line_and_off_the_track_the_plan_starts_at_the_car_and_rejoins() {
     for (alpha, dphi) in [(0.95, 0.4), (1.15, -0.3), (-0.2, 0.2), (0.5, 1.2)] {
         let s0 = 1.5;
         let p = track.point_at(s0, alpha);
-        let car = CarState {
+        let car = HorizonStart {
             x: p.x,
             y: p.y,
             phi: track.tangent(s0).y.atan2(track.tangent(s0).x) + dphi,
@@ -148,7 +148,7 @@ fn a_narrowed_horizon_is_respected_and_a_closed_one_is_an_error() {
         hp.plan(&track, &global, &car, &closed),
         Err(PlanError::NoRoom { index: 40, .. })
     ));
-    let bad = CarState { x: f64::NAN, ..car };
+    let bad = HorizonStart { x: f64::NAN, ..car };
     assert!(matches!(
         hp.plan(&track, &global, &bad, &[]),
         Err(PlanError::NotFinite { .. })
@@ -165,7 +165,7 @@ fn banded_and_clarabel_horizons_agree() {
     for (s, alpha) in [(0.3, 0.2), (2.9, 0.8), (6.1, 0.5)] {
         let p = track.point_at(s, alpha);
         let t = track.tangent(s);
-        let car = CarState {
+        let car = HorizonStart {
             x: p.x,
             y: p.y,
             phi: t.y.atan2(t.x) + 0.1,
@@ -198,7 +198,7 @@ fn a_car_far_slower_than_the_plan_gets_a_profile_it_can_catch() {
     assert_eq!(catch_up, 0.1);
     let on_line = car_on_line(&track, &global, 0.5);
     // A few cm/s behind the plan: the profile starts at the plan's speed, and pulls it on.
-    let lagging = CarState {
+    let lagging = HorizonStart {
         vx: on_line.vx - 0.5 * catch_up,
         ..on_line
     };
@@ -214,7 +214,7 @@ fn a_car_far_slower_than_the_plan_gets_a_profile_it_can_catch() {
         on_line.vx
     );
     // After a stop behind a blockage (0.3 m/s against the plan's): catch_up above the car.
-    let slow = CarState { vx: 0.3, ..on_line };
+    let slow = HorizonStart { vx: 0.3, ..on_line };
     assert!(on_line.vx > 1.0, "the plan's speed there: {}", on_line.vx);
     let v0 = hp.plan(&track, &global, &slow, &[]).expect("plan").points[0].vx;
     assert!((v0 - (0.3 + catch_up)).abs() < 1e-9, "{v0}");

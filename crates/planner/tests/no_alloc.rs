@@ -6,7 +6,7 @@ mod common;
 
 use common::{orca_limits, shipped_track};
 use racecars_planner::{
-    CarState, GeometryWeights, GlobalPlanner, HorizonPlanner, PlannerConfig, Reference,
+    GeometryWeights, GlobalPlanner, HorizonPlanner, HorizonStart, PlannerConfig, Reference,
 };
 
 #[global_allocator]
@@ -26,7 +26,7 @@ fn the_horizon_step_does_not_allocate() {
     let car_at = |s: f64, a: f64| {
         let p = track.point_at(s, a);
         let t = track.tangent(s);
-        CarState {
+        HorizonStart {
             x: p.x,
             y: p.y,
             phi: t.y.atan2(t.x),

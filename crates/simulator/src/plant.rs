@@ -13,40 +13,15 @@
 
 use crate::config::PlantConfig;
 use crate::delay::DelayLine;
-use nalgebra::{SVector, Vector2};
+use nalgebra::SVector;
 use racecars_model::{CarParams, DynamicModel, rk4_step};
 
-/// The true state of the simulated car.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct CarState {
-    /// World X of the centre of gravity, m.
-    pub x: f64,
-    /// World Y, m.
-    pub y: f64,
-    /// Yaw, rad (continuous: not wrapped, so laps add 2 pi).
-    pub yaw: f64,
-    /// Body-frame longitudinal velocity, m/s.
-    pub vx: f64,
-    /// Body-frame lateral velocity, m/s.
-    pub vy: f64,
-    /// Yaw rate, rad/s.
-    pub yaw_rate: f64,
-    /// Steering angle the servo has reached, rad.
-    pub steering: f64,
-    /// Duty cycle the motor applies (after the failsafe), dimensionless.
-    pub duty_cycle: f64,
-}
+/// The true state of the simulated car (the workspace's one car state type).
+pub use racecars_model::CarState;
 
-impl CarState {
-    fn to_vector(self) -> SVector<f64, 6> {
-        SVector::<f64, 6>::from([self.x, self.y, self.yaw, self.vx, self.vy, self.yaw_rate])
-    }
-
-    /// World-frame velocity of the centre of gravity.
-    pub fn world_velocity(&self) -> Vector2<f64> {
-        let (s, c) = self.yaw.sin_cos();
-        Vector2::new(self.vx * c - self.vy * s, self.vx * s + self.vy * c)
-    }
+/// The pose and velocities of a state as the model's integration vector.
+fn to_vector(c: CarState) -> SVector<f64, 6> {
+    SVector::<f64, 6>::from([c.x, c.y, c.yaw, c.vx, c.vy, c.yaw_rate])
 }
 
 /// What happened to a command handed to the plant.
@@ -175,7 +150,7 @@ impl Plant {
         let steering = self.state.steering + d;
         let duty = if silent { 0.0 } else { self.target_duty };
         let u = SVector::<f64, 2>::new(steering, duty);
-        let x = rk4_step(&self.model, &self.state.to_vector(), &u, self.dt);
+        let x = rk4_step(&self.model, &to_vector(self.state), &u, self.dt);
         self.t += self.dt;
         self.state = CarState {
             x: x[0],

@@ -152,16 +152,15 @@ impl StateFilter {
         match self.ekf.as_deref().and_then(|e| e.state_at(now)) {
             Some(e) => {
                 let [x, y, yaw, vx, vy, w] = e.state;
-                crate::record::measurement(&[
+                CarMeasurement {
                     x,
                     y,
                     yaw,
                     vx,
                     vy,
-                    w,
-                    passed.steering,
-                    passed.duty_cycle,
-                ])
+                    yaw_rate: w,
+                    ..*passed
+                }
             }
             None => *passed,
         }

@@ -4,7 +4,7 @@
 
 use crate::setup::Setup;
 use anyhow::{Context, Result};
-use racecars_control::{CarMeasurement, Controller, StepOutcome, Tracker};
+use racecars_control::{Controller, StepOutcome, Tracker};
 use racecars_telemetry::vcu::{TrackScene, VcuRecord};
 use racecars_telemetry::{ObstacleRecord, Recorder, RunSpec};
 use std::path::Path;
@@ -110,34 +110,6 @@ pub fn start_web(
         view.addr, view.token
     );
     Ok(publisher)
-}
-
-/// A measurement as a recorded state.
-pub fn state(m: &CarMeasurement) -> [f64; 8] {
-    [
-        m.x,
-        m.y,
-        m.yaw,
-        m.vx,
-        m.vy,
-        m.yaw_rate,
-        m.steering,
-        m.duty_cycle,
-    ]
-}
-
-/// A recorded state as a measurement.
-pub fn measurement(s: &[f64; 8]) -> CarMeasurement {
-    CarMeasurement {
-        x: s[0],
-        y: s[1],
-        yaw: s[2],
-        vx: s[3],
-        vy: s[4],
-        yaw_rate: s[5],
-        steering: s[6],
-        duty_cycle: s[7],
-    }
 }
 
 /// The obstacles as recorded.

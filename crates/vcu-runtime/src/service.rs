@@ -594,7 +594,8 @@ impl<T: Tracker> Service<T> {
             self.driving = true;
             tracing::info!("estimates fresh: driving");
         }
-        let measured = CarMeasurement::from_estimate(e, self.last.steering, self.last.duty_cycle);
+        let measured =
+            racecars_control::state_from_estimate(e, self.last.steering, self.last.duty_cycle);
         let frame_seq = e.frame_seq;
         let capture_ns = e.capture_time.0;
         let (lat, comparable) = predict::latency(
@@ -653,9 +654,9 @@ impl<T: Tracker> Service<T> {
             st.step = self.phases.step.count() - 1;
             st.t_s = now;
             st.driving = true;
-            st.measured = r::state(&measured);
+            st.measured = measured.to_array();
             st.latency_s = Some(lat);
-            st.state = r::state(&m);
+            st.state = m.to_array();
             st.frame_seq = frame_seq;
             st.capture_time_ns = capture_ns;
             r::obstacles_into(self.driver.obstacles(), &mut st.obstacles);
@@ -732,11 +733,7 @@ impl<T: Tracker> Service<T> {
         // estimate. Not a replay input: a stop step's command does not depend on it.
         let seen = self.latest.as_ref().map(|e| {
             (
-                crate::record::state(&CarMeasurement::from_estimate(
-                    e,
-                    last.steering,
-                    last.duty_cycle,
-                )),
+                racecars_control::state_from_estimate(e, last.steering, last.duty_cycle).to_array(),
                 e.frame_seq,
                 e.capture_time.0,
             )

@@ -16,7 +16,7 @@
 
 use anyhow::{Context, Result, bail};
 use racecars_control::{CarMeasurement, Histogram, NmpcTracker, Percentiles, Tracker};
-use racecars_lab::lockstep::{Extras, Scenario, StartAt, measured};
+use racecars_lab::lockstep::{Extras, Scenario, StartAt};
 use racecars_nmpc::SlipNmpc;
 use racecars_protocol::{Command, ObstacleList, Timestamp};
 use racecars_simulator::{RaceDirector, RaceResult, SimConfig, World};
@@ -199,7 +199,7 @@ pub fn race(args: &Args) -> Result<RaceReport> {
         // VCU that gets no estimates until then does in `scripts/race`): D = 0.
         let racing = director.phase() == racecars_simulator::race::Phase::Racing;
         for (k, r) in racers.iter_mut().enumerate() {
-            let truth = measured(&world.car_state(k));
+            let truth = world.car_state(k);
             if !racing {
                 while world.pop_estimate_of(k).is_some() {}
                 world.command_car(
@@ -219,7 +219,7 @@ pub fn race(args: &Args) -> Result<RaceReport> {
                 r.driver
                     .filter_mut()
                     .on_estimate(&e, e.capture_time.as_secs_f64());
-                let m = CarMeasurement::from_estimate(&e, truth.steering, truth.duty_cycle);
+                let m = racecars_control::state_from_estimate(&e, truth.steering, truth.duty_cycle);
                 r.last = Some((m, e.obstacles));
             }
             let Some((m, list)) = &r.last else {

@@ -303,7 +303,7 @@ pub fn bench_step(args: &StepArgs, out: &mut dyn Write) -> Result<()> {
     let mut seq = 0;
     while world.stats().lap_times_s.len() < args.laps as usize && wall.len() < max_steps {
         let t = world.time();
-        let m = racecars_lab::lockstep::measured(&world.car());
+        let m = world.car();
         racecars_control::obstacles_into(world.obstacle_list(), &mut obstacles);
         let (w0, c0) = (Instant::now(), thread_cpu_seconds());
         let o = ctl.step(t, &m, &setup.track, &obstacles);
