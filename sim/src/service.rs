@@ -628,7 +628,15 @@ impl Service {
     pub fn run(mut self) -> Result<Summary> {
         let wall = Instant::now();
         match self.clock {
-            ClockMode::Realtime => self.run_realtime(wall)?,
+            ClockMode::Realtime => {
+                // The plant and the fake VPU ahead of ordinary work (see
+                // racecars_transport::priority).
+                match racecars_transport::priority::prefer_this_thread("racecars-sim") {
+                    Ok(done) => tracing::info!("{done}"),
+                    Err(why) => tracing::warn!("{why}"),
+                }
+                self.run_realtime(wall)?
+            }
             ClockMode::Lockstep => self.run_lockstep()?,
         }
         if let Some(w) = &mut self.log {

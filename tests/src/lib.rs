@@ -47,6 +47,16 @@ pub fn write_vcu_config(dir: &std::path::Path, extra: &str, listen: &str, tail: 
     p.display().to_string()
 }
 
+/// A test thread that stands in for the network or times the services (a proxy, a clock)
+/// runs ahead of ordinary work where the system allows it, as the services do
+/// (`racecars_transport::priority`): on a busy machine its own delays must not be what the test
+/// measures.
+pub fn prefer_this_thread() {
+    let _ = racecars_transport::priority::set_this_thread_nice(
+        racecars_transport::priority::SERVICE_NICE,
+    );
+}
+
 /// Path of a workspace binary in the target directory the tests were built into. Cargo does
 /// not build other packages' binaries for a test, so `scripts/test` runs
 /// `cargo build --workspace --bins --tests` first; do the same when running these tests by hand.

@@ -133,6 +133,8 @@ impl Proxy {
     /// Forward for `d`; estimates only when `pass`; `inject(k, datagram, history)` returns the
     /// extra datagrams to send after the k-th estimate.
     fn run(&mut self, d: Duration, pass: bool, seen: &mut Vec<Seen>, inject: &mut Inject<'_>) {
+        // It stands in for the network and times the stop: ahead of ordinary work.
+        racecars_integration::prefer_this_thread();
         let until = Instant::now() + d;
         let mut b = [0u8; 2048];
         while Instant::now() < until {

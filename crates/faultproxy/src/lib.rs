@@ -150,7 +150,14 @@ impl Proxy {
             offered: Mutex::new(Vec::new()),
         });
         let sh = shared.clone();
-        let thread = std::thread::spawn(move || relay(front, back, faults, Rng::new(seed), &sh));
+        let thread = std::thread::spawn(move || {
+            // It stands in for a network: on a busy machine its own delays must not be the
+            // faults measured, so it runs ahead of ordinary work where the system allows.
+            let _ = racecars_transport::priority::set_this_thread_nice(
+                racecars_transport::priority::SERVICE_NICE,
+            );
+            relay(front, back, faults, Rng::new(seed), &sh)
+        });
         Proxy {
             addr,
             shared,

@@ -35,6 +35,7 @@ use std::time::Duration;
 pub mod cli;
 pub mod config;
 pub mod keys;
+pub mod priority;
 mod udp;
 #[cfg(feature = "zenoh")]
 mod zenoh_transport;

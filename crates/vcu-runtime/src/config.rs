@@ -296,6 +296,9 @@ impl RunConfig {
                 "must be a positive SCHED_FIFO priority (1..=99 on Linux)",
             );
         }
+        if c.realtime.nice.is_some_and(|n| !(-20..=19).contains(&n)) {
+            return bad("realtime.nice", "must be a nice value in -20..=19");
+        }
         let s = &c.link.serial;
         if s.baud == 0 {
             return bad("link.serial.baud", "must be positive");
@@ -404,7 +407,8 @@ mod tests {
             RealtimeConfig {
                 sched_fifo_priority: Some(80),
                 cpu: Some(1),
-                mlockall: true
+                mlockall: true,
+                nice: None,
             }
         );
         let c = RunConfig::from_toml_str(&format!("{MIN}[realtime]\ncpu = 0\n"), "rt.toml")

@@ -12,7 +12,8 @@
 
 use serde::Deserialize;
 
-/// `[realtime]`: every field is off by default.
+/// `[realtime]`: every flag is off by default (the control thread's nice is asked for best
+/// effort unless `nice` sets it).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeConfig {
@@ -22,6 +23,9 @@ pub struct RealtimeConfig {
     pub cpu: Option<usize>,
     /// mlockall(MCL_CURRENT | MCL_FUTURE).
     pub mlockall: bool,
+    /// The control thread's nice value (-20..=19), strictly: a refusal is an error. Unset:
+    /// `racecars_transport::priority::SERVICE_NICE`, best effort (a refusal is a warning).
+    pub nice: Option<i32>,
 }
 
 impl RealtimeConfig {
@@ -265,6 +269,7 @@ mod tests {
             sched_fifo_priority: Some(100),
             cpu: Some(1000),
             mlockall: false,
+            nice: None,
         };
         let e = std::thread::spawn(move || apply(&c))
             .join()

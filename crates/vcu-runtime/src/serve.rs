@@ -186,6 +186,24 @@ pub fn run(req: &RunRequest, transport: &racecars_transport::TransportArgs) -> R
             tracing::info!("real time: {applied}");
         }
     }
+    // Ahead of ordinary work on a busy machine: `realtime.nice` strictly, else the services'
+    // nice best effort (see racecars_transport::priority).
+    match cfg.realtime.nice {
+        Some(n) => {
+            racecars_transport::priority::set_this_thread_nice(n).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: realtime.nice = {n}: refused: {e} (raising a priority needs root, \
+                     CAP_SYS_NICE or an RLIMIT_NICE that allows it)",
+                    req.config.display()
+                )
+            })?;
+            tracing::info!("real time: control thread at nice {n}");
+        }
+        None => match racecars_transport::priority::prefer_this_thread("vcu") {
+            Ok(done) => tracing::info!("{done}"),
+            Err(why) => tracing::warn!("{why}"),
+        },
+    }
     let opts = ServeOptions {
         stats_every: req.stats_every_s,
         outputs,

@@ -488,6 +488,12 @@ pub fn run(args: &Args) -> Result<()> {
         }
         None => None,
     };
+    // The frame loop ahead of ordinary work (the recorder's thread is started already and
+    // keeps its own priority).
+    match racecars_transport::priority::prefer_this_thread("vpu") {
+        Ok(done) => tracing::info!("{done}"),
+        Err(why) => tracing::warn!("{why}"),
+    }
     let start = Instant::now();
     let mut last_report = Instant::now();
     let mut seq: u64 = 0;
