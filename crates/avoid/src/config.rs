@@ -3,36 +3,9 @@
 use serde::Deserialize;
 use std::path::Path;
 
-/// A settings error: the file and the key, or toml's message with the line.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{file}: {source}")]
-    Io {
-        /// The file.
-        file: String,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// TOML syntax, an unknown key or a wrong type (toml's message names line and column).
-    #[error("{file}: {message}")]
-    Parse {
-        /// The file.
-        file: String,
-        /// toml's message.
-        message: String,
-    },
-    /// A value out of its range.
-    #[error("{file}: key `{key}`: {reason}")]
-    Invalid {
-        /// The file.
-        file: String,
-        /// The dotted key.
-        key: String,
-        /// What is wrong.
-        reason: String,
-    },
-}
+/// A settings error: the file and the key, or the line and column of a syntax error (the
+/// workspace's one TOML error type).
+pub use racecars_config::ConfigError;
 
 /// How obstacles are predicted over the horizon.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -139,31 +112,20 @@ impl Default for AvoidConfig {
 impl AvoidConfig {
     /// Parse and validate; `file` names the source in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let cfg: AvoidConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.to_string(),
-            message: e.to_string(),
-        })?;
+        let cfg: AvoidConfig = racecars_config::parse(text, file)?;
         cfg.validate(file)?;
         Ok(cfg)
     }
 
     /// Read, parse and validate a file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let (text, file) = racecars_config::read(path)?;
         Self::from_toml_str(&text, &file)
     }
 
     /// Check every value's range; the error names the key.
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
-        let bad = |key: &str, reason: String| ConfigError::Invalid {
-            file: file.to_string(),
-            key: key.to_string(),
-            reason,
-        };
+        let bad = |key: &str, reason: String| ConfigError::invalid(file, None, key, reason);
         let check = |key: &str, v: f64, lo: f64, hi: f64| {
             if v.is_finite() && v >= lo && v <= hi {
                 Ok(())
@@ -237,7 +199,7 @@ mod tests {
         let e = AvoidConfig::from_toml_str("\n\nlines = = 3\n", "d.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("d.toml") && e.contains("line 3"), "{e}");
+        assert!(e.starts_with("d.toml:3:"), "{e}");
         let e = AvoidConfig::from_toml_str("prediction = \"psychic\"\n", "e.toml")
             .unwrap_err()
             .to_string();

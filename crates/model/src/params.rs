@@ -13,51 +13,8 @@ use crate::tyre::Pacejka;
 pub const GRAVITY: f64 = 9.81;
 
 /// Why a parameter file was rejected. Every variant names the file; `Parse` and `Invalid` name
-/// the line, `Invalid` also the key (`table.key`).
-#[derive(Debug, thiserror::Error)]
-pub enum ParamError {
-    /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        /// The path as given.
-        file: String,
-        /// The underlying error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// TOML syntax error, wrong value type, unknown key (a typo) or missing key.
-    #[error("{file}{}: {message}", position(*line, *column))]
-    Parse {
-        /// The file (or source name) being parsed.
-        file: String,
-        /// 1-based line of the offending text, when the parser located it.
-        line: Option<usize>,
-        /// 1-based column (in characters), when the parser located it.
-        column: Option<usize>,
-        /// The parser's message (names the key for unknown / missing keys).
-        message: String,
-    },
-    /// A value that parses but is not acceptable (not finite, not positive, bounds not ordered).
-    #[error("{file}:{line}: key `{key}`: {problem}")]
-    Invalid {
-        /// The file (or source name).
-        file: String,
-        /// 1-based line of the value.
-        line: usize,
-        /// Dotted key, e.g. `tyres.df`.
-        key: String,
-        /// What is wrong, with the value found.
-        problem: String,
-    },
-}
-
-fn position(line: Option<usize>, column: Option<usize>) -> String {
-    match (line, column) {
-        (Some(l), Some(c)) => format!(":{l}:{c}"),
-        (Some(l), None) => format!(":{l}"),
-        _ => String::new(),
-    }
-}
+/// the line, `Invalid` also the key (`table.key`): the workspace's one TOML error type.
+pub type ParamError = racecars_config::ConfigError;
 
 /// Mass, inertia and geometry (thesis Table 2.2).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -359,13 +316,7 @@ struct RawLowSpeed {
 }
 
 /// 1-based (line, column) of byte `offset` in `text`.
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let offset = offset.min(text.len());
-    let before = text.get(..offset).unwrap_or(text);
-    let line = before.matches('\n').count() + 1;
-    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, col)
-}
+use racecars_config::line_col;
 
 struct Checker<'a> {
     file: &'a str,
@@ -381,7 +332,7 @@ impl Checker<'_> {
     ) -> Result<T, ParamError> {
         Err(ParamError::Invalid {
             file: self.file.to_owned(),
-            line: line_col(self.text, span.start).0,
+            line: Some(line_col(self.text, span.start).0),
             key: key.to_owned(),
             problem,
         })
@@ -468,21 +419,7 @@ impl CarParams {
     /// `[low_speed] blend_lo_mps, blend_hi_mps, rolling_eps_mps, kinematic_tau_s`.
     /// Unknown keys are errors.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<CarParams, ParamError> {
-        let raw: RawFile = toml::from_str(text).map_err(|e| {
-            let (line, column) = match e.span() {
-                Some(s) => {
-                    let (l, c) = line_col(text, s.start);
-                    (Some(l), Some(c))
-                }
-                None => (None, None),
-            };
-            ParamError::Parse {
-                file: source_name.to_owned(),
-                line,
-                column,
-                message: e.message().trim_end().to_owned(),
-            }
-        })?;
+        let raw: RawFile = racecars_config::parse(text, source_name)?;
         let ck = Checker {
             file: source_name,
             text,
@@ -673,12 +610,7 @@ impl CarParams {
 
     /// Reads and parses a parameter file; errors name `path`.
     pub fn from_file(path: impl AsRef<Path>) -> Result<CarParams, ParamError> {
-        let path = path.as_ref();
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ParamError::Io {
-            file: name.clone(),
-            source,
-        })?;
+        let (text, name) = racecars_config::read(path.as_ref())?;
         Self::from_toml_str(&text, &name)
     }
 

@@ -139,7 +139,7 @@ fn bad_settings_name_the_key() {
         match bad(extra) {
             ParamError::Invalid { key: k, line, .. } => {
                 assert_eq!(k, key, "{extra}");
-                assert!(line > 30, "{extra}: line {line}");
+                assert!(line.is_some_and(|l| l > 30), "{extra}: line {line:?}");
             }
             e => panic!("{extra}: {e}"),
         }

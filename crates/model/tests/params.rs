@@ -196,7 +196,7 @@ fn every_bad_value_names_its_key_and_line() {
             } => {
                 assert_eq!(file, "configs/cars/bad.toml");
                 assert_eq!(k, dotted, "`{line}`: {problem}");
-                assert_eq!(l, at, "`{line}`: reported line");
+                assert_eq!(l, Some(at), "`{line}`: reported line");
             }
             e => panic!("`{line}`: expected an invalid-value error, got {e}"),
         }
@@ -234,7 +234,7 @@ fn low_speed_table_is_optional_and_checked() {
     match invalid(&bad) {
         ParamError::Invalid { key, line, .. } => {
             assert_eq!(key, "low_speed.blend_hi_mps");
-            assert_eq!(line, bad.lines().count());
+            assert_eq!(line, Some(bad.lines().count()));
         }
         e => panic!("{e}"),
     }

@@ -11,40 +11,9 @@ use toml::Spanned;
 use crate::qp::QpSettings;
 
 /// Why a preset (or a preset and car pair) was rejected. Every variant names the file (or
-/// the preset's name for a preset built in code) and, where there is one, the key and line.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{file}: cannot read: {message}")]
-    Io {
-        /// The path as given.
-        file: String,
-        /// The operating system's message.
-        message: String,
-    },
-    /// TOML syntax, a wrong type, an unknown key (a typo) or a missing key.
-    #[error("{file}{}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
-    Parse {
-        /// The file.
-        file: String,
-        /// 1-based line of the offending text, when the parser located it.
-        line: Option<usize>,
-        /// The parser's message (it names the key).
-        message: String,
-    },
-    /// A value that parses but is not acceptable.
-    #[error("{file}{}: key `{key}`: {problem}", line.map(|l| format!(":{l}")).unwrap_or_default())]
-    Invalid {
-        /// The file.
-        file: String,
-        /// 1-based line of the value, when known.
-        line: Option<usize>,
-        /// Dotted key, e.g. `weights.Q`.
-        key: String,
-        /// What is wrong, with the value found.
-        problem: String,
-    },
-}
+/// the preset's name for a preset built in code) and, where there is one, the key and line
+/// (the workspace's one TOML error type).
+pub use racecars_config::ConfigError;
 
 /// Where the speed reference comes from (thesis section 3.2.2).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -182,7 +151,7 @@ struct RawSolver {
 
 /// 1-based line of byte `offset` in `text`.
 fn line_of(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].matches('\n').count() + 1
+    racecars_config::line_col(text, offset).0
 }
 
 struct Ctx<'a> {
@@ -247,11 +216,7 @@ impl Ctx<'_> {
 impl Preset {
     /// Parses a preset from TOML text; `source_name` (usually the path) names it in errors.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Preset, ConfigError> {
-        let raw: RawPreset = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: source_name.to_string(),
-            line: e.span().map(|s| line_of(text, s.start)),
-            message: e.message().to_string(),
-        })?;
+        let raw: RawPreset = racecars_config::parse(text, source_name)?;
         let cx = Ctx {
             text,
             file: source_name,
@@ -401,12 +366,7 @@ impl Preset {
 
     /// Reads and parses a preset file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Preset, ConfigError> {
-        let path = path.as_ref();
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            file: name.clone(),
-            message: e.to_string(),
-        })?;
+        let (text, name) = racecars_config::read(path.as_ref())?;
         Preset::from_toml_str(&text, &name)
     }
 

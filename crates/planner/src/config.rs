@@ -9,43 +9,9 @@ use toml::Spanned;
 
 use crate::qp::SolverKind;
 
-/// Why a planner file was rejected.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        /// The path.
-        file: String,
-        /// The system's error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// TOML syntax, a wrong type or an unknown key.
-    #[error("{file}:{line}:{column}: {message}")]
-    Parse {
-        /// The file.
-        file: String,
-        /// 1-based line (0 when the parser did not locate it).
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// The parser's message (names the key).
-        message: String,
-    },
-    /// A value out of range.
-    #[error("{file}:{line}: key `{key}`: {problem}")]
-    Invalid {
-        /// The file.
-        file: String,
-        /// 1-based line of the value.
-        line: usize,
-        /// Dotted key, e.g. `geometry.lambda`.
-        key: String,
-        /// What is wrong, with the value.
-        problem: String,
-    },
-}
+/// Why a planner file was rejected: the file, and the line and column or the key (the
+/// workspace's one TOML error type).
+pub use racecars_config::ConfigError;
 
 /// lambda of the geometry QP: a number in [0, 1] or chosen automatically.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -323,13 +289,7 @@ struct RawSpeed {
     solver: Option<Spanned<SolverKind>>,
 }
 
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let offset = offset.min(text.len());
-    let before = text.get(..offset).unwrap_or(text);
-    let line = before.matches('\n').count() + 1;
-    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, col)
-}
+use racecars_config::line_col;
 
 struct Checker<'a> {
     file: &'a str,
@@ -340,7 +300,7 @@ impl Checker<'_> {
     fn err(&self, key: &str, span: std::ops::Range<usize>, problem: String) -> ConfigError {
         ConfigError::Invalid {
             file: self.file.to_string(),
-            line: line_col(self.text, span.start).0,
+            line: Some(line_col(self.text, span.start).0),
             key: key.to_string(),
             problem,
         }
@@ -390,15 +350,7 @@ impl Checker<'_> {
 impl PlannerConfig {
     /// Parses a planner file; `source_name` names it in errors.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ConfigError> {
-        let raw: RawFile = toml::from_str(text).map_err(|e| {
-            let (line, column) = e.span().map_or((0, 0), |s| line_col(text, s.start));
-            ConfigError::Parse {
-                file: source_name.to_string(),
-                line,
-                column,
-                message: e.message().trim().to_string(),
-            }
-        })?;
+        let raw: RawFile = racecars_config::parse(text, source_name)?;
         let c = Checker {
             file: source_name,
             text,
@@ -699,12 +651,7 @@ impl PlannerConfig {
 
     /// Reads and parses a planner file; errors name `path`.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
-        let path = path.as_ref();
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            file: name.clone(),
-            source,
-        })?;
+        let (text, name) = racecars_config::read(path.as_ref())?;
         Self::from_toml_str(&text, &name)
     }
 }

@@ -38,7 +38,7 @@ fn values_parse_and_errors_name_file_line_and_key() {
             }) => {
                 assert_eq!(
                     (file.as_str(), l, k.as_str()),
-                    ("cfg.toml", line, key),
+                    ("cfg.toml", Some(line), key),
                     "{text}"
                 );
             }

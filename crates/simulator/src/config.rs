@@ -4,36 +4,9 @@
 use serde::Deserialize;
 use std::path::Path;
 
-/// A settings error: the file and the key, or the line of a syntax error.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{file}: {source}")]
-    Io {
-        /// The file.
-        file: String,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// TOML syntax, an unknown key or a wrong type.
-    #[error("{file}: {message}")]
-    Parse {
-        /// The file.
-        file: String,
-        /// toml's message, with line and column.
-        message: String,
-    },
-    /// A value out of its range.
-    #[error("{file}: key `{key}`: {reason}")]
-    Invalid {
-        /// The file.
-        file: String,
-        /// The dotted key.
-        key: String,
-        /// What is wrong.
-        reason: String,
-    },
-}
+/// A settings error: the file and the key, or the line and column of a syntax error (the
+/// workspace's one TOML error type).
+pub use racecars_config::ConfigError;
 
 /// Plant settings.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -235,48 +208,34 @@ impl SceneConfig {
     }
 }
 
-/// TOML into a settings struct; toml's message (with line and column) names `file`.
-fn parse<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Result<T, ConfigError> {
-    toml::from_str(text).map_err(|e| ConfigError::Parse {
-        file: file.to_string(),
-        message: e.to_string(),
-    })
-}
-
-/// A settings file's text and its name for the errors.
-fn read(path: &Path) -> Result<(String, String), ConfigError> {
-    let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        file: file.clone(),
-        source,
-    })?;
-    Ok((text, file))
-}
+use racecars_config::{parse, read};
 
 fn range_check(file: &str, key: &str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
-        Err(ConfigError::Invalid {
-            file: file.to_string(),
-            key: key.to_string(),
-            reason: format!("must be in [{lo}, {hi}], got {v}"),
-        })
+        Err(ConfigError::invalid(
+            file,
+            None,
+            key,
+            format!("must be in [{lo}, {hi}], got {v}"),
+        ))
     }
 }
 
 /// The obstacle list's checks, shared by settings and scene files; errors name the key.
 fn validate_obstacles(obstacles: &[ObstacleConfig], file: &str) -> Result<(), ConfigError> {
     if obstacles.len() > racecars_protocol::MAX_OBSTACLES {
-        return Err(ConfigError::Invalid {
-            file: file.to_string(),
-            key: "obstacles".into(),
-            reason: format!(
+        return Err(ConfigError::invalid(
+            file,
+            None,
+            "obstacles",
+            format!(
                 "at most {} obstacles, got {}",
                 racecars_protocol::MAX_OBSTACLES,
                 obstacles.len()
             ),
-        });
+        ));
     }
     for (i, o) in obstacles.iter().enumerate() {
         let key = |k: &str| format!("obstacles[{i}].{k}");
@@ -290,13 +249,13 @@ fn validate_obstacles(obstacles: &[ObstacleConfig], file: &str) -> Result<(), Co
             range_check(file, &key("remove_at_s"), t, 0.0, 1e9)?;
         }
         if o.line == ObstacleLine::Racing && (o.speed_mps != 0.0 || o.offset_m != 0.0) {
-            return Err(ConfigError::Invalid {
-                file: file.to_string(),
-                key: key("line"),
-                reason: "a car on the racing line takes its offset and speed from the line \
-                         (set `pace`), not from `offset_m` / `speed_mps`"
-                    .into(),
-            });
+            return Err(ConfigError::invalid(
+                file,
+                None,
+                &key("line"),
+                "a car on the racing line takes its offset and speed from the line \
+                         (set `pace`), not from `offset_m` / `speed_mps`",
+            ));
         }
     }
     Ok(())
@@ -334,11 +293,7 @@ impl SimConfig {
 
     /// Check every value's range; the error names the key.
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
-        let bad = |key: &str, reason: String| ConfigError::Invalid {
-            file: file.to_string(),
-            key: key.to_string(),
-            reason,
-        };
+        let bad = |key: &str, reason: String| ConfigError::invalid(file, None, key, reason);
         let check = |key: &str, v: f64, lo: f64, hi: f64| {
             if v.is_finite() && v >= lo && v <= hi {
                 Ok(())
@@ -433,10 +388,7 @@ mod tests {
         let e = SimConfig::from_toml_str("[plant]\n\nbattery = = 1\n", "d.toml")
             .unwrap_err()
             .to_string();
-        assert!(
-            e.contains("d.toml") && e.contains("line 3"),
-            "syntax error names line: {e}"
-        );
+        assert!(e.starts_with("d.toml:3:"), "syntax error names line: {e}");
     }
 
     #[test]
