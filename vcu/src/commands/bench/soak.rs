@@ -208,27 +208,36 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
     cmd.set_to(sim.listening_addr(Duration::from_secs(20))?);
     let start = Instant::now();
     let mut samples = Vec::new();
-    let mut latest = Value::Null;
-    let mut k = 1u32;
-    while start.elapsed() < total {
-        let due = start + Duration::from_secs_f64(args.sample_s) * k;
-        // A stats line of the interval arrives with its last step, just after `due`.
-        let until = (due + Duration::from_millis(200)).min(start + total);
-        while Instant::now() < until {
+    // A sample per `vcu stats:` line, one per interval of the VCU's own clock: the VCU's
+    // intervals start with the VCU (before the simulator), so sampling on this process's
+    // clock would take two lines in one window and none in the next.
+    let n = (total.as_secs_f64() / args.sample_s).round().max(1.0) as usize;
+    let patience = Duration::from_secs_f64(args.sample_s + 10.0);
+    while samples.len() < n {
+        let until = Instant::now() + patience;
+        let mut line = None;
+        while line.is_none() && Instant::now() < until {
             let left = until.saturating_duration_since(Instant::now());
             if let Some(l) = vcu.next_line(left)
                 && let Some(j) = l.split("vcu stats: ").nth(1)
             {
-                latest = serde_json::from_str(j).unwrap_or(Value::Null);
+                line = Some(
+                    serde_json::from_str::<Value>(j)
+                        .with_context(|| format!("the VCU's stats line is not JSON: {j}"))?,
+                );
             }
         }
-        if Instant::now() < due {
-            break;
-        }
+        let Some(v) = line else {
+            anyhow::bail!(
+                "no `vcu stats:` line from the VCU for {:.0} s (expected one every {} s)",
+                patience.as_secs_f64(),
+                args.sample_s
+            );
+        };
         let s = Sample {
             t_s: start.elapsed().as_secs_f64(),
             rss_kib: rss_kib(vcu.pid())?,
-            vcu: std::mem::take(&mut latest),
+            vcu: v,
             estimates: est.counts(),
             commands: cmd.counts(),
         };
@@ -239,7 +248,6 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
             s.vcu["step_p99_ms"]
         );
         samples.push(s);
-        k += 1;
     }
     est.stop();
     cmd.stop();
