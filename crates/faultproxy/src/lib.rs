@@ -378,6 +378,11 @@ mod tests {
         let to = sink.local_addr().unwrap();
         // Read while the proxy sends: a small default socket buffer holds only a few hundred.
         let reader = std::thread::spawn(move || {
+            // It stands in for the receiving service, which runs ahead of ordinary work as
+            // the proxy does: on a busy machine a starved reader would drop in the kernel.
+            let _ = racecars_transport::priority::set_this_thread_nice(
+                racecars_transport::priority::SERVICE_NICE,
+            );
             let mut got = Vec::new();
             let mut b = [0u8; 64];
             while let Ok(k) = sink.recv(&mut b) {

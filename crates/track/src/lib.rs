@@ -46,6 +46,7 @@ mod error;
 mod geometry;
 pub mod io;
 mod lap;
+mod options;
 mod projection;
 pub mod smoothing;
 mod spline;
@@ -60,9 +61,7 @@ pub use io::{
     from_file, from_file_with, parse_orca_json, parse_tum_csv, read_track_data, write_tum_csv,
 };
 pub use lap::LapCounter;
+pub use options::{SmoothingMode, TrackOptions};
 pub use projection::Projection;
 pub use smoothing::SmoothingReport;
-pub use track::{
-    ArcLengthAccuracy, Direction, LoadedTrack, SmoothingMode, Track, TrackOptions, TrackSample,
-    TrackSummary,
-};
+pub use track::{ArcLengthAccuracy, Direction, LoadedTrack, Track, TrackSample, TrackSummary};

@@ -38,8 +38,8 @@ use crate::Vec2;
 use crate::checks::{FoldScan, scan_folds};
 use crate::data::TrackData;
 use crate::geometry::{Curve, Reparam, right_normal};
+use crate::options::{SmoothingMode, TrackOptions};
 use crate::spline::{self, NotPositiveDefinite};
-use crate::track::{SmoothingMode, TrackOptions};
 
 /// What the smoothing did to the centre line.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

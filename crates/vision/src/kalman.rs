@@ -93,9 +93,10 @@ impl Default for KalmanConfig {
     }
 }
 
-/// A configuration value the filter cannot use.
+/// A setting the filter cannot use, found when the filter is built (a file's errors are
+/// `racecars_config::ConfigError`).
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
-pub enum ConfigError {
+pub enum SettingsError {
     /// A variance is not finite and positive (the name is the field's).
     #[error("kalman config: `{name}` must be finite and > 0, got {value}")]
     Variance {
@@ -184,7 +185,7 @@ pub struct KalmanFilter {
 impl KalmanFilter {
     /// A filter with the given variances; refuses a variance that is not
     /// finite and positive.
-    pub fn new(config: KalmanConfig) -> Result<Self, ConfigError> {
+    pub fn new(config: KalmanConfig) -> Result<Self, SettingsError> {
         let checks = [
             ("var_accel_x", config.var_accel_x),
             ("var_accel_y", config.var_accel_y),
@@ -197,7 +198,7 @@ impl KalmanFilter {
         ];
         for (name, value) in checks {
             if !value.is_finite() || value <= 0.0 {
-                return Err(ConfigError::Variance { name, value });
+                return Err(SettingsError::Variance { name, value });
             }
         }
         // eq 1.7, diagonal (docs/ERRATA.md).
@@ -657,7 +658,7 @@ mod tests {
         };
         assert!(matches!(
             KalmanFilter::new(bad),
-            Err(ConfigError::Variance {
+            Err(SettingsError::Variance {
                 name: "var_meas_theta",
                 ..
             })

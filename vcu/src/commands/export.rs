@@ -38,12 +38,10 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
             .iter()
             .map(|(p, n)| serde_json::json!({ "file": p.display().to_string(), "rows": n }))
             .collect();
-        serde_json::to_writer_pretty(
-            &mut *out,
-            &serde_json::json!({
-            "files": v, "truncated": rec.truncated }),
+        crate::output::print_json(
+            out,
+            &serde_json::json!({ "files": v, "truncated": rec.truncated }),
         )?;
-        writeln!(out)?;
     } else {
         for (p, n) in files {
             writeln!(out, "  {:<40} {n} rows", p.display())?;

@@ -384,8 +384,7 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         min_time: min_time_report,
     };
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report)?;
-        writeln!(out)?;
+        crate::output::print_json(out, &report)?;
         return Ok(());
     }
     writeln!(out, "plan of {} for the {} car", report.track, report.car)?;

@@ -190,8 +190,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         rows,
     };
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report)?;
-        writeln!(out)?;
+        crate::output::print_json(out, &report)?;
         return Ok(());
     }
     writeln!(

@@ -314,8 +314,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         avoidance: r.avoidance,
     };
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report)?;
-        writeln!(out)?;
+        crate::output::print_json(out, &report)?;
     } else {
         print_table(&report, out)?;
     }

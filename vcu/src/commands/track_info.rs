@@ -10,7 +10,6 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::Context;
 use racecars_track::{LoadedTrack, Track, TrackData, TrackOptions, read_track_data};
 use serde::Serialize;
 
@@ -184,8 +183,7 @@ pub fn run(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     let built = Track::build(data.clone(), &TrackOptions::default());
     let r = report(&data, &built);
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &r).context("writing JSON")?;
-        writeln!(out)?;
+        crate::output::print_json(out, &r)?;
     } else {
         write_table(&r, out)?;
     }

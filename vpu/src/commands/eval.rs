@@ -144,8 +144,7 @@ pub fn run(args: &Args) -> Result<()> {
     let report = evaluate(args)?;
     let mut out = std::io::stdout().lock();
     if args.json {
-        serde_json::to_writer_pretty(&mut out, &report)?;
-        writeln!(out)?;
+        super::print_json(&report)?;
     } else {
         let r = &report;
         writeln!(

@@ -735,8 +735,7 @@ fn display_available() -> bool {
 fn print_summary(s: &RunSummary, json: bool) -> Result<()> {
     let mut out = std::io::stdout().lock();
     if json {
-        serde_json::to_writer_pretty(&mut out, s)?;
-        writeln!(out)?;
+        super::print_json(s)?;
         return Ok(());
     }
     writeln!(

@@ -395,8 +395,7 @@ fn write_target(path: &std::path::Path, index: usize, k: &TargetKeys) -> Result<
 fn print(r: &TeachReport, json: bool) -> Result<()> {
     let mut out = std::io::stdout().lock();
     if json {
-        serde_json::to_writer_pretty(&mut out, r)?;
-        writeln!(out)?;
+        super::print_json(r)?;
         return Ok(());
     }
     writeln!(

@@ -12,7 +12,8 @@ use std::path::Path;
 
 use crate::data::TrackData;
 use crate::error::TrackError;
-use crate::track::{LoadedTrack, Track, TrackOptions};
+use crate::options::TrackOptions;
+use crate::track::{LoadedTrack, Track};
 
 /// Reads a track file, choosing the format by extension: `.csv` (TUM) or
 /// `.json` (ORCA), case-insensitive.
@@ -33,6 +34,13 @@ pub fn read_track_data(path: impl AsRef<Path>) -> Result<TrackData, TrackError> 
         message: e.to_string(),
     })?;
     parse(&text, &name)
+}
+
+impl Track {
+    /// Parses TUM CSV text and builds the track (default options).
+    pub fn from_tum_csv(text: &str, source_name: &str) -> Result<LoadedTrack, TrackError> {
+        Self::from_data(parse_tum_csv(text, source_name)?)
+    }
 }
 
 /// Reads and builds a track with the default options (see

@@ -212,7 +212,7 @@ struct StateMessage<'a> {
     kind: &'static str,
     seq: u64,
     t: f64,
-    car: CarState,
+    car: CarView,
     driving: bool,
     estop: bool,
     v_ref: f64,
@@ -228,7 +228,7 @@ struct StateMessage<'a> {
 }
 
 #[derive(Debug, Clone, Copy, Serialize)]
-struct CarState {
+struct CarView {
     x: f64,
     y: f64,
     yaw: f64,
@@ -260,7 +260,7 @@ fn state_json(s: &Snapshot, estop: bool) -> String {
         kind: "state",
         seq: s.seq,
         t: st.t_s,
-        car: CarState {
+        car: CarView {
             x: st.state[0],
             y: st.state[1],
             yaw: st.state[2],

@@ -196,8 +196,7 @@ pub fn bench_avoid(args: &AvoidArgs, out: &mut dyn Write) -> Result<()> {
         rows,
     };
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report)?;
-        writeln!(out)?;
+        crate::output::print_json(out, &report)?;
         return Ok(());
     }
     writeln!(
@@ -347,8 +346,7 @@ pub fn bench_step(args: &StepArgs, out: &mut dyn Write) -> Result<()> {
         lap_times_s: world.stats().lap_times_s.clone(),
     };
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &r)?;
-        writeln!(out)?;
+        crate::output::print_json(out, &r)?;
         return Ok(());
     }
     writeln!(

@@ -451,8 +451,7 @@ pub fn run(args: &Args, out: &mut impl Write) -> Result<()> {
             vcu: vcu_report,
             sim: sim_report,
         };
-        serde_json::to_writer_pretty(&mut *out, &r).context("writing JSON")?;
-        writeln!(out)?;
+        crate::output::print_json(out, &r)?;
         return Ok(());
     }
     print_table(&f, out)

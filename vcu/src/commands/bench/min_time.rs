@@ -113,8 +113,7 @@ pub fn run(args: &MinTimeArgs, out: &mut impl Write) -> anyhow::Result<()> {
         rows,
     };
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report)?;
-        writeln!(out)?;
+        crate::output::print_json(out, &report)?;
         return Ok(());
     }
     writeln!(

@@ -2,7 +2,6 @@
 //! ([`racecars_lab::bench`] says how it is measured). Run it in release:
 //! `cargo run --release -p racecars-vcu -- bench nmpc`.
 
-use anyhow::Context;
 use racecars_lab::bench::{NmpcBench, nmpc};
 use std::io::Write;
 use std::path::PathBuf;
@@ -75,8 +74,7 @@ pub fn run(args: &NmpcArgs, out: &mut impl Write) -> anyhow::Result<()> {
         cpu: args.cpu,
     })?;
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report).context("writing JSON")?;
-        writeln!(out)?;
+        crate::output::print_json(out, &report)?;
         return Ok(());
     }
     writeln!(

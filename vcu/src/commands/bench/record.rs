@@ -200,8 +200,7 @@ pub fn run(args: &RecordArgs, out: &mut impl Write) -> Result<()> {
     }
     let r = result?;
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &r)?;
-        writeln!(out)?;
+        crate::output::print_json(out, &r)?;
         return Ok(());
     }
     writeln!(out, "vcu bench record: {} min per run, 100 Hz", r.minutes)?;

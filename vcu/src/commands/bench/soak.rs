@@ -267,8 +267,7 @@ pub fn run(args: &SoakArgs, out: &mut impl Write) -> Result<()> {
         sim: sim_report,
     };
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &report).context("writing JSON")?;
-        writeln!(out)?;
+        crate::output::print_json(out, &report)?;
         return Ok(());
     }
     print_table(&report, out)
