@@ -7,7 +7,7 @@
 //!
 //! `scripts/faults` runs it (`--long` for the long version, `--json`); the integration test
 //! `tests/tests/faults.rs` runs the short one in CI. The proxy works on the commands over UDP;
-//! the serial link's unplug and replug is `vcu`'s own pty test (`vcu/src/run/link.rs`).
+//! the serial link's unplug and replug is the VCU runtime's own pty test (`crates/vcu-runtime/src/link.rs`).
 
 use crate::Service;
 use crate::proxy::{Faults, Proxy, ProxyCounts, inject};
