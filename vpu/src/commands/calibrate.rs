@@ -354,11 +354,12 @@ mod tests {
     }
 
     #[test]
-    fn the_readme_s_examples_parse_and_calibrate() {
-        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md"))
-            .expect("README");
-        let section = readme
-            .split("### The markers file of `vpu calibrate`")
+    fn the_documented_examples_parse_and_calibrate() {
+        let doc =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/vision.md"))
+                .expect("docs/vision.md");
+        let section = doc
+            .split("### The markers file")
             .nth(1)
             .expect("section")
             .split("\n## ")
@@ -371,7 +372,7 @@ mod tests {
             .collect();
         assert_eq!(blocks.len(), 3);
         for text in blocks {
-            let file = MarkersFile::from_toml_str(text, "README.md")
+            let file = MarkersFile::from_toml_str(text, "docs/vision.md")
                 .unwrap_or_else(|e| panic!("{e}\n{text}"));
             let (cal, n, _) = from_markers(&args(None, false), &file).expect("calibrates");
             // Made-up pixels: the five-marker example need not fit exactly.
