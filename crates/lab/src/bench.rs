@@ -13,11 +13,11 @@
 //! preempts, so the p99 is read on CPU time. The first steps (the start) are timed too.
 
 use anyhow::Context;
+use racecars_closed_loop::centre;
 use racecars_model::CarParams;
 use racecars_nmpc::reference::fill_along_path;
 use racecars_nmpc::{
-    KinematicNmpc, Measurement, Nmpc, PathPoint, Preset, Reference, SlipNmpc, StepStatus,
-    TrackingModel,
+    KinematicNmpc, Measurement, Nmpc, Preset, Reference, SlipNmpc, StepStatus, TrackingModel,
 };
 use racecars_protocol::{Command, Timestamp};
 use racecars_simulator::config::StartConfig;
@@ -112,17 +112,6 @@ pub struct Report {
     pub cpu_pinned: Option<usize>,
     /// One row per model and horizon.
     pub rows: Vec<Row>,
-}
-
-fn centre(track: &Track, s: f64) -> PathPoint {
-    let p = track.position(s);
-    let t = track.tangent(s);
-    PathPoint {
-        x: p.x,
-        y: p.y,
-        phi: t.y.atan2(t.x),
-        kappa: track.curvature(s),
-    }
 }
 
 /// One closed-loop run; returns the row.

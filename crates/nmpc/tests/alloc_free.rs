@@ -2,9 +2,7 @@
 //! failing step too: a counting allocator shows it. This file holds one test so that no other
 //! test thread allocates while it counts.
 
-mod common;
-
-use common::{car, centre, preset, track};
+use racecars_closed_loop::{car, centre, preset, track};
 use racecars_nmpc::reference::fill_along_path;
 use racecars_nmpc::{KinematicNmpc, Measurement, Nmpc, Reference, SlipNmpc, TrackingModel};
 

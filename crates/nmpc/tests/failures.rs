@@ -2,9 +2,7 @@
 //! back on its shifted previous plan for k samples, then cuts the motor, and never commands
 //! a non-finite or out-of-bounds value.
 
-mod common;
-
-use common::{car, preset, run, track, world_at};
+use racecars_closed_loop::{car, preset, run, track, world_at};
 use racecars_nmpc::qp::QpStatus;
 use racecars_nmpc::reference::fill_along_path;
 use racecars_nmpc::{Measurement, Reference, ReferenceError, SlipNmpc, StepStatus};
@@ -64,7 +62,7 @@ fn statuses_in_order_and_motor_cut_after_k() {
     p.fallback_steps = 3;
     let mut nmpc = SlipNmpc::new(&car, &p).expect("nmpc");
     let mut reference = Reference::new(p.horizon);
-    let path = |s: f64| common::centre(&trk, s);
+    let path = |s: f64| racecars_closed_loop::centre(&trk, s);
     let m = Measurement {
         x: 0.3,
         y: 0.0,
@@ -158,7 +156,7 @@ fn nan_state_and_nan_reference_give_the_fallback_never_a_nan_command() {
         &mut reference,
         0.5,
         p.sample_time_s,
-        |s| common::centre(&trk, s),
+        |s| racecars_closed_loop::centre(&trk, s),
         |_| 0.5,
     );
     reference.stages_mut()[7].y = f64::NAN;

@@ -1,9 +1,7 @@
 //! Three laps at the thesis's "constant, low" case (section 4.4.1: 0.5 m/s, N = 40) on the
 //! default track with the thesis car, and on the ORCA track with the ORCA car.
 
-mod common;
-
-use common::{RunStats, car, preset, run, track, world_at};
+use racecars_closed_loop::{RunStats, car, preset, run, track, world_at};
 use racecars_nmpc::SlipNmpc;
 
 fn three_laps(car_file: &str, track_file: &str) {

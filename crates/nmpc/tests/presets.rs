@@ -1,9 +1,7 @@
 //! The shipped presets load with the thesis's values, and bad files are refused with the
 //! file and the key named.
 
-mod common;
-
-use common::configs;
+use racecars_closed_loop::configs;
 use racecars_nmpc::{
     ActuatorReference, ConfigError, KinematicNmpc, Preset, SlipNmpc, SpeedProfile,
 };

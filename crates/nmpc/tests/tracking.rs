@@ -1,9 +1,7 @@
 //! Tracking on the simulated plant (the dynamic model behind the actuator limits, 1 kHz): a
 //! straight and a circle at 0.5 m/s, and convergence from an offset start.
 
-mod common;
-
-use common::{RunStats, car, preset, run, track, world_at};
+use racecars_closed_loop::{RunStats, car, preset, run, track, world_at};
 use racecars_nmpc::{KinematicNmpc, SlipNmpc};
 use racecars_track::Track;
 

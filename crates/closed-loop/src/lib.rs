@@ -1,6 +1,6 @@
-//! Closed-loop harness shared by the tests (and the `closed_loop` example): the simulator's
-//! World as the plant, a constant-speed reference along a path, the NMPC in lock-step.
-#![allow(dead_code)]
+//! The NMPC's closed-loop harness: the simulator's World as the plant, a constant-speed
+//! reference along a path, the NMPC in lock-step. The NMPC's tests use it, and so do this
+//! crate's `closed_loop` example (a run for tuning) and `vcu bench nmpc`'s reference.
 
 use std::path::PathBuf;
 

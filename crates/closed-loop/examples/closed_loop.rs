@@ -1,12 +1,9 @@
 //! A closed-loop run on the simulator, for tuning:
-//! `cargo run --release -p racecars-nmpc --example closed_loop -- CAR TRACK PRESET SPEED SECONDS [slip|kinematic] [N]`
+//! `cargo run --release -p racecars-closed-loop --example closed_loop -- CAR TRACK PRESET SPEED SECONDS [slip|kinematic] [N]`
 //! e.g. `-- thesis.toml default.csv constant_low 0.5 20 slip` (PRESET: a name in
 //! `configs/controllers/` or a path).
 
-#[path = "../tests/common/mod.rs"]
-mod common;
-
-use common::{RunStats, car, preset, run, track, world_at};
+use racecars_closed_loop::{RunStats, car, preset, run, track, world_at};
 use racecars_nmpc::{KinematicNmpc, SlipNmpc};
 
 fn main() {
