@@ -91,20 +91,10 @@ impl<T: Tracker> Driver<T> {
         crate::record::obstacles_from(recorded, &mut self.obstacles);
     }
 
-    /// No obstacles this step.
-    pub fn clear_obstacles(&mut self) {
-        self.obstacles.clear();
-    }
-
     /// A step without driving (D = 0 sent by the caller): the controller is reset before it
     /// drives again.
     pub fn hold(&mut self) {
         self.held = true;
-    }
-
-    /// Whether the last step was held.
-    pub fn is_held(&self) -> bool {
-        self.held
     }
 
     /// The state the controller gets for `input` at `t`.
