@@ -13,6 +13,18 @@
 //! `Q~ = Q + diag(lambda / t + lambda' / t')` (likewise `R~`), solved by a Riccati recursion
 //! and a backward and a forward pass for the step.
 //!
+//! # General and soft rows
+//!
+//! A stage's general rows `lo <= C x + D u <= hi` (HPIPM's "general constraints") are
+//! eliminated the same way (the `rows` module has the algebra): each adds `C' W C` to `Q~`,
+//! the cross term `S = D' W C` and `D' W D` to `R~`, with `W` the rows' eliminated barrier
+//! weights. The classical recursion takes `H_ux = S + B' P A`; the square-root one stacks the
+//! rows `sqrt(W) [D C]` under `U_(k+1) [B A]` (so the Householder QR has `NX + NG` dense
+//! rows). The recursion stays `O(N (NX + NU)^3)`. A soft row's slacks are eliminated too
+//! (their Newton equations are scalar), so the Riccati structure is untouched. Unlike the
+//! boxes, a row need not hold at the start: its primal residual is part of the Newton
+//! system and of the equality residual.
+//!
 //! # Two factorisations
 //!
 //! The classical recursion (`factor_classical`),
@@ -60,6 +72,7 @@
 use nalgebra::SVector;
 
 use super::problem::LqProblem;
+use super::rows::Rows;
 
 /// Settings of [`RiccatiIpm`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -155,10 +168,10 @@ impl<const N: usize> Default for Side<N> {
     }
 }
 
-/// Per-stage workspace: stage `k` holds `x_k`, `u_k`, their bounds, and the factorisation of
-/// step `k` (`U_k` is that of `P_k`).
+/// Per-stage workspace: stage `k` holds `x_k`, `u_k`, their bounds and general rows, and the
+/// factorisation of step `k` (`U_k` is that of `P_k`).
 #[derive(Clone, Debug)]
-struct Stage<const NX: usize, const NU: usize> {
+struct Stage<const NX: usize, const NU: usize, const NG: usize> {
     x: [f64; NX],
     u: [f64; NU],
     dx: [f64; NX],
@@ -186,9 +199,11 @@ struct Stage<const NX: usize, const NU: usize> {
     /// Affine parts of the Newton solve: `p_k` and `y_k = R_uu'^-1 h_k`.
     p_lin: [f64; NX],
     y: [f64; NU],
+    /// The general rows of this stage (of `x_N` for the terminal one).
+    rows: Rows<NG>,
 }
 
-impl<const NX: usize, const NU: usize> Default for Stage<NX, NU> {
+impl<const NX: usize, const NU: usize, const NG: usize> Default for Stage<NX, NU, NG> {
     fn default() -> Self {
         Self {
             x: [0.0; NX],
@@ -212,6 +227,7 @@ impl<const NX: usize, const NU: usize> Default for Stage<NX, NU> {
             rux: [[0.0; NU]; NX],
             p_lin: [0.0; NX],
             y: [0.0; NU],
+            rows: Rows::default(),
         }
     }
 }
@@ -219,9 +235,9 @@ impl<const NX: usize, const NU: usize> Default for Stage<NX, NU> {
 /// Interior-point solver for [`LqProblem`]s of one horizon, with its workspace allocated once
 /// ([`RiccatiIpm::new`]); [`RiccatiIpm::solve`] allocates nothing.
 #[derive(Clone, Debug)]
-pub struct RiccatiIpm<const NX: usize, const NU: usize> {
+pub struct RiccatiIpm<const NX: usize, const NU: usize, const NG: usize = 0> {
     settings: QpSettings,
-    w: Vec<Stage<NX, NU>>,
+    w: Vec<Stage<NX, NU, NG>>,
     n_bounds: usize,
     scale_stat: f64,
     scale_eq: f64,
@@ -309,8 +325,8 @@ fn solve_upper_tr<const N: usize>(r: &[[f64; N]; N], b: &[f64; N]) -> [f64; N] {
 
 /// `P_k v` from either factorisation.
 #[inline(always)]
-fn p_times<const NX: usize, const NU: usize>(
-    w: &Stage<NX, NU>,
+fn p_times<const NX: usize, const NU: usize, const NG: usize>(
+    w: &Stage<NX, NU, NG>,
     square_root: bool,
     v: &[f64; NX],
 ) -> [f64; NX] {
@@ -319,6 +335,52 @@ fn p_times<const NX: usize, const NU: usize>(
     } else {
         mat_vec(&w.p, v)
     }
+}
+
+/// The columns of `m` scaled row-wise by `w`: `diag(w) M`, by columns.
+#[inline(always)]
+fn scale_rows<const R: usize, const C: usize>(m: &[[f64; R]; C], w: &[f64; R]) -> [[f64; R]; C] {
+    let mut out = *m;
+    for col in &mut out {
+        for i in 0..R {
+            col[i] *= w[i];
+        }
+    }
+    out
+}
+
+/// The state columns' part of the square-root step (see the module documentation): the
+/// columns have `sqrt(dq_i)` on their own diagonal rows and dense parts `(ma_i, mg_i)`; the
+/// upper triangular `U` with `U' U` their Gram matrix. `None` if a `dq_i` is negative or not
+/// finite.
+#[inline(always)]
+fn qr_state_columns<const NX: usize, const NG: usize>(
+    dq: &[f64; NX],
+    ma: &mut [[f64; NX]; NX],
+    mg: &mut [[f64; NG]; NX],
+) -> Option<[[f64; NX]; NX]> {
+    let mut uf = [[0.0; NX]; NX];
+    for i in 0..NX {
+        let d2 = dq[i];
+        if !(d2 >= 0.0 && d2.is_finite()) {
+            return None;
+        }
+        let (pa, pg) = (ma[i], mg[i]);
+        let n2 = dot(&pa, &pa) + dot(&pg, &pg);
+        // A zero column: no curvature in this direction, a zero row of U (P_k singular there
+        // is fine: only R_uu is ever solved with).
+        let Some((norm, u0, beta)) = reflect(d2, n2) else {
+            continue;
+        };
+        uf[i][i] = norm;
+        for c in i + 1..NX {
+            let s = beta * (dot(&pa, &ma[c]) + dot(&pg, &mg[c]));
+            uf[c][i] = s * u0;
+            axpy(&mut ma[c], -s, &pa);
+            axpy(&mut mg[c], -s, &pg);
+        }
+    }
+    Some(uf)
 }
 
 #[inline(always)]
@@ -550,7 +612,7 @@ fn reflect(d2: f64, n2: f64) -> Option<(f64, f64, f64)> {
     Some((norm, u0, 1.0 / (norm * u0)))
 }
 
-impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
+impl<const NX: usize, const NU: usize, const NG: usize> RiccatiIpm<NX, NU, NG> {
     /// A solver for problems of horizon `n`.
     pub fn new(n: usize, settings: QpSettings) -> Self {
         Self {
@@ -591,8 +653,32 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
         SVector::from(self.w[k].u)
     }
 
+    /// The soft slacks of the general rows of stage `k = 0..=N` after the last solve (lower
+    /// and upper side; 0 where a row is hard, unbounded, or holds).
+    pub fn soft_slacks(&self, k: usize) -> (SVector<f64, NG>, SVector<f64, NG>) {
+        let (lo, hi) = self.w[k].rows.soft_slacks();
+        (SVector::from(lo), SVector::from(hi))
+    }
+
+    /// `C x_k + D u_k` of the general rows of stage `k` at the last solve (`C x_N` at `N`).
+    pub fn row_values(&self, qp: &LqProblem<NX, NU, NG>, k: usize) -> SVector<f64, NG> {
+        SVector::from(self.row_value(qp, k))
+    }
+
+    fn row_value(&self, qp: &LqProblem<NX, NU, NG>, k: usize) -> [f64; NG] {
+        let w = &self.w[k];
+        if k < self.horizon() {
+            let st = &qp.stages[k];
+            let mut g = mat_vec(&st.cg.data.0, &w.x);
+            axpy(&mut g, 1.0, &mat_vec(&st.dg.data.0, &w.u));
+            g
+        } else {
+            mat_vec(&qp.terminal.cg.data.0, &w.x)
+        }
+    }
+
     /// Solves `qp` (its horizon must be [`Self::horizon`]).
-    pub fn solve(&mut self, qp: &LqProblem<NX, NU>) -> QpOutcome {
+    pub fn solve(&mut self, qp: &LqProblem<NX, NU, NG>) -> QpOutcome {
         let mut sqrt_iterations = 0u32;
         let fail = |status, iterations, square_root_iterations| QpOutcome {
             status,
@@ -659,7 +745,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
 
     /// Copies the bounds, sets the masks, the starting point and the residual scales. False
     /// if a bound pair is not ordered.
-    fn initialise(&mut self, qp: &LqProblem<NX, NU>) -> bool {
+    fn initialise(&mut self, qp: &LqProblem<NX, NU, NG>) -> bool {
         let n = self.horizon();
         let s = self.settings;
         let mut count = 0usize;
@@ -709,14 +795,42 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
                 w.u_lo = Side::default();
                 w.u_hi = Side::default();
             }
+            let (g, lo, hi, l1, l2) = if k < n {
+                let st = &qp.stages[k];
+                let mut g = mat_vec(&st.cg.data.0, &w.x);
+                axpy(&mut g, 1.0, &mat_vec(&st.dg.data.0, &w.u));
+                (g, &st.g_lo, &st.g_hi, &st.soft_l1, &st.soft_l2)
+            } else {
+                let t = &qp.terminal;
+                let g = mat_vec(&t.cg.data.0, &w.x);
+                (g, &t.g_lo, &t.g_hi, &t.soft_l1, &t.soft_l2)
+            };
+            match w
+                .rows
+                .init(arr(lo), arr(hi), arr(l1), arr(l2), &g, s.init_margin, s.mu0)
+            {
+                Some(c) => count += c,
+                None => return false,
+            }
         }
         self.n_bounds = count;
         let mut gs = 0.0f64;
         let mut cs = qp.x0.amax();
+        let finite_amax = |v: &SVector<f64, NG>| {
+            v.iter()
+                .filter(|b| b.is_finite())
+                .fold(0.0f64, |m, b| m.max(b.abs()))
+        };
         for st in &qp.stages {
             gs = gs.max(st.q_lin.amax()).max(st.r_lin.amax());
-            cs = cs.max(st.c.amax());
+            cs = cs
+                .max(st.c.amax())
+                .max(finite_amax(&st.g_lo))
+                .max(finite_amax(&st.g_hi));
         }
+        cs = cs
+            .max(finite_amax(&qp.terminal.g_lo))
+            .max(finite_amax(&qp.terminal.g_hi));
         self.scale_stat = 1.0 + gs.max(qp.terminal.q_lin.amax());
         self.scale_eq = 1.0 + cs;
         true
@@ -724,7 +838,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
 
     /// Computes the stationarity and dynamics residuals at the current iterate; returns their
     /// largest magnitudes and `sum(t lambda)`.
-    fn residuals(&mut self, qp: &LqProblem<NX, NU>) -> (f64, f64, f64) {
+    fn residuals(&mut self, qp: &LqProblem<NX, NU, NG>) -> (f64, f64, f64) {
         let n = self.horizon();
         let mut rs = 0.0f64;
         let mut re = 0.0f64;
@@ -743,9 +857,11 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
                 let (a, b) = (&st.a.data.0, &st.b.data.0);
                 let (r, r_lin) = (arr(&st.r), arr(&st.r_lin));
                 let bt_pi = mat_tr_vec(b, &w.pi);
+                let dt_net = mat_tr_vec(&st.dg.data.0, &w.rows.net_multiplier());
                 for j in 0..NU {
                     w.rdu[j] = r[j] * w.u[j] + r_lin[j] + bt_pi[j] - w.u_lo.mask[j] * w.u_lo.lam[j]
-                        + w.u_hi.mask[j] * w.u_hi.lam[j];
+                        + w.u_hi.mask[j] * w.u_hi.lam[j]
+                        - dt_net[j];
                     rs = rs.max(w.rdu[j].abs());
                 }
                 let mut dyn_ = mat_vec(a, &w.x);
@@ -758,17 +874,35 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
                 }
                 comp += comp_sum(&w.u_lo, &w.u_hi);
             }
+            // The general rows: their values, residuals and complementarity.
+            let (g, cg) = if k < n {
+                let st = &qp.stages[k];
+                let mut g = mat_vec(&st.cg.data.0, &w.x);
+                axpy(&mut g, 1.0, &mat_vec(&st.dg.data.0, &w.u));
+                (g, &st.cg.data.0)
+            } else {
+                (
+                    mat_vec(&qp.terminal.cg.data.0, &w.x),
+                    &qp.terminal.cg.data.0,
+                )
+            };
+            let (rp, rsoft, c) = w.rows.residuals(&g);
+            re = re.max(rp);
+            rs = rs.max(rsoft);
+            comp += c;
             if k > 0 {
                 let at_pi = if k < n {
                     mat_tr_vec(&qp.stages[k].a.data.0, &w.pi)
                 } else {
                     [0.0; NX]
                 };
+                let ct_net = mat_tr_vec(cg, &w.rows.net_multiplier());
                 for i in 0..NX {
                     w.rdx[i] = q[i] * w.x[i] + q_lin[i] + at_pi[i]
                         - pi_prev[i]
                         - w.x_lo.mask[i] * w.x_lo.lam[i]
-                        + w.x_hi.mask[i] * w.x_hi.lam[i];
+                        + w.x_hi.mask[i] * w.x_hi.lam[i]
+                        - ct_net[i];
                     rs = rs.max(w.rdx[i].abs());
                 }
                 comp += comp_sum(&w.x_lo, &w.x_hi);
@@ -783,15 +917,16 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
     /// The Riccati factorisation with the barrier terms on the diagonals: classical while the
     /// barrier terms are moderate, square-root above [`QpSettings::classical_below`]. False if
     /// an `H_uu` is singular or a number is not finite.
-    fn factor(&mut self, qp: &LqProblem<NX, NU>) -> bool {
+    fn factor(&mut self, qp: &LqProblem<NX, NU, NG>) -> bool {
         let mut dmax = 0.0f64;
-        for w in &self.w {
+        for w in &mut self.w {
             for d in barrier(&w.x_lo, &w.x_hi) {
                 dmax = dmax.max(d);
             }
             for d in barrier(&w.u_lo, &w.u_hi) {
                 dmax = dmax.max(d);
             }
+            dmax = dmax.max(w.rows.weights());
         }
         self.square_root = dmax.is_nan() || dmax > self.settings.classical_below;
         if self.square_root {
@@ -803,7 +938,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
 
     /// The classical recursion: `H_uu = R~ + B' P B`, `H_ux = B' P A`, `H_uu = R_uu' R_uu`
     /// (Cholesky), `R_ux = R_uu'^-1 H_ux`, `P_k = Q~ + A' P A - R_ux' R_ux`.
-    fn factor_classical(&mut self, qp: &LqProblem<NX, NU>) -> bool {
+    fn factor_classical(&mut self, qp: &LqProblem<NX, NU, NG>) -> bool {
         let n = self.horizon();
         {
             let w = &mut self.w[n];
@@ -812,6 +947,15 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             let mut p = [[0.0; NX]; NX];
             for i in 0..NX {
                 p[i][i] = q[i] + d[i];
+            }
+            if NG > 0 {
+                let cg = &qp.terminal.cg.data.0;
+                let wc = scale_rows(cg, &w.rows.w);
+                for c in 0..NX {
+                    for i in 0..NX {
+                        p[c][i] += dot(&cg[i], &wc[c]);
+                    }
+                }
             }
             w.p = p;
         }
@@ -831,11 +975,18 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             }
             let du = barrier(&w.u_lo, &w.u_hi);
             let r = arr(&st.r);
+            // The general rows' blocks: C' W C, D' W C, D' W D (W C and W D by columns).
+            let (cg, dg) = (&st.cg.data.0, &st.dg.data.0);
+            let wc = scale_rows(cg, &w.rows.w);
+            let wd = scale_rows(dg, &w.rows.w);
             // H_uu (by columns) and its Cholesky factor R_uu (upper, by columns).
             let mut huu = [[0.0; NU]; NU];
             for c in 0..NU {
                 for i in 0..NU {
                     huu[c][i] = dot(&b[i], &pb[c]);
+                    if NG > 0 {
+                        huu[c][i] += dot(&dg[i], &wd[c]);
+                    }
                 }
                 huu[c][c] += r[c] + du[c];
             }
@@ -861,7 +1012,10 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             // R_ux = R_uu'^-1 H_ux, H_ux column c = B' P a_c.
             let mut rux = [[0.0; NU]; NX];
             for c in 0..NX {
-                let hux = mat_tr_vec(b, &pa[c]);
+                let mut hux = mat_tr_vec(b, &pa[c]);
+                if NG > 0 {
+                    axpy(&mut hux, 1.0, &mat_tr_vec(dg, &wc[c]));
+                }
                 rux[c] = solve_upper_tr(&ruu, &hux);
             }
             w.ruu = ruu;
@@ -872,7 +1026,10 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
                 let mut p = [[0.0; NX]; NX];
                 for c in 0..NX {
                     for i in 0..=c {
-                        let v = dot(&a[i], &pa[c]) - dot(&rux[i], &rux[c]);
+                        let mut v = dot(&a[i], &pa[c]) - dot(&rux[i], &rux[c]);
+                        if NG > 0 {
+                            v += dot(&cg[i], &wc[c]);
+                        }
                         p[c][i] = v;
                         p[i][c] = v;
                     }
@@ -885,21 +1042,23 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
     }
 
     /// The square-root Riccati factorisation (see the module documentation).
-    fn factor_square_root(&mut self, qp: &LqProblem<NX, NU>) -> bool {
+    fn factor_square_root(&mut self, qp: &LqProblem<NX, NU, NG>) -> bool {
         let n = self.horizon();
         {
             let w = &mut self.w[n];
             let d = barrier(&w.x_lo, &w.x_hi);
             let q = arr(&qp.terminal.q);
-            let mut uf = [[0.0; NX]; NX];
+            let mut dq = [0.0; NX];
             for i in 0..NX {
-                let d2 = q[i] + d[i];
-                if !(d2 >= 0.0 && d2.is_finite()) {
-                    return false;
-                }
-                uf[i][i] = d2.sqrt();
+                dq[i] = q[i] + d[i];
             }
-            w.uf = uf;
+            let mut ma = [[0.0; NX]; NX];
+            let sqrt_w = w.rows.w.map(f64::sqrt);
+            let mut mg = scale_rows(&qp.terminal.cg.data.0, &sqrt_w);
+            match qr_state_columns(&dq, &mut ma, &mut mg) {
+                Some(uf) => w.uf = uf,
+                None => return false,
+            }
         }
         for k in (0..n).rev() {
             let st = &qp.stages[k];
@@ -915,14 +1074,18 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             for c in 0..NX {
                 ma[c] = mat_vec(uf_next, &st.a.data.0[c]);
             }
+            // The general rows' dense rows sqrt(W) [D C].
+            let sqrt_w = w.rows.w.map(f64::sqrt);
+            let mut mbg = scale_rows(&st.dg.data.0, &sqrt_w);
+            let mut mg = scale_rows(&st.cg.data.0, &sqrt_w);
             let du = barrier(&w.u_lo, &w.u_hi);
             let r = arr(&st.r);
             let mut ruu = [[0.0; NU]; NU];
             let mut rux = [[0.0; NU]; NX];
             for j in 0..NU {
                 let d2 = r[j] + du[j];
-                let pivot = mb[j];
-                let n2 = dot(&pivot, &pivot);
+                let (pivot, pg) = (mb[j], mbg[j]);
+                let n2 = dot(&pivot, &pivot) + dot(&pg, &pg);
                 let Some((norm, u0, beta)) = reflect(d2, n2) else {
                     return false;
                 };
@@ -931,14 +1094,16 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
                 }
                 ruu[j][j] = norm;
                 for c in j + 1..NU {
-                    let s = beta * dot(&pivot, &mb[c]);
+                    let s = beta * (dot(&pivot, &mb[c]) + dot(&pg, &mbg[c]));
                     ruu[c][j] = s * u0;
                     axpy(&mut mb[c], -s, &pivot);
+                    axpy(&mut mbg[c], -s, &pg);
                 }
                 for c in 0..NX {
-                    let s = beta * dot(&pivot, &ma[c]);
+                    let s = beta * (dot(&pivot, &ma[c]) + dot(&pg, &mg[c]));
                     rux[c][j] = s * u0;
                     axpy(&mut ma[c], -s, &pivot);
+                    axpy(&mut mg[c], -s, &pg);
                 }
             }
             w.ruu = ruu;
@@ -946,27 +1111,14 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             if k > 0 {
                 let dx = barrier(&w.x_lo, &w.x_hi);
                 let q = arr(&st.q);
-                let mut uf = [[0.0; NX]; NX];
+                let mut dq = [0.0; NX];
                 for i in 0..NX {
-                    let d2 = q[i] + dx[i];
-                    if !(d2 >= 0.0 && d2.is_finite()) {
-                        return false;
-                    }
-                    let pivot = ma[i];
-                    let n2 = dot(&pivot, &pivot);
-                    // A zero column: no curvature in this direction, a zero row of U (P_k
-                    // singular there is fine: only R_uu is ever solved with).
-                    let Some((norm, u0, beta)) = reflect(d2, n2) else {
-                        continue;
-                    };
-                    uf[i][i] = norm;
-                    for c in i + 1..NX {
-                        let s = beta * dot(&pivot, &ma[c]);
-                        uf[c][i] = s * u0;
-                        axpy(&mut ma[c], -s, &pivot);
-                    }
+                    dq[i] = q[i] + dx[i];
                 }
-                w.uf = uf;
+                match qr_state_columns(&dq, &mut ma, &mut mg) {
+                    Some(uf) => w.uf = uf,
+                    None => return false,
+                }
             }
         }
         true
@@ -978,12 +1130,16 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
     /// v = P_(k+1) c_k + p_(k+1),  h = rho_u + B' v,  y = R_uu'^-1 h,
     /// p_k = rho_x + A' v - R_ux' y                     (c_k: the dynamics residual)
     /// ```
-    fn backward(&mut self, qp: &LqProblem<NX, NU>, corrector: Option<f64>) {
+    fn backward(&mut self, qp: &LqProblem<NX, NU, NG>, corrector: Option<f64>) {
         let n = self.horizon();
         let sqrt_mode = self.square_root;
         {
             let w = &mut self.w[n];
             w.p_lin = rhs(&w.rdx, &w.x_lo, &w.x_hi, &w.dx_aff, corrector);
+            if NG > 0 {
+                let e = w.rows.rhs(corrector);
+                axpy(&mut w.p_lin, 1.0, &mat_tr_vec(&qp.terminal.cg.data.0, &e));
+            }
         }
         for k in (0..n).rev() {
             let st = &qp.stages[k];
@@ -992,12 +1148,19 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             let next = &tail[0];
             let mut v = p_times(next, sqrt_mode, &w.rdyn);
             axpy(&mut v, 1.0, &next.p_lin);
+            let e = w.rows.rhs(corrector);
             let mut h = rhs(&w.rdu, &w.u_lo, &w.u_hi, &w.du_aff, corrector);
             axpy(&mut h, 1.0, &mat_tr_vec(&st.b.data.0, &v));
+            if NG > 0 {
+                axpy(&mut h, 1.0, &mat_tr_vec(&st.dg.data.0, &e));
+            }
             let y = solve_upper_tr(&w.ruu, &h);
             w.y = y;
             if k > 0 {
                 let mut p = rhs(&w.rdx, &w.x_lo, &w.x_hi, &w.dx_aff, corrector);
+                if NG > 0 {
+                    axpy(&mut p, 1.0, &mat_tr_vec(&st.cg.data.0, &e));
+                }
                 axpy(&mut p, 1.0, &mat_tr_vec(&st.a.data.0, &v));
                 axpy(&mut p, -1.0, &mat_tr_vec(&w.rux, &y));
                 w.p_lin = p;
@@ -1008,7 +1171,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
     /// Forward pass: `du_k = -R_uu^-1 (R_ux dx_k + y_k)`, `dx_(k+1) = A dx_k + B du_k + c_k`;
     /// for the corrector also `dpi_k = P_(k+1) dx_(k+1) + p_(k+1)`. The affine step is kept
     /// in `dx_aff`, `du_aff`. Returns the largest step to the boundary.
-    fn forward(&mut self, qp: &LqProblem<NX, NU>, corrector: Option<f64>) -> f64 {
+    fn forward(&mut self, qp: &LqProblem<NX, NU, NG>, corrector: Option<f64>) -> f64 {
         let n = self.horizon();
         let sqrt_mode = self.square_root;
         let mut alpha = f64::INFINITY;
@@ -1037,6 +1200,14 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
                 }
                 let (dl_lo, dl_hi) = dlambda(&w.u_lo, &w.u_hi, &du, &w.du_aff, corrector);
                 alpha = alpha.min(max_step(&w.u_lo, &w.u_hi, &du, &dl_lo, &dl_hi));
+                if NG > 0 {
+                    let mut dg = mat_vec(&st.cg.data.0, &w.dx);
+                    axpy(&mut dg, 1.0, &mat_vec(&st.dg.data.0, &du));
+                    alpha = alpha.min(w.rows.step(&dg, corrector));
+                }
+            } else if NG > 0 {
+                let dg = mat_vec(&qp.terminal.cg.data.0, &w.dx);
+                alpha = alpha.min(w.rows.step(&dg, corrector));
             }
             if k > 0 {
                 let (dl_lo, dl_hi) = dlambda(&w.x_lo, &w.x_hi, &w.dx, &w.dx_aff, corrector);
@@ -1061,6 +1232,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             if k < n {
                 sum += affine_comp(&w.u_lo, &w.u_hi, &w.du_aff, alpha);
             }
+            sum += w.rows.affine_comp(alpha);
         }
         sum
     }
@@ -1073,6 +1245,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             axpy(&mut w.x, alpha, &w.dx);
             axpy(&mut w.u, alpha, &w.du);
             axpy(&mut w.pi, alpha, &w.dpi);
+            w.rows.take_step(alpha);
         }
     }
 }
