@@ -10,6 +10,7 @@
 //! and the position the previous step's reference planned for this instant.
 
 use crate::avoidance::{AvoidStep, Avoidance};
+use crate::finish::{Finish, FinishPhase};
 use crate::stats::RunStats;
 use racecars_avoid::ObstacleState;
 use racecars_model::{CarParams, DynamicModel};
@@ -94,6 +95,8 @@ pub struct StepOutcome {
     pub v_ref: f64,
     /// What obstacle avoidance did (all false without it).
     pub avoid: AvoidStep,
+    /// Finish mode's phase after this step (off while racing; see [`crate::finish`]).
+    pub finish: FinishPhase,
 }
 
 /// The receding-horizon planner of thesis section 3.2 in the loop: every step the geometry
@@ -145,6 +148,8 @@ pub struct Controller<T: Tracker> {
     buf: Vec<TrajectoryPoint>,
     planned_next: Option<Vec2>,
     s_hint: Option<f64>,
+    /// The braking to a standstill at the end of a run ([`Controller::finish`]).
+    finish: Finish,
 }
 
 impl<T: Tracker> Controller<T> {
@@ -161,6 +166,7 @@ impl<T: Tracker> Controller<T> {
             buf: Vec::with_capacity(n),
             planned_next: None,
             s_hint: None,
+            finish: Finish::new(car, n),
         }
     }
 
@@ -196,6 +202,24 @@ impl<T: Tracker> Controller<T> {
     /// The reference of the last step (N + 1 points from the car's progress on).
     pub fn last_reference(&self) -> &[TrajectoryPoint] {
         &self.buf
+    }
+
+    /// The run is over: from the next step on, brake to a standstill along the path followed
+    /// now instead of following the plan (see [`crate::finish`]); [`Controller::finish_phase`]
+    /// says when the car is stopped. Not for the watchdog's or an e-stop's stop, which cut
+    /// the drive at once. A second call changes nothing.
+    pub fn finish(&mut self) {
+        self.finish.request();
+    }
+
+    /// Finish mode's phase (off until [`Controller::finish`]).
+    pub fn finish_phase(&self) -> FinishPhase {
+        self.finish.phase()
+    }
+
+    /// Finish mode: its start, deadline and path.
+    pub fn finisher(&self) -> &Finish {
+        &self.finish
     }
 
     /// Forget the warm start and the E_rr anchor (after the watchdog stopped the car).
@@ -256,7 +280,12 @@ impl<T: Tracker> Controller<T> {
         // A plan with a dynamic optimum's state (the minimum-time plan) is followed from the
         // car's own speed up to the plan's (see Reference::sample_catching_up): at the limit a
         // standing start asked for flying-lap speed leaves the line.
-        let sampled = if reference.has_state() {
+        let sampled = if self.finish.is_on() {
+            // The run is over: the braking profile along the path followed until now.
+            let (len, global) = (track.length(), &self.reference);
+            self.finish
+                .reference_into(t, m, pr.s, ts, n, len, global, &mut self.buf)
+        } else if reference.has_state() {
             let (model, duty) = (&self.model, self.car.limits.duty_cycle.hi);
             // The model's own v_x' on a straight at full duty (drive force after the friction
             // ellipse, rolling resistance and drag).
@@ -281,6 +310,7 @@ impl<T: Tracker> Controller<T> {
                 offset: pr.offset,
                 e_rr,
                 avoid,
+                finish: self.finish.phase(),
                 ..Default::default()
             };
         }
@@ -292,10 +322,11 @@ impl<T: Tracker> Controller<T> {
         } else {
             0.0
         };
-        a.duty_cycle = if a.duty_cycle.is_finite() && !avoid.stop {
+        a.duty_cycle = if a.duty_cycle.is_finite() && !avoid.stop && !self.finish.phase().is_over()
+        {
             lim.duty_cycle.clamp(a.duty_cycle)
         } else {
-            // Not finite, or stopping before a blockage: no drive.
+            // Not finite, stopping before a blockage, or stopped or overdue at the end: no drive.
             0.0_f64.clamp(lim.duty_cycle.lo, lim.duty_cycle.hi)
         };
         self.planned_next = self.buf.get(1).map(|q| Vec2::new(q.x, q.y));
@@ -306,6 +337,7 @@ impl<T: Tracker> Controller<T> {
             e_rr,
             v_ref: self.buf[0].vx,
             avoid,
+            finish: self.finish.phase(),
         }
     }
 }

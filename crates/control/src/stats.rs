@@ -8,6 +8,12 @@
 //! or the car moved further along the track between them than [`JUMP_SPEED_MPS`] allows (a
 //! teleport, a restart at the start line), the lap in progress is void: the next crossing of
 //! the line starts a new lap and is not recorded as one. `voided_laps` and `jumps` say so.
+//!
+//! The braking at the end of a run ([`crate::finish`]; from [`RunStats::begin_braking`] on) is
+//! not racing: its steps count no lap and no lap time, and add nothing to the E_rr figures,
+//! but their off-track steps, contacts, offsets and step times count with the run's (the point
+//! of braking on the line is that the car stays on the track), and [`BrakingReport`] has them
+//! apart too.
 
 use crate::histogram::{Histogram, Percentiles};
 use racecars_track::LapCounter;
@@ -37,16 +43,54 @@ pub struct RunReport {
     pub collisions: u64,
     /// Largest distance of the car's centre from the centre line, m.
     pub max_lateral_offset_m: f64,
-    /// Mean E_rr over all steps, m.
+    /// Mean E_rr over all steps but the braking's at the end, m.
     pub err_mean_m: f64,
     /// Control step time (preparation + feedback), ms.
     pub step_ms: Percentiles,
-    /// Control steps taken.
+    /// Control steps taken (the braking's at the end too).
     pub steps: u64,
     /// Laps not recorded because the car jumped or the estimates stopped during them.
     pub voided_laps: u64,
     /// Jumps of the car (or gaps of the estimates) seen.
     pub jumps: u64,
+    /// The braking to a standstill after the run's end (none: the run did not brake, e.g.
+    /// the watchdog had stopped the car, or the caller cut the motor).
+    pub braking: Option<BrakingReport>,
+}
+
+/// How the braking at the end of a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BrakingEnd {
+    /// The car came to a standstill (below [`crate::finish::STOP_SPEED_MPS`]).
+    Stopped,
+    /// Not stopped by the time bound: the motor was cut anyway.
+    Overdue,
+    /// Cut before a standstill: the watchdog (stale estimates), an e-stop or a second stop
+    /// request.
+    Cut,
+}
+
+/// The braking to a standstill at the end of a run ([`crate::finish`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BrakingReport {
+    /// When the braking began (the run's clock), s.
+    pub start_s: f64,
+    /// The car's speed then, m/s.
+    pub start_speed_mps: f64,
+    /// Control steps while braking.
+    pub steps: u64,
+    /// From the start of the braking to its last step, s.
+    pub time_s: f64,
+    /// Distance driven along the centre line while braking, m.
+    pub distance_m: f64,
+    /// Steps with the car's body over a border while braking (also in the run's
+    /// `off_track_steps`).
+    pub off_track_steps: u64,
+    /// Largest distance of the car's centre from the centre line while braking, m.
+    pub max_lateral_offset_m: f64,
+    /// How it ended (none: still braking when the report was made).
+    pub end: Option<BrakingEnd>,
 }
 
 /// Steps further apart than this void the lap in progress, s.
@@ -77,7 +121,10 @@ pub struct RunStats {
     max_lateral: f64,
     err_sum: f64,
     steps: u64,
+    /// Steps whose E_rr counts (not the braking's).
+    err_steps: u64,
     step_times: Histogram,
+    braking: Option<BrakingReport>,
 }
 
 impl RunStats {
@@ -109,7 +156,9 @@ impl RunStats {
             max_lateral: 0.0,
             err_sum: 0.0,
             steps: 0,
+            err_steps: 0,
             step_times: Histogram::new(),
+            braking: None,
         }
     }
 
@@ -130,14 +179,28 @@ impl RunStats {
     ) -> Option<LapRecord> {
         let e = if e_rr.is_finite() { e_rr } else { 0.0 };
         self.steps += 1;
-        self.err_sum += e;
-        self.lap_err_sum += e;
-        self.lap_err_max = self.lap_err_max.max(e);
-        self.lap_steps += 1;
         self.off_track_steps += u64::from(off_track);
         self.collisions += new_collisions;
         self.max_lateral = self.max_lateral.max(offset.abs());
         self.step_times.record(step_s);
+        if let Some(b) = &mut self.braking {
+            // Braking after the end: no lap, no lap time, no E_rr; the rest counts.
+            b.steps += 1;
+            b.time_s = t - b.start_s;
+            b.off_track_steps += u64::from(off_track);
+            b.max_lateral_offset_m = b.max_lateral_offset_m.max(offset.abs());
+            if let Some((_, s_prev)) = self.last {
+                let half = 0.5 * self.length;
+                b.distance_m += (s - s_prev + half).rem_euclid(self.length) - half;
+            }
+            self.last = Some((t, s));
+            return None;
+        }
+        self.err_steps += 1;
+        self.err_sum += e;
+        self.lap_err_sum += e;
+        self.lap_err_max = self.lap_err_max.max(e);
+        self.lap_steps += 1;
         if let Some((t_prev, s_prev)) = self.last {
             let half = 0.5 * self.length;
             let ds = (s - s_prev + half).rem_euclid(self.length) - half;
@@ -181,6 +244,35 @@ impl RunStats {
         Some(rec)
     }
 
+    /// The run is over and the car brakes, from time `t` at `speed`: the steps recorded from
+    /// now on are the braking's (see the module docs). A second call changes nothing.
+    pub fn begin_braking(&mut self, t: f64, speed: f64) {
+        if self.braking.is_none() {
+            self.braking = Some(BrakingReport {
+                start_s: t,
+                start_speed_mps: speed,
+                steps: 0,
+                time_s: 0.0,
+                distance_m: 0.0,
+                off_track_steps: 0,
+                max_lateral_offset_m: 0.0,
+                end: None,
+            });
+        }
+    }
+
+    /// How the braking ended (nothing without [`RunStats::begin_braking`]).
+    pub fn end_braking(&mut self, end: BrakingEnd) {
+        if let Some(b) = &mut self.braking {
+            b.end.get_or_insert(end);
+        }
+    }
+
+    /// The braking so far, once begun.
+    pub fn braking(&self) -> Option<&BrakingReport> {
+        self.braking.as_ref()
+    }
+
     /// Laps voided so far (see the module docs).
     pub fn voided_laps(&self) -> u64 {
         self.voided
@@ -214,15 +306,16 @@ impl RunStats {
             off_track_steps: self.off_track_steps,
             collisions: self.collisions,
             max_lateral_offset_m: self.max_lateral,
-            err_mean_m: if self.steps == 0 {
+            err_mean_m: if self.err_steps == 0 {
                 0.0
             } else {
-                self.err_sum / self.steps as f64
+                self.err_sum / self.err_steps as f64
             },
             step_ms: Percentiles::from(&self.step_times),
             steps: self.steps,
             voided_laps: self.voided,
             jumps: self.jumps,
+            braking: self.braking,
         }
     }
 }
@@ -320,5 +413,38 @@ mod tests {
             assert!(st.record(t, s % 10.0, 0.0, 0.0, false, 0, 1e-4).is_none());
         }
         assert_eq!(st.report().jumps, 1);
+    }
+
+    /// After the laps the braking's steps cross the line without a lap, add no E_rr, but
+    /// their off-track steps count, in the run's total and in the braking's own.
+    #[test]
+    fn the_braking_counts_no_lap_but_its_off_track_steps() {
+        let mut st = RunStats::new(10.0, 0.0, 0.0, 4);
+        for k in 1..=950 {
+            let t = k as f64 * 0.01;
+            st.record(t, t % 10.0, 0.0, 0.01, false, 0, 1e-4);
+        }
+        st.begin_braking(9.5, 1.0);
+        // 1 m/s falling to 0 over 1 s: across the line at s = 10 m, two steps off the track.
+        for k in 1..=100 {
+            let t = 9.5 + k as f64 * 0.01;
+            let tau = k as f64 * 0.01;
+            let s = (9.5 + tau - 0.5 * tau * tau) % 10.0;
+            let rec = st.record(t, s, 0.1, 0.5, k == 40 || k == 41, 0, 1e-4);
+            assert!(rec.is_none(), "a braking step made a lap");
+        }
+        st.end_braking(BrakingEnd::Stopped);
+        st.end_braking(BrakingEnd::Cut);
+        let rep = st.report();
+        assert_eq!(rep.completed_laps, 0);
+        assert_eq!(rep.off_track_steps, 2);
+        assert_eq!(rep.steps, 1050);
+        assert!((rep.err_mean_m - 0.01).abs() < 1e-12, "{}", rep.err_mean_m);
+        let b = rep.braking.expect("braking");
+        assert_eq!((b.steps, b.off_track_steps), (100, 2));
+        assert!((b.distance_m - 0.5).abs() < 1e-9, "{}", b.distance_m);
+        assert!((b.time_s - 1.0).abs() < 1e-9);
+        assert!((b.max_lateral_offset_m - 0.1).abs() < 1e-12);
+        assert_eq!(b.end, Some(BrakingEnd::Stopped));
     }
 }

@@ -1,6 +1,6 @@
 //! The control step allocates nothing after start-up: projection, reference sampling, the
 //! receding-horizon replanner, obstacle avoidance with its horizon plan in narrowed borders,
-//! the NMPC's two phases, the clamping and the run statistics, in
+//! the NMPC's two phases, the clamping, the run statistics and the braking of finish mode, in
 //! closed loop with the simulator. A counting allocator (thread-local, armed only around the
 //! measured steps) shows it. One test in this file, so no other test thread allocates meanwhile.
 
@@ -134,5 +134,35 @@ fn control_steps_allocate_nothing() {
             assert!(stats.avoidance_steps > 50, "{stats:?}");
             assert_eq!(world.stats().collisions, 0);
         }
+        // Then the run ends: finish mode's steps (the path taken at the first, the braking
+        // profile) allocate nothing either.
+        let mut allocations = 0;
+        ctl.finish();
+        stats.begin_braking(world.time(), world.car().vx);
+        for k in 300..400 {
+            let t = world.time();
+            let m = world.car();
+            let (n, out) = racecars_testkit::allocations(|| {
+                obstacles_into(world.obstacle_list(), &mut obstacles);
+                let out = ctl.step(t, &m, &track, &obstacles);
+                controller::record(&mut stats, t, &out, false, 0);
+                out
+            });
+            allocations += n;
+            assert_ne!(out.finish, racecars_control::FinishPhase::Off);
+            world.command(&Command {
+                seq: k,
+                steering: out.answer.steering,
+                duty_cycle: out.answer.duty_cycle,
+                estimate_seq: k,
+                issue_time: Timestamp(0),
+            });
+            world.advance_to(t + 0.01);
+        }
+        assert_eq!(
+            allocations, 0,
+            "replan {replan}, avoid {avoid}: allocations in 100 braking steps"
+        );
+        assert!(world.car().vx < 0.5, "the car brakes: {}", world.car().vx);
     }
 }
