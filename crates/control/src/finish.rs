@@ -14,7 +14,8 @@
 //! - **The speed** falls from the car's speed at that step, `v_0`, at a share
 //!   ([`BRAKE_DECEL_SHARE`]) of what the car's model brakes on a straight at its lowest duty
 //!   cycle (`limits.duty_cycle.lo`: the motor's braking where the car has one, else the
-//!   rolling resistance and the drag alone), `v' = -share a(max(v, stop speed))`, down to 0.
+//!   rolling resistance and the drag alone), `v' = -ramp(t) share a(max(v, stop speed))`,
+//!   down to 0; the ramp grows from 0 to 1 over the first [`BRAKE_RAMP_S`] (a jerk limit).
 //!   The share keeps the rest of the car's braking for the tracker; below the stop speed the
 //!   deceleration is the one at the stop speed, so the profile reaches 0 in finite time (the
 //!   rolling resistance alone fades to nothing at rest).
@@ -50,6 +51,13 @@ pub const STOP_SPEED_MPS: f64 = 0.05;
 /// The share of the car's own braking (its model's deceleration at the lowest duty cycle) the
 /// braking profile asks for.
 pub const BRAKE_DECEL_SHARE: f64 = 0.9;
+
+/// The profile's deceleration ramps up from 0 over this time, s: a jerk limit. Lifting off
+/// at once from full drive in a turn at the limit set the NMPC's steering chattering at its rate
+/// limit for about 0.2 s (the sum of the steering's step changes over the first 40 steps went
+/// from 0.9-2.0 rad to 0.02-0.25 rad with this ramp, for 0.1-0.2 m more braking distance;
+/// `min_time` preset, both cars, `limit/sweepers_cw_narrow` and `hairpins`).
+pub const BRAKE_RAMP_S: f64 = 0.2;
 
 /// The braking's time bound is at least this, s.
 pub const MIN_TIME_BOUND_S: f64 = 3.0;
@@ -201,11 +209,19 @@ impl Finish {
         BRAKE_DECEL_SHARE * if a.is_finite() { a.max(0.01) } else { 0.01 }
     }
 
-    /// The profile's speed `dt` after speed `v` (Euler steps of at most `ts`).
-    fn brake(&self, mut v: f64, mut dt: f64, ts: f64) -> f64 {
+    /// The share of the profile's deceleration at time `t`: from 0 at the first finish step
+    /// to 1 after [`BRAKE_RAMP_S`].
+    pub fn ramp(&self, t: f64) -> f64 {
+        ((t - self.t0) / BRAKE_RAMP_S).clamp(0.0, 1.0)
+    }
+
+    /// The profile's speed `dt` after speed `v` at time `t` (Euler steps of at most `ts`, each
+    /// at the ramp of its end).
+    fn brake(&self, mut v: f64, mut t: f64, mut dt: f64, ts: f64) -> f64 {
         while dt > 0.0 && v > 0.0 {
             let h = dt.min(ts);
-            v = (v - self.deceleration(v) * h).max(0.0);
+            t += h;
+            v = (v - self.ramp(t) * self.deceleration(v) * h).max(0.0);
             dt -= h;
         }
         v
@@ -309,7 +325,7 @@ impl Finish {
         // The profile's time and distance to 0 (Euler steps of Ts, as the stages are made).
         let (mut v, mut time, mut dist) = (speed, 0.0, 0.0);
         while v > 0.0 && time < 600.0 {
-            let next = (v - self.deceleration(v) * ts).max(0.0);
+            let next = self.brake(v, t + time, ts, ts);
             dist += 0.5 * (v + next) * ts;
             time += ts;
             v = next;
@@ -406,7 +422,7 @@ impl Finish {
             self.start(t, speed, s_car, ts, track_length, out, global);
         }
         if t > self.t_prof {
-            self.v_prof = self.brake(self.v_prof, t - self.t_prof, ts);
+            self.v_prof = self.brake(self.v_prof, self.t_prof, t - self.t_prof, ts);
             self.t_prof = t;
         }
         if self.phase == FinishPhase::Braking {
@@ -429,7 +445,7 @@ impl Finish {
             p.t = t + k as f64 * ts;
             p.vx = v;
             out.push(p);
-            let next = self.brake(v, ts, ts);
+            let next = self.brake(v, p.t, ts, ts);
             d += 0.5 * (v + next) * ts;
             v = next;
         }
@@ -507,7 +523,9 @@ mod tests {
             for w in out.windows(2) {
                 assert!(w[1].vx <= w[0].vx, "{} then {}", w[0].vx, w[1].vx);
                 let dv = w[0].vx - w[1].vx;
-                let a = f.deceleration(w[0].vx) * ts;
+                // At the share of the model's braking, ramped up over BRAKE_RAMP_S.
+                let ramp = ((w[1].t - 1.0) / BRAKE_RAMP_S).clamp(0.0, 1.0);
+                let a = ramp * f.deceleration(w[0].vx) * ts;
                 assert!((dv - a).abs() < 1e-12, "braked by {dv}, not {a}");
                 // Along the circle: the chord between stages is the distance their speeds
                 // cover (to the chord's sagitta).
@@ -525,6 +543,10 @@ mod tests {
                 assert!((p.s.rem_euclid(length) - r * ang).abs() < 1e-3, "{p:?}");
             }
             assert!((out[0].s - r * th).abs() < 1e-9, "stage 0 where the car is");
+            assert!(
+                out[n - 1].vx < out[0].vx - 0.1,
+                "it brakes within the horizon"
+            );
             // The deceleration is a share of the model's at the lowest duty cycle.
             let model = DynamicModel::new(&car);
             let lo = car.limits.duty_cycle.lo;
