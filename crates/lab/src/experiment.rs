@@ -272,6 +272,8 @@ fn run_job(args: &Settings, job: &Job) -> Result<CaseReport> {
         replan: false,
         grid: None,
         keep_path: true,
+        // Figures of the laps alone: the run ends on the last lap's step.
+        brake_at_end: false,
     };
     let mut recorder = match &job.record {
         Some(p) => {

@@ -232,6 +232,8 @@ pub fn simulate_experiment(
         replan: false,
         grid: None,
         keep_path: false,
+        // The experiment's schedule ends the run (the car then coasts).
+        brake_at_end: false,
     };
     let levels = std::cell::RefCell::new(Vec::new());
     let r = run_loop(
@@ -739,6 +741,7 @@ pub fn mismatch_lap(
             replan: false,
             grid: None,
             keep_path: false,
+            brake_at_end: false,
         },
         None,
         None,

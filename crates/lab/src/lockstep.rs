@@ -5,9 +5,17 @@
 //! control step the service runs ([`racecars_vcu_runtime::step::Driver`]); its command goes to
 //! the simulated car, which is then integrated at 1 kHz for Ts. No sockets: as fast as the
 //! machine goes, or paced in real time with a web view.
+//!
+//! When the laps are done (or `max_time` is reached), a run with [`LoopOptions::brake_at_end`]
+//! goes on in the controller's finish mode ([`racecars_control::finish`]): the car brakes to a
+//! standstill along its line, as `vcu run` ends, and the loop ends once it is stopped, or
+//! overdue (then the motor is cut and a warning says so). The braking's steps count no lap;
+//! their off-track steps count (`braking` in the report has them apart).
 
 use anyhow::{Context, Result};
-use racecars_control::{CarMeasurement, Controller, RunReport, RunStats, Tracker, controller};
+use racecars_control::{
+    BrakingEnd, CarMeasurement, Controller, FinishPhase, RunReport, RunStats, Tracker, controller,
+};
 use racecars_model::CarParams;
 use racecars_planner::Reference;
 use racecars_protocol::{Command, Timestamp};
@@ -185,6 +193,9 @@ pub struct LoopOptions {
     pub grid: Option<GridRequest>,
     /// Keep the true state of every step in [`LoopResult::path`].
     pub keep_path: bool,
+    /// At the end (laps or `max_time`), brake to a standstill along the line before the loop
+    /// ends (see the module docs); false: end on the last lap's step.
+    pub brake_at_end: bool,
 }
 
 /// Which step's avoidance grid to write, and where.
@@ -295,6 +306,7 @@ pub fn run_loop<T: Tracker>(
         replan,
         ref grid,
         keep_path,
+        brake_at_end,
     } = *opts;
     let mut path = Vec::new();
     let grid = grid.as_ref();
@@ -325,10 +337,20 @@ pub fn run_loop<T: Tracker>(
     if let Some(w) = trace.as_deref_mut() {
         writeln!(
             w,
-            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms,avoid_active,avoid_blocked,avoid_stop,gap_m,off_track,obstacle_x_m,obstacle_y_m"
+            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms,avoid_active,avoid_blocked,avoid_stop,gap_m,off_track,obstacle_x_m,obstacle_y_m,braking"
         )?;
     }
-    while stats.completed_laps() < laps as usize && world.time() < max_time {
+    loop {
+        let over = stats.completed_laps() >= laps as usize || world.time() >= max_time;
+        if over && stats.braking().is_none() {
+            if !brake_at_end {
+                break;
+            }
+            // The run is over: brake along the line (from the next step), as `vcu run` does.
+            let c = world.car();
+            driver.finish();
+            stats.begin_braking(world.time(), c.vx.hypot(c.vy));
+        }
         let t = world.time();
         let car = world.car();
         let truth = car;
@@ -380,6 +402,7 @@ pub fn run_loop<T: Tracker>(
         } else {
             driver.drive(t, StateInput::Exact(&m), &setup.track).1
         };
+        let braking = stats.braking().is_some();
         let step_s = step_start.elapsed().as_secs_f64();
         if let Some(g) = grid {
             if seq.is_multiple_of(50) {
@@ -516,7 +539,7 @@ pub fn run_loop<T: Tracker>(
             });
             writeln!(
                 w,
-                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{},{},{},{:.4},{},{:.5},{:.5}",
+                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{},{},{},{:.4},{},{:.5},{:.5},{}",
                 t,
                 car.x,
                 car.y,
@@ -540,7 +563,29 @@ pub fn run_loop<T: Tracker>(
                 u8::from(world.is_off_track()),
                 nearest.map_or(f64::NAN, |o| o.pose.x),
                 nearest.map_or(f64::NAN, |o| o.pose.y),
+                u8::from(braking),
             )?;
+        }
+        if braking {
+            // Stopped, overdue, or cut by the e-stop: the run ends.
+            let end = match out.finish {
+                // The controller's deadline ends the braking; this only guards against a
+                // controller that never answers (a non-finite state).
+                _ if estop || world.time() > max_time + 600.0 => Some(BrakingEnd::Cut),
+                FinishPhase::Stopped => Some(BrakingEnd::Stopped),
+                FinishPhase::Overdue => Some(BrakingEnd::Overdue),
+                _ => None,
+            };
+            if let Some(end) = end {
+                if end != BrakingEnd::Stopped {
+                    tracing::warn!(
+                        "the braking at the end did not bring the car to a standstill                          ({end:?}, at {:.2} m/s): D = 0",
+                        world.car().vx
+                    );
+                }
+                stats.end_braking(end);
+                break;
+            }
         }
     }
     if let Some(g) = grid {

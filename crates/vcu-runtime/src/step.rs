@@ -13,10 +13,16 @@
 //!    controller is reset, so that nothing is warm-started from before the stop;
 //! 4. [`racecars_control::Controller::step`];
 //! 5. the command sent goes back to the estimator ([`Driver::on_command`]).
+//!
+//! When a run ends (its laps, its duration, a stop asked for), [`Driver::finish`] puts the
+//! controller in finish mode ([`racecars_control::finish`]): the following steps brake the car
+//! to a standstill along its line, and [`Driver::finish_phase`] says when it is stopped (or
+//! overdue); the caller then sends D = 0 and ends. The watchdog's and the e-stop's stops do
+//! not: they are [`Driver::hold`] steps, D = 0 at once.
 
 use crate::estimator::StateFilter;
 use racecars_avoid::ObstacleState;
-use racecars_control::{CarMeasurement, Controller, StepOutcome, Tracker};
+use racecars_control::{CarMeasurement, Controller, FinishPhase, StepOutcome, Tracker};
 use racecars_model::DynamicModel;
 use racecars_protocol::ObstacleList;
 use racecars_telemetry::ObstacleRecord;
@@ -95,6 +101,17 @@ impl<T: Tracker> Driver<T> {
     /// drives again.
     pub fn hold(&mut self) {
         self.held = true;
+    }
+
+    /// The run is over: the next driving steps brake to a standstill along the line (see the
+    /// module docs). A second call changes nothing.
+    pub fn finish(&mut self) {
+        self.ctl.finish();
+    }
+
+    /// Finish mode's phase (off until [`Driver::finish`]).
+    pub fn finish_phase(&self) -> FinishPhase {
+        self.ctl.finish_phase()
     }
 
     /// The state the controller gets for `input` at `t`.

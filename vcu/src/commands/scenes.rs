@@ -125,6 +125,8 @@ fn run_one(
         replan: false,
         grid: None,
         keep_path: false,
+        // Figures of the laps alone: the run ends on the last lap's step.
+        brake_at_end: false,
     };
     let r = run_loop(&setup, tracker, &opts, None, None, None)?;
     let steps = r.avoidance.as_ref().map_or(0, |a| a.stats.avoidance_steps);

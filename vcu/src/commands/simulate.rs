@@ -8,6 +8,10 @@
 //! constant-speed mode at the target; `"optimal"` with `limit_mps` -> the velocity QP of eq 3.29
 //! with that V_limit; `"optimal"` without a limit (the `race` preset) -> the forward/backward
 //! minimum-time profile at the car's own limit.
+//!
+//! When the laps are done (or `--max-time` is reached) the car brakes to a standstill along its
+//! line, as `vcu run` ends (the controller's finish mode), unless `--no-brake-at-end`; the
+//! report's `braking` has the braking's time, distance and off-track steps.
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
@@ -136,6 +140,10 @@ pub struct Args {
     /// point scaled by it (as `vcu run --pace` drives a slower car of a race).
     #[arg(long, value_name = "F")]
     pub pace: Option<f64>,
+    /// End on the step that completes the last lap, without braking to a standstill along
+    /// the line first (the runs of figures made before the finish mode).
+    #[arg(long)]
+    pub no_brake_at_end: bool,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -196,6 +204,7 @@ fn drive<T: Tracker>(
             path: p.clone(),
         }),
         keep_path: false,
+        brake_at_end: !args.no_brake_at_end,
     };
     let r = run_loop(setup, tracker, &opts, trace, recorder, web)?;
     Ok((r, n))
@@ -333,6 +342,21 @@ fn print_table(r: &SimulateReport, out: &mut dyn Write) -> Result<()> {
     writeln!(out, "  completed laps        {}", r.run.completed_laps)?;
     writeln!(out, "  off-track steps       {}", r.run.off_track_steps)?;
     writeln!(out, "  collisions            {}", r.run.collisions)?;
+    if let Some(b) = &r.run.braking {
+        writeln!(
+            out,
+            "  braking at the end    {:.2} m/s to {}: {:.2} s, {:.3} m, {} steps off track",
+            b.start_speed_mps,
+            match b.end {
+                Some(racecars_control::BrakingEnd::Stopped) => "a standstill",
+                Some(racecars_control::BrakingEnd::Overdue) => "the time bound (D = 0)",
+                Some(racecars_control::BrakingEnd::Cut) | None => "a cut (D = 0)",
+            },
+            b.time_s,
+            b.distance_m,
+            b.off_track_steps
+        )?;
+    }
     if let Some(g) = r.min_gap_m {
         writeln!(out, "  min gap to obstacles  {:.4} m", g)?;
     }
