@@ -125,6 +125,11 @@ impl Avoidance {
         &self.plan
     }
 
+    /// The spacing of the avoider's horizon samples (of its narrowings' indices), m.
+    pub fn spacing_m(&self) -> f64 {
+        self.horizon.spacing_m
+    }
+
     /// The coasting deceleration the stop uses, m/s^2.
     pub fn coast_decel(&self) -> f64 {
         self.coast_decel

@@ -71,6 +71,12 @@ pub trait Tracker {
     fn feedback(&mut self, state: &CarMeasurement) -> TrackerAnswer;
     /// Forget the previous solution (after a stop or a jump of the state).
     fn reset(&mut self);
+    /// The track's borders at the stages of the coming [`Tracker::prepare`] (N + 1, where
+    /// the stages are predicted to be); a tracker that does not constrain its plan to the
+    /// track ignores them.
+    fn set_borders(&mut self, borders: &[racecars_nmpc::StageBorder]) {
+        let _ = borders;
+    }
     /// The predicted trajectory's stage `k = 0..=N` after the last feedback: x, y (m),
     /// heading (rad), forward speed (m/s); none for a tracker that does not predict (for the
     /// recordings).
@@ -146,6 +152,11 @@ pub struct Controller<T: Tracker> {
     /// The car's model, for its acceleration when a plan is followed from below its speed.
     model: DynamicModel,
     buf: Vec<TrajectoryPoint>,
+    /// The track's borders at the stages of the step (sized at start).
+    borders: Vec<racecars_nmpc::StageBorder>,
+    /// Whether the tracker's prediction is of this run since the last reset (its stages are
+    /// where the borders are taken).
+    predicted_ok: bool,
     planned_next: Option<Vec2>,
     s_hint: Option<f64>,
     /// The braking to a standstill at the end of a run ([`Controller::finish`]).
@@ -164,6 +175,8 @@ impl<T: Tracker> Controller<T> {
             car: car.clone(),
             model: DynamicModel::new(car),
             buf: Vec::with_capacity(n),
+            borders: Vec::with_capacity(n),
+            predicted_ok: false,
             planned_next: None,
             s_hint: None,
             finish: Finish::new(car, n),
@@ -222,9 +235,64 @@ impl<T: Tracker> Controller<T> {
         &self.finish
     }
 
+    /// The track's borders at the stages of the last step (what the tracker was given).
+    pub fn last_borders(&self) -> &[racecars_nmpc::StageBorder] {
+        &self.borders
+    }
+
+    /// The borders at each stage of the coming step: where the stage is predicted to be
+    /// (the tracker's last plan, one sample on; the reference's point before there is one),
+    /// projected on the track, with the track's widths there, or the avoidance's narrowed
+    /// corridor where it is narrower (its bounds are for the car's centre: half the body's
+    /// width is added back, as the tracker takes its footprint off again).
+    fn fill_borders(&mut self, track: &Track, s_car: f64, avoiding: bool) {
+        let n = self.buf.len();
+        self.borders.clear();
+        let half_width = 0.5 * self.car.body.width_m;
+        let narrow = self
+            .avoidance
+            .as_ref()
+            .filter(|_| avoiding)
+            .map(|a| (a.avoider().outcome().narrowings.as_slice(), a.spacing_m()));
+        let mut hint = s_car;
+        for k in 0..n {
+            let predicted = self
+                .tracker
+                .predicted((k + 1).min(n - 1))
+                .filter(|p| self.predicted_ok && p[0].is_finite() && p[1].is_finite());
+            let q = &self.buf[k];
+            let p = predicted.map_or(Vec2::new(q.x, q.y), |p| Vec2::new(p[0], p[1]));
+            let pr = track.project(p, Some(hint));
+            hint = pr.s;
+            let smp = track.sample(pr.s);
+            let mut left = smp.width_left;
+            let mut right = smp.width_right;
+            if let Some((nw, spacing)) = narrow {
+                let d = track.delta_s(s_car, pr.s).max(0.0) / spacing;
+                let (i0, i1) = (d.floor() as usize, d.ceil() as usize);
+                for w in nw.iter().filter(|w| w.index == i0 || w.index == i1) {
+                    right = right.min(track.offset_of_alpha(pr.s, w.lo) + half_width);
+                    left = left.min(-track.offset_of_alpha(pr.s, w.hi) + half_width);
+                }
+            }
+            // The track's normal points right; the tracker's to the left.
+            self.borders.push(racecars_nmpc::StageBorder {
+                x: smp.position.x,
+                y: smp.position.y,
+                nx: -smp.normal.x,
+                ny: -smp.normal.y,
+                left,
+                right,
+                kappa: smp.curvature,
+                margin: 0.0,
+            });
+        }
+    }
+
     /// Forget the warm start and the E_rr anchor (after the watchdog stopped the car).
     pub fn reset(&mut self) {
         self.tracker.reset();
+        self.predicted_ok = false;
         self.planned_next = None;
         if let Some(a) = &mut self.avoidance {
             a.reset();
@@ -314,7 +382,10 @@ impl<T: Tracker> Controller<T> {
                 ..Default::default()
             };
         }
+        self.fill_borders(track, pr.s, avoid.active);
+        self.tracker.set_borders(&self.borders);
         self.tracker.prepare(&self.buf);
+        self.predicted_ok = true;
         let mut a = self.tracker.feedback(m);
         let lim = &self.car.limits;
         a.steering = if a.steering.is_finite() {

@@ -97,6 +97,12 @@ impl<M: TrackingModel<NX>, const NX: usize> Tracker for NmpcTracker<M, NX> {
         self.nmpc.reset();
     }
 
+    fn set_borders(&mut self, borders: &[racecars_nmpc::StageBorder]) {
+        for (b, new) in self.reference.borders_mut().iter_mut().zip(borders) {
+            *b = *new;
+        }
+    }
+
     /// Both models start their state with X, Y, phi and the forward speed (v_x of the slip
     /// model, v of the no-slip one).
     fn predicted(&self, k: usize) -> Option<[f64; 4]> {

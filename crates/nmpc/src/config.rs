@@ -55,6 +55,40 @@ pub struct RateBounds {
     pub duty_per_s: f64,
 }
 
+/// The track's borders in the NMPC (the preset's `[track]` table): a soft row per stage
+/// (see [`crate::Nmpc`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackRows {
+    /// Whether the borders are rows of the QP (`borders`, default true). Off: the NMPC only
+    /// tracks its reference, as the thesis's did.
+    pub enabled: bool,
+    /// L1 penalty per metre of a border's violation (`soft_l1`, before `weights.scale`).
+    /// Large enough to be exact: the border holds whenever it can.
+    pub soft_l1: f64,
+    /// L2 penalty per square metre (`soft_l2`, before `weights.scale`).
+    pub soft_l2: f64,
+    /// Room kept beyond the body on each side \[m\] (`margin_m`), before the uncertainty's.
+    pub margin_m: f64,
+    /// The probability that a border row's stage is violated, per side, that the margin
+    /// from the state's uncertainty is set for (`violation_probability`; none: no such
+    /// margin). The margin is `z sqrt(n' Sigma_k n)` with `z` its normal quantile.
+    pub violation_probability: Option<f64>,
+}
+
+impl Default for TrackRows {
+    /// Borders on, `soft_l1` 1e4 /m, `soft_l2` 1e6 /m^2, no extra margin, no uncertainty
+    /// margin.
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            soft_l1: 1e4,
+            soft_l2: 1e6,
+            margin_m: 0.0,
+            violation_probability: None,
+        }
+    }
+}
+
 /// A controller preset.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Preset {
@@ -86,6 +120,8 @@ pub struct Preset {
     pub fallback_steps: u32,
     /// QP solver settings.
     pub qp: QpSettings,
+    /// The track's borders as rows of the QP.
+    pub track: TrackRows,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -105,6 +141,17 @@ struct RawPreset {
     rates: Option<RawRates>,
     fallback: Option<RawFallback>,
     solver: Option<RawSolver>,
+    track: Option<RawTrack>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTrack {
+    borders: Option<bool>,
+    soft_l1: Option<Spanned<f64>>,
+    soft_l2: Option<Spanned<f64>>,
+    margin_m: Option<Spanned<f64>>,
+    violation_probability: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -197,6 +244,19 @@ impl Ctx<'_> {
             out[i] = x;
         }
         Ok(out)
+    }
+
+    fn nonnegative(&self, v: &Spanned<f64>, key: &str) -> Result<f64, ConfigError> {
+        let x = *v.get_ref();
+        if x.is_finite() && x >= 0.0 {
+            Ok(x)
+        } else {
+            Err(self.invalid(
+                v.span(),
+                key,
+                format!("{x} is not a finite nonnegative number"),
+            ))
+        }
     }
 
     fn positive(&self, v: &Spanned<f64>, key: &str) -> Result<f64, ConfigError> {
@@ -347,6 +407,32 @@ impl Preset {
                 qp.tol_complementarity = v;
             }
         }
+        let mut track = TrackRows::default();
+        if let Some(t) = &raw.track {
+            if let Some(b) = t.borders {
+                track.enabled = b;
+            }
+            if let Some(v) = &t.soft_l1 {
+                track.soft_l1 = cx.positive(v, "track.soft_l1")?;
+            }
+            if let Some(v) = &t.soft_l2 {
+                track.soft_l2 = cx.nonnegative(v, "track.soft_l2")?;
+            }
+            if let Some(v) = &t.margin_m {
+                track.margin_m = cx.nonnegative(v, "track.margin_m")?;
+            }
+            if let Some(v) = &t.violation_probability {
+                let p = *v.get_ref();
+                if !(p > 0.0 && p < 0.5) {
+                    return Err(cx.invalid(
+                        v.span(),
+                        "track.violation_probability",
+                        format!("{p} is not in (0, 0.5)"),
+                    ));
+                }
+                track.violation_probability = Some(p);
+            }
+        }
         Ok(Preset {
             name: raw.name,
             source: raw.source,
@@ -361,6 +447,7 @@ impl Preset {
             rates,
             fallback_steps,
             qp,
+            track,
         })
     }
 
@@ -425,6 +512,26 @@ impl Preset {
                 return Err(bad("speed", format!("{v} m/s is not positive")));
             }
             _ => {}
+        }
+        let t = &self.track;
+        if !(t.soft_l1.is_finite() && t.soft_l1 > 0.0) {
+            return Err(bad(
+                "track.soft_l1",
+                format!("{} is not positive", t.soft_l1),
+            ));
+        }
+        for (key, v) in [("track.soft_l2", t.soft_l2), ("track.margin_m", t.margin_m)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(key, format!("{v} is not a finite nonnegative number")));
+            }
+        }
+        if let Some(p) = t.violation_probability
+            && !(p > 0.0 && p < 0.5)
+        {
+            return Err(bad(
+                "track.violation_probability",
+                format!("{p} is not in (0, 0.5)"),
+            ));
         }
         let s = &self.qp;
         if s.max_iterations > 1000

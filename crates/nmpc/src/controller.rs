@@ -8,10 +8,13 @@ use std::time::{Duration, Instant};
 use nalgebra::SVector;
 use racecars_model::{Bounds, CarParams, rk4_substeps, rk4_substeps_with_sensitivities};
 
-use crate::config::{ActuatorReference, ConfigError, Preset};
+use crate::config::{ActuatorReference, ConfigError, Preset, TrackRows};
 use crate::model::{KinematicTracking, Measurement, SlipModel, TrackingModel};
 use crate::qp::{LqProblem, QpOutcome, QpStatus, RiccatiIpm};
-use crate::reference::Reference;
+use crate::reference::{Reference, StageBorder};
+
+/// General rows per stage of the NMPC's QP: the track's border slab.
+pub const NG: usize = 1;
 
 /// What the car is told: steering angle \[rad\] and duty cycle, always finite and inside the
 /// car's bounds.
@@ -69,6 +72,9 @@ pub struct StepReport {
     pub qp_status: Option<QpStatus>,
     /// Interior-point iterations of the QP.
     pub qp_iterations: u32,
+    /// The largest violation of a border row the solved plan accepts over its horizon \[m\]
+    /// (its soft slack; 0: the plan keeps the body inside the borders and margins).
+    pub border_slack_m: f64,
     /// Phase times.
     pub timings: Timings,
 }
@@ -95,13 +101,26 @@ pub enum ReferenceError {
 /// The optimal control problem (eq 3.47, discretised by direct multiple shooting):
 ///
 /// ```text
-/// minimise   sum_(k<N) |xi_k - xi_r,k|^2_Q + |u_k|^2_R  +  |xi_N - xi_r,N|^2_W
+/// minimise   sum_(k<N) |xi_k - xi_r,k|^2_Q + |u_k|^2_R  +  |xi_N - xi_r,N|^2_W  + border slacks
 /// subject to xi_0 = measured state,  xi_(k+1) = RK4(xi_k, u_k, Ts),
 ///            delta_L <= delta_k <= delta_U,  D_L <= D_k <= D_U        (eq 3.45-3.46)
 ///            |u_k| <= rate bounds
+///            -right_k + e_r,k <= n_k' (p_k - c_k) <= left_k - e_l,k   (soft; not in the thesis)
 /// ```
 ///
-/// (weights as printed, without the factor 1/2 of the QP's convention). One Gauss-Newton
+/// (weights as printed, without the factor 1/2 of the QP's convention).
+///
+/// The last row keeps the body inside the track ([`StageBorder`], filled by the caller at
+/// each stage's predicted position): for `k = 1..=N` the border slab along the track's normal
+/// `n_k`, shrunk by what the body needs at its predicted heading `phi_k` relative to the
+/// border's tangent, `e = l/2 |sin theta| + w/2 |cos theta|` (the box's half extent along
+/// `n`), plus the stage's margin, and on the outer side of a bend also by the sag of the
+/// border over the body's half extent `e_t` along the tangent, `e_t^2 kappa_b / 2` (the
+/// border's curvature `kappa_b = |kappa| / (1 + |kappa| w_out)`). The row is linear in `X, Y`
+/// with `n` and `theta` taken at the linearisation point, and soft (preset `[track]`: an L1
+/// penalty large enough to be exact, and an L2 one), so that a state already outside leaves
+/// a feasible QP that steers back in. MPCC and acados' race_cars put the track into their
+/// OCPs the same way; the thesis's NMPC had only the input bounds. One Gauss-Newton
 /// SQP step per sample (real-time iteration, section 3.1.6): [`Nmpc::prepare`] shifts the
 /// previous solution by one sample, integrates and linearises every stage around it and
 /// builds the QP in the deviations; [`Nmpc::feedback`] fixes the deviation of the first
@@ -129,14 +148,18 @@ pub struct Nmpc<M: TrackingModel<NX>, const NX: usize> {
     q: [f64; NX],
     w: [f64; NX],
     r: [f64; 2],
+    /// Half length and half width of the car's body \[m\].
+    half_body: (f64, f64),
+    /// The border rows' settings (penalties scaled by the weights' scale).
+    track: TrackRows,
     /// Linearisation trajectory, then (after feedback) the solution.
     xs: Vec<SVector<f64, NX>>,
     us: Vec<SVector<f64, 2>>,
     /// Reference states of the current QP.
     xref: Vec<SVector<f64, NX>>,
     reference: Reference,
-    qp: LqProblem<NX, 2>,
-    solver: RiccatiIpm<NX, 2>,
+    qp: LqProblem<NX, 2, NG>,
+    solver: RiccatiIpm<NX, 2, NG>,
     has_reference: bool,
     initialised: bool,
     prepared: bool,
@@ -218,7 +241,11 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
         let r = preset.r.map(|v| v * scale);
         // The model crate's RK4 is stable for 10 ms steps at every speed (its docs).
         let substeps = (ts / 0.01 - 1e-9).ceil().max(1.0) as usize;
-        let mut qp = LqProblem::<NX, 2>::new(n);
+        let mut qp = LqProblem::<NX, 2, NG>::new(n);
+        let mut track = preset.track;
+        track.soft_l1 *= scale;
+        track.soft_l2 *= scale;
+        let body = &car.body;
         for st in &mut qp.stages {
             st.q = SVector::from(q);
             st.r = SVector::from(r);
@@ -237,6 +264,8 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             q,
             w,
             r,
+            half_body: (0.5 * body.length_m, 0.5 * body.width_m),
+            track,
             xs: vec![SVector::zeros(); n + 1],
             us: vec![SVector::zeros(); n],
             xref: vec![SVector::zeros(); n + 1],
@@ -298,13 +327,88 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
     }
 
     /// The QP of the last preparation (for inspection and tests).
-    pub fn qp(&self) -> &LqProblem<NX, 2> {
+    pub fn qp(&self) -> &LqProblem<NX, 2, NG> {
         &self.qp
     }
 
     /// The QP solver (its settings can be changed, e.g. to inject failures in tests).
-    pub fn solver_mut(&mut self) -> &mut RiccatiIpm<NX, 2> {
+    pub fn solver_mut(&mut self) -> &mut RiccatiIpm<NX, 2, NG> {
         &mut self.solver
+    }
+
+    /// The border rows' settings in use (penalties scaled).
+    pub fn track_rows(&self) -> &TrackRows {
+        &self.track
+    }
+
+    /// The border row of the predicted state `x` at `b`: `(C row on X, Y, lo, hi)` of
+    /// `lo <= n' (p - c) <= hi` with the body's room and the margin taken off (see the type's
+    /// docs); lo > hi (a corridor narrower than the car) meets in the middle.
+    fn border_row(&self, x: &SVector<f64, NX>, b: &StageBorder) -> (f64, f64, f64) {
+        let (hl, hw) = self.half_body;
+        // The border's tangent t = (n_y, -n_x); theta the heading relative to it.
+        let (sin_t, cos_t) = {
+            let (sp, cp) = x[Self::PHI].sin_cos();
+            // sin(phi - psi), cos(phi - psi) with psi the tangent's angle.
+            let (st, ct) = (-b.nx, b.ny);
+            (sp * ct - cp * st, cp * ct + sp * st)
+        };
+        let e_n = hl * sin_t.abs() + hw * cos_t.abs();
+        let e_t = hl * cos_t.abs() + hw * sin_t.abs();
+        let sag = |w_out: f64| {
+            let k = b.kappa.abs();
+            if w_out.is_finite() && k > 0.0 {
+                0.5 * e_t * e_t * k / (1.0 + k * w_out)
+            } else {
+                0.0
+            }
+        };
+        // Turning left (kappa > 0) the right border is the outer one.
+        let (sag_l, sag_r) = if b.kappa > 0.0 {
+            (0.0, sag(b.right))
+        } else {
+            (sag(b.left), 0.0)
+        };
+        let room = e_n + b.margin + self.track.margin_m;
+        let mut hi = b.left - room - sag_l;
+        let mut lo = -(b.right - room - sag_r);
+        if lo > hi {
+            let mid = 0.5 * (lo + hi);
+            (lo, hi) = (mid, mid);
+        }
+        let v = b.nx * (x[0] - b.x) + b.ny * (x[1] - b.y);
+        (v, lo, hi)
+    }
+
+    /// Sets the border row of stage `k` (`k = N`: the terminal stage; none at stage 0, whose
+    /// state is fixed).
+    fn set_border(&mut self, k: usize) {
+        let b = self.reference.borders()[k];
+        let on = self.track.enabled && b.is_bounded() && k > 0;
+        let (cg, g_lo, g_hi, l1, l2) = if on {
+            let (v, lo, hi) = self.border_row(&self.xs[k], &b);
+            let mut cg = nalgebra::SMatrix::<f64, NG, NX>::zeros();
+            cg[(0, 0)] = b.nx;
+            cg[(0, 1)] = b.ny;
+            (cg, lo - v, hi - v, self.track.soft_l1, self.track.soft_l2)
+        } else {
+            (
+                nalgebra::SMatrix::zeros(),
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                0.0,
+                0.0,
+            )
+        };
+        if k < self.n {
+            let st = &mut self.qp.stages[k];
+            st.cg = cg;
+            (st.g_lo[0], st.g_hi[0], st.soft_l1[0], st.soft_l2[0]) = (g_lo, g_hi, l1, l2);
+        } else {
+            let t = &mut self.qp.terminal;
+            t.cg = cg;
+            (t.g_lo[0], t.g_hi[0], t.soft_l1[0], t.soft_l2[0]) = (g_lo, g_hi, l1, l2);
+        }
     }
 
     /// Forgets the plan: the next preparation starts from its reference again.
@@ -331,6 +435,9 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             self.reference
                 .stages_mut()
                 .copy_from_slice(reference.stages());
+            self.reference
+                .borders_mut()
+                .copy_from_slice(reference.borders());
             self.has_reference = true;
             Ok(())
         };
@@ -432,6 +539,9 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
         t.x_hi[Self::STEERING] = shi - xn[Self::STEERING];
         t.x_lo[Self::DUTY] = dlo - xn[Self::DUTY];
         t.x_hi[Self::DUTY] = dhi - xn[Self::DUTY];
+        for k in 0..=n {
+            self.set_border(k);
+        }
     }
 
     /// Feedback phase for a measurement: its state combined with the last command as the
@@ -466,6 +576,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
         self.last_qp = None;
         let mut qp_status = None;
         let mut qp_iterations = 0;
+        let mut border_slack_m = 0.0f64;
         let mut solved = None;
         if finite && planned {
             let mut x = *x0;
@@ -478,6 +589,10 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             qp_status = Some(out.status);
             qp_iterations = out.iterations;
             if out.status == QpStatus::Solved {
+                for k in 0..=self.n {
+                    let (lo, hi) = self.solver.soft_slacks(k);
+                    border_slack_m = border_slack_m.max(lo[0]).max(hi[0]);
+                }
                 let u0 = self.us[0] + self.solver.u(0);
                 let steering = x[Self::STEERING] + self.ts * u0[0];
                 let duty = x[Self::DUTY] + self.ts * u0[1];
@@ -541,6 +656,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             rates,
             qp_status,
             qp_iterations,
+            border_slack_m,
             timings: Timings {
                 preparation,
                 feedback: t_fb.elapsed(),

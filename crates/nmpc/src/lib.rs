@@ -73,9 +73,9 @@ pub mod model;
 pub mod qp;
 pub mod reference;
 
-pub use config::{ActuatorReference, ConfigError, Preset, RateBounds, SpeedProfile};
+pub use config::{ActuatorReference, ConfigError, Preset, RateBounds, SpeedProfile, TrackRows};
 pub use controller::{
-    Command, KinematicNmpc, Nmpc, ReferenceError, SlipNmpc, StepReport, StepStatus, Timings,
+    Command, KinematicNmpc, NG, Nmpc, ReferenceError, SlipNmpc, StepReport, StepStatus, Timings,
 };
 pub use model::{KinematicTracking, Measurement, SlipModel, TrackingModel};
-pub use reference::{PathPoint, Reference, StageReference};
+pub use reference::{PathPoint, Reference, StageBorder, StageReference};

@@ -24,18 +24,93 @@ pub struct StageReference {
     pub full: Option<[f64; 6]>,
 }
 
-/// A fixed-capacity buffer of the `N + 1` stage references of one sample, filled in place
-/// by the caller ([`Reference::stages_mut`]); built once for a horizon.
+/// The track at one stage as the NMPC constrains it: the slab between the borders along the
+/// track's normal at a point of its centre line,
+///
+/// ```text
+/// -right + e_r <= n' (p - c) <= left - e_l
+/// ```
+///
+/// for the car's position `p`, with `e_l`, `e_r` what the body needs at its predicted heading
+/// plus [`StageBorder::margin`] (see [`crate::Nmpc`]). The caller takes `c` and `n` where the
+/// stage's predicted position projects on the track (the border linearised at the previous
+/// iterate, as MPCC does). [`StageBorder::NONE`]: no border at this stage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageBorder {
+    /// X of the centre-line point `c` \[m\].
+    pub x: f64,
+    /// Y of `c` \[m\].
+    pub y: f64,
+    /// The unit normal `n` there, pointing left of the driving direction: x component.
+    pub nx: f64,
+    /// `n`'s y component.
+    pub ny: f64,
+    /// Distance from `c` to the left border along `n` \[m\] (infinite: none).
+    pub left: f64,
+    /// Distance from `c` to the right border along `-n` \[m\] (infinite: none).
+    pub right: f64,
+    /// Curvature of the centre line at `c` \[1/m\], positive turning left: the outer border
+    /// curves away from its tangent, and the body's corners need that much more room.
+    pub kappa: f64,
+    /// Room kept on each side beyond the body \[m\] (the estimate's uncertainty, a fixed
+    /// margin), at least 0.
+    pub margin: f64,
+}
+
+impl StageBorder {
+    /// No border at this stage.
+    pub const NONE: StageBorder = StageBorder {
+        x: 0.0,
+        y: 0.0,
+        nx: 0.0,
+        ny: 1.0,
+        left: f64::INFINITY,
+        right: f64::INFINITY,
+        kappa: 0.0,
+        margin: 0.0,
+    };
+
+    /// Whether a side is bounded.
+    pub fn is_bounded(&self) -> bool {
+        self.left.is_finite() || self.right.is_finite()
+    }
+
+    /// Whether its numbers may enter the QP: finite (the widths may be `+inf`), the normal a
+    /// unit vector, the margin at least 0.
+    pub fn is_valid(&self) -> bool {
+        let finite = [self.x, self.y, self.nx, self.ny, self.kappa, self.margin]
+            .iter()
+            .all(|v| v.is_finite());
+        let width_ok = |w: f64| !w.is_nan() && w > f64::NEG_INFINITY;
+        finite
+            && width_ok(self.left)
+            && width_ok(self.right)
+            && self.margin >= 0.0
+            && ((self.nx * self.nx + self.ny * self.ny) - 1.0).abs() < 1e-6
+    }
+}
+
+impl Default for StageBorder {
+    fn default() -> Self {
+        Self::NONE
+    }
+}
+
+/// A fixed-capacity buffer of the `N + 1` stage references of one sample, and of the track's
+/// borders at each stage, filled in place by the caller ([`Reference::stages_mut`],
+/// [`Reference::borders_mut`]); built once for a horizon.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Reference {
     stages: Vec<StageReference>,
+    borders: Vec<StageBorder>,
 }
 
 impl Reference {
-    /// A buffer for horizon `n` (`n + 1` stages), all zero.
+    /// A buffer for horizon `n` (`n + 1` stages), all zero, without borders.
     pub fn new(n: usize) -> Self {
         Self {
             stages: vec![StageReference::default(); n + 1],
+            borders: vec![StageBorder::NONE; n + 1],
         }
     }
 
@@ -54,26 +129,39 @@ impl Reference {
         &mut self.stages
     }
 
+    /// The borders of stages `0..=N` ([`StageBorder::NONE`] where there is none).
+    pub fn borders(&self) -> &[StageBorder] {
+        &self.borders
+    }
+
+    /// The borders, to fill.
+    pub fn borders_mut(&mut self) -> &mut [StageBorder] {
+        &mut self.borders
+    }
+
     /// Drops stage 0 and repeats the last: the reference one sample later when no new one
     /// arrived.
     pub fn shift(&mut self) {
         self.stages.rotate_left(1);
+        self.borders.rotate_left(1);
         let n = self.stages.len();
         if n >= 2 {
             self.stages[n - 1] = self.stages[n - 2];
+            self.borders[n - 1] = self.borders[n - 2];
         }
     }
 
-    /// Whether every number is finite.
+    /// Whether every number is finite (the borders: [`StageBorder::is_valid`]).
     pub fn is_finite(&self) -> bool {
-        self.stages.iter().all(|s| {
-            s.x.is_finite()
-                && s.y.is_finite()
-                && s.phi.is_finite()
-                && s.v.is_finite()
-                && s.kappa.is_finite()
-                && s.full.is_none_or(|f| f.iter().all(|v| v.is_finite()))
-        })
+        self.borders.iter().all(StageBorder::is_valid)
+            && self.stages.iter().all(|s| {
+                s.x.is_finite()
+                    && s.y.is_finite()
+                    && s.phi.is_finite()
+                    && s.v.is_finite()
+                    && s.kappa.is_finite()
+                    && s.full.is_none_or(|f| f.iter().all(|v| v.is_finite()))
+            })
     }
 }
 
