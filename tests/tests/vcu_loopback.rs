@@ -188,7 +188,7 @@ fn start_proxied(dir: &std::path::Path, stale: &str) -> (Service, Service, Proxy
 }
 
 /// Estimates stop -> D = 0 within 100 ms of wall time; control resumes when they return;
-/// SIGTERM sends D = 0 before the exit.
+/// SIGTERM brakes the car to a standstill along its line, then sends D = 0 before the exit.
 #[test]
 fn vcu_stops_the_car_when_estimates_stop_and_resumes() {
     let dir = temp_dir("watchdog");
@@ -236,13 +236,15 @@ fn vcu_stops_the_car_when_estimates_stop_and_resumes() {
     assert!(driving.at.duration_since(resume) < Duration::from_millis(100));
     terminate(&vcu);
     let before = seen.len();
-    proxy.run(Duration::from_millis(300), true, &mut seen, &mut none);
+    // The braking from about 1 m/s takes about 1 s.
+    proxy.run(Duration::from_millis(3000), true, &mut seen, &mut none);
     let report = json(&vcu.finish(Duration::from_secs(10)));
     assert_eq!(
         seen[before..].last().map(|s| s.cmd.duty_cycle),
         Some(0.0),
         "the last command before the exit is a stop"
     );
+    assert_eq!(report["braking"]["end"], "stopped", "{report}");
     assert!(
         report["stale_stops"].as_u64().expect("stale_stops") >= 1,
         "{report}"
@@ -284,8 +286,9 @@ fn vcu_counts_garbage_duplicates_and_replays_and_goes_on() {
     };
     proxy.run(Duration::from_millis(3000), true, &mut seen, &mut inject);
     terminate(&vcu);
+    // Estimates until the car has braked to a standstill and the service has ended.
     proxy.run(
-        Duration::from_millis(300),
+        Duration::from_millis(3000),
         true,
         &mut seen,
         &mut |_, _, _| Vec::new(),

@@ -38,4 +38,23 @@ pub fn write_lap_table(laps: &[racecars_control::LapRecord], out: &mut dyn Write
     Ok(())
 }
 
+/// The braking to a standstill at the end of a run, for the tables: from what speed, how it
+/// ended, its time, distance and off-track steps.
+pub fn braking_line(b: &racecars_control::BrakingReport) -> String {
+    use racecars_control::BrakingEnd;
+    format!(
+        "{:.2} m/s to {}: {:.2} s, {:.3} m, {} steps off track",
+        b.start_speed_mps,
+        match b.end {
+            Some(BrakingEnd::Stopped) => "a standstill",
+            Some(BrakingEnd::Overdue) => "its time bound, NOT STOPPED (D = 0)",
+            Some(BrakingEnd::Cut) => "a cut, NOT STOPPED (D = 0)",
+            None => "(still braking)",
+        },
+        b.time_s,
+        b.distance_m,
+        b.off_track_steps
+    )
+}
+
 pub use racecars_lab::bench::percentile;

@@ -16,6 +16,8 @@
 //!   repeats the previous command; the command goes through the same bounds check as the
 //!   car link's;
 //! - `vcu simulate`: the recorded state goes to the controller as it is.
+//! - the first step recorded as `finishing` (the run was over and the car braked to a
+//!   standstill on its line) puts the controller in finish mode first, as the run did.
 //! - with the EKF (`racecars.run`'s `estimator`): every estimate the step received goes to a
 //!   filter built with the recorded settings, at its recorded capture time, and each one's
 //!   fused flag and posterior must come out as recorded; the controller's state is the
@@ -255,6 +257,10 @@ pub fn replay<T: Tracker>(
                 }
             }
             driver.obstacles_from_records(&st.obstacles);
+            if st.finishing {
+                // The run was over: it braked in the controller's finish mode from here on.
+                driver.finish();
+            }
             let (_, out) = driver.drive(st.t_s, StateInput::Exact(&m), &setup.track);
             if st.overrun {
                 (last.steering, last.duty_cycle, last.estimate_seq)

@@ -153,6 +153,11 @@ pub struct VcuStep {
     /// step cannot be replayed with the EKF; `vcu replay` says so).
     #[serde(default)]
     pub received_dropped: u32,
+    /// The run was over and the controller braked to a standstill along its line (its finish
+    /// mode, from the first such step on; false in older recordings, which have none). A replay
+    /// asks the controller for finish mode before the first one.
+    #[serde(default)]
+    pub finishing: bool,
 }
 
 /// Estimates a step records at most.
@@ -211,6 +216,7 @@ impl VcuStep {
             truth,
             received,
             received_dropped,
+            finishing,
         } = src;
         self.step = *step;
         self.t_s = *t_s;
@@ -243,6 +249,7 @@ impl VcuStep {
         self.received.clear();
         self.received.extend_from_slice(received);
         self.received_dropped = *received_dropped;
+        self.finishing = *finishing;
     }
 }
 

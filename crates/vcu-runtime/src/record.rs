@@ -184,6 +184,7 @@ pub fn fill_controller<T: Tracker>(
     s.avoid_active = out.avoid.active;
     s.avoid_blocked = out.avoid.blocked;
     s.avoid_stop = out.avoid.stop;
+    s.finishing = out.finish != racecars_control::FinishPhase::Off;
     s.phases_ms.prepare = out.answer.prepare_s * 1e3;
     s.phases_ms.feedback = out.answer.feedback_s * 1e3;
     s.phases_ms.avoid = out.avoid.avoid_s * 1e3;

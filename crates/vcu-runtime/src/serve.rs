@@ -9,8 +9,10 @@
 //! current-thread tokio runtime; the control step itself is synchronous. Loop modes: `clock`
 //! (a step every Ts on the VCU's own clock) or `estimates` (a step per arriving estimate;
 //! when none arrives before the newest turns stale, a step runs anyway so the watchdog stops
-//! the car, and then one every Ts). SIGINT and SIGTERM send D = 0 (steering held) before the
-//! report; so does the end of the lap count or of `duration_s`.
+//! the car, and then one every Ts). The end of the lap count or of `duration_s`, SIGINT and
+//! SIGTERM end the run: the car brakes to a standstill along its line (the controller's finish
+//! mode, [`crate::service`]; a second signal cuts it short), then D = 0 (steering held) is sent
+//! before the report. The watchdog's stop and the e-stop cut the drive at once, braking or not.
 //!
 //! On stderr: `vcu: listening on ADDR` once the estimate socket is bound (scripts and tests
 //! read it to find an ephemeral port), then tracing logs (a line per lap).
@@ -208,6 +210,7 @@ pub fn run(req: &RunRequest, transport: &racecars_transport::TransportArgs) -> R
         stats_every: req.stats_every_s,
         outputs,
         wire,
+        brake_at_end: req.identify.is_none(),
     };
     let (report, outputs) = rt.block_on(async {
         if let Some(t) = driver {
@@ -276,6 +279,9 @@ struct ServeOptions {
     /// The transport `--transport` opened (a Zenoh session is opened before the real-time
     /// flags, so that zenoh's threads do not inherit them).
     wire: Wire,
+    /// Brake to a standstill along the line at the end (not for an identification run, whose
+    /// schedule is not the plan's: it ends with it and the car coasts).
+    brake_at_end: bool,
 }
 
 /// `--record` and `--web`, started.
@@ -321,6 +327,26 @@ fn outputs(
     }))
 }
 
+/// Until the next step is due: the next tick (`clock`), or an estimate of this car (another
+/// car's does not make a step) or the newest turning stale (`estimates`).
+async fn wake<T: Tracker>(svc: &mut Service<T>, mode: LoopMode, tick: &mut tokio::time::Interval) {
+    match mode {
+        LoopMode::Clock => {
+            tick.tick().await;
+        }
+        LoopMode::Estimates => {
+            let until = tokio::time::Instant::now() + svc.idle_timeout();
+            while let Ok(Ok(())) =
+                tokio::time::timeout_at(until, racecars_transport::readable(svc.socket())).await
+            {
+                if svc.prefetch().unwrap_or(true) {
+                    break;
+                }
+            }
+        }
+    }
+}
+
 async fn serve<T: Tracker>(
     cfg_path: &std::path::Path,
     cfg: &RunConfig,
@@ -333,6 +359,7 @@ async fn serve<T: Tracker>(
         stats_every,
         outputs,
         wire,
+        brake_at_end,
     } = opts;
     use tokio::signal::unix::{SignalKind, signal};
     let (socket, zenoh_link): (Endpoint, Option<Box<dyn CarLink>>) = match wire {
@@ -451,38 +478,43 @@ async fn serve<T: Tracker>(
                 None => std::future::pending().await,
             }
         };
-        let wake = async {
-            match cfg.loop_mode {
-                LoopMode::Clock => {
-                    tick.tick().await;
-                }
-                LoopMode::Estimates => {
-                    // Until an estimate of this car arrives (another car's does not make a
-                    // step), or the newest turns stale.
-                    let until = tokio::time::Instant::now() + svc.idle_timeout();
-                    while let Ok(Ok(())) =
-                        tokio::time::timeout_at(until, racecars_transport::readable(svc.socket()))
-                            .await
-                    {
-                        if svc.prefetch().unwrap_or(true) {
-                            break;
-                        }
-                    }
-                }
-            }
-        };
         tokio::select! {
             biased;
             _ = sigint.recv() => break "SIGINT",
             _ = sigterm.recv() => break "SIGTERM",
             _ = until_end => break "duration",
-            _ = wake => {}
+            _ = wake(&mut svc, cfg.loop_mode, &mut tick) => {}
         }
         match svc.step().context("receiving estimates")? {
             StepEnd::Continue => {}
             StepEnd::LapsDone => break "laps",
+            // Only after begin_finish.
+            StepEnd::Finished(_) => break "braking",
         }
     };
+    // The end of the run is not a cut: brake to a standstill along the line first (the
+    // controller's time bound ends it, the watchdog and the e-stop still cut it at once; a
+    // second signal cuts it).
+    if brake_at_end && svc.begin_finish() {
+        tracing::info!("{why}: braking to a standstill");
+        loop {
+            tokio::select! {
+                biased;
+                _ = sigint.recv() => {
+                    svc.cut_finish("SIGINT");
+                    break;
+                }
+                _ = sigterm.recv() => {
+                    svc.cut_finish("SIGTERM");
+                    break;
+                }
+                _ = wake(&mut svc, cfg.loop_mode, &mut tick) => {}
+            }
+            if let StepEnd::Finished(_) = svc.step().context("receiving estimates")? {
+                break;
+            }
+        }
+    }
     svc.stop();
     tracing::info!("{why}: D = 0 sent, exiting");
     // The report first: it reads the web view's counters from the outputs.

@@ -8,12 +8,20 @@
 //! drives again. A step whose work took longer than Ts sends the previous command again and
 //! counts an overrun (as the thesis did). Nothing is allocated per step: the buffers, the
 //! receiver, the controller and the histograms are made at start.
+//!
+//! The end of a run (its laps, its duration, a stop asked for) is not a cut: after
+//! [`Service::begin_finish`] the steps go on in the controller's finish mode
+//! ([`racecars_control::finish`]), braking the car to a standstill along its line, until a step
+//! ends with [`StepEnd::Finished`]: stopped, overdue (the time bound passed: the motor is cut
+//! anyway, with a warning), or cut (the watchdog or an e-stop stopped the car meanwhile, which
+//! they do at once as ever). The braking's steps count no lap; the report's `braking` has them.
 
 use crate::link::{LinkGuard, LinkStats};
 use crate::predict;
 use crate::step::{Driver, StateInput};
 use racecars_control::{
-    CarMeasurement, Controller, Histogram, Percentiles, RunReport, RunStats, Tracker, Watchdog,
+    BrakingEnd, CarMeasurement, Controller, FinishPhase, Histogram, Percentiles, RunReport,
+    RunStats, Tracker, Watchdog,
 };
 use racecars_model::CarParams;
 use racecars_model::body::OrientedBox;
@@ -103,6 +111,8 @@ pub enum StepEnd {
     Continue,
     /// The lap count is reached.
     LapsDone,
+    /// After [`Service::begin_finish`]: the braking is over, as it says (the run ends).
+    Finished(BrakingEnd),
 }
 
 /// The report of `vcu run` (the keys of `vcu simulate`'s and the service's own).
@@ -204,6 +214,8 @@ pub struct Service<T: Tracker> {
     alarms: crate::alarms::Alarms,
     outputs: Option<Outputs>,
     estop_steps: u64,
+    /// Braking to a standstill after the run's end ([`Service::begin_finish`]).
+    finishing: bool,
 }
 
 /// `--record` and `--web`: each step is filled once into `scratch` (sized at start), then
@@ -344,6 +356,43 @@ impl<T: Tracker> Service<T> {
             alarms: crate::alarms::Alarms::default(),
             outputs: p.outputs,
             estop_steps: 0,
+            finishing: false,
+        }
+    }
+
+    /// The run is over (its laps, its duration, a stop asked for): from the next step on, the
+    /// car brakes to a standstill along its line instead of the drive being cut (see the module
+    /// docs); the steps then end with [`StepEnd::Finished`]. False when there is nothing to
+    /// brake, the car not driving (stopped by the watchdog or an e-stop, or not started): the
+    /// caller ends at once.
+    pub fn begin_finish(&mut self) -> bool {
+        if self.finishing {
+            return true;
+        }
+        let (Some(e), true, Some(stats)) = (&self.latest, self.driving, &mut self.stats) else {
+            return false;
+        };
+        let now = secs(self.start, Instant::now());
+        let speed = e.vx.hypot(e.vy);
+        stats.begin_braking(now, speed);
+        self.driver.finish();
+        self.finishing = true;
+        tracing::info!(
+            speed_mps = format!("{speed:.2}"),
+            "the run is over: braking to a standstill along the line"
+        );
+        true
+    }
+
+    /// The braking is given up before a standstill (a second stop request): the caller cuts
+    /// the motor ([`Service::stop`]). Said loudly.
+    pub fn cut_finish(&mut self, why: &str) {
+        if !self.finishing {
+            return;
+        }
+        tracing::warn!("{why} while braking to a standstill: the motor is cut (D = 0)");
+        if let Some(s) = &mut self.stats {
+            s.end_braking(BrakingEnd::Cut);
         }
     }
 
@@ -586,6 +635,17 @@ impl<T: Tracker> Service<T> {
             self.record_stop(now, [secs(t0, t1), secs(t1, t2), secs(t0, t2)]);
             self.interval_stats(now, secs(t0, t2));
             self.check_alarms(t2, now);
+            if self.finishing {
+                // The braking after the end is cut as any driving is: D = 0 at once.
+                tracing::warn!(
+                    "the watchdog or an e-stop stopped the car while it braked to a standstill \
+                     after the run's end: D = 0"
+                );
+                if let Some(s) = &mut self.stats {
+                    s.end_braking(BrakingEnd::Cut);
+                }
+                return Ok(StepEnd::Finished(BrakingEnd::Cut));
+            }
             return Ok(StepEnd::Continue);
         };
         if !self.driving {
@@ -708,6 +768,37 @@ impl<T: Tracker> Service<T> {
                 racecars_control::JUMP_GAP_S
             );
         }
+        if self.finishing {
+            let end = match out.finish {
+                FinishPhase::Stopped => BrakingEnd::Stopped,
+                FinishPhase::Overdue => BrakingEnd::Overdue,
+                _ => return Ok(StepEnd::Continue),
+            };
+            let b = self.stats.as_mut().and_then(|s| {
+                s.end_braking(end);
+                s.braking().copied()
+            });
+            let (t_s, d_m, off) = b.map_or((0.0, 0.0, 0), |b| {
+                (b.time_s, b.distance_m, b.off_track_steps)
+            });
+            if end == BrakingEnd::Stopped {
+                tracing::info!(
+                    time_s = format!("{t_s:.2}"),
+                    distance_m = format!("{d_m:.3}"),
+                    off_track_steps = off,
+                    "stopped on the line"
+                );
+            } else {
+                tracing::warn!(
+                    time_s = format!("{t_s:.2}"),
+                    distance_m = format!("{d_m:.3}"),
+                    speed_mps = format!("{:.2}", m.vx.hypot(m.vy)),
+                    "the braking after the run's end did not reach a standstill within its \
+                     time bound: the motor is cut (D = 0)"
+                );
+            }
+            return Ok(StepEnd::Finished(end));
+        }
         if let Some(lap) = lap {
             tracing::info!(
                 lap = completed,
@@ -763,6 +854,7 @@ impl<T: Tracker> Service<T> {
         st.qp_iterations = 0;
         st.fallback = false;
         (st.avoid_active, st.avoid_blocked, st.avoid_stop) = (false, false, false);
+        st.finishing = false;
         st.off_track = false;
         st.reference.clear();
         st.predicted.clear();

@@ -4,7 +4,9 @@
 //!
 //! On stdout at exit: a table, or with `--json` the report (the keys of `vcu simulate`'s
 //! report, plus `overruns`, `stale_stops`, `datagrams` (the receive counters) and
-//! `phases_ms`).
+//! `phases_ms`). `braking` is the braking to a standstill on the line after the run's end
+//! (laps, duration, SIGINT or SIGTERM; a second signal cuts it): its `end` is `stopped`, or
+//! `overdue` / `cut` when the motor was cut before a standstill.
 
 use anyhow::Result;
 use racecars_vcu_runtime::serve::RunRequest;
@@ -211,6 +213,10 @@ fn print_table(r: &ServiceReport, out: &mut dyn Write) -> Result<()> {
     ];
     for (k, v) in rows {
         writeln!(out, "  {k:<34} {v}")?;
+    }
+    if let Some(b) = &r.run.braking {
+        let line = crate::output::braking_line(b);
+        writeln!(out, "  {:<34} {line}", "braking at the end (estimate)")?;
     }
     if let Some(a) = &r.avoidance {
         writeln!(

@@ -343,19 +343,8 @@ fn print_table(r: &SimulateReport, out: &mut dyn Write) -> Result<()> {
     writeln!(out, "  off-track steps       {}", r.run.off_track_steps)?;
     writeln!(out, "  collisions            {}", r.run.collisions)?;
     if let Some(b) = &r.run.braking {
-        writeln!(
-            out,
-            "  braking at the end    {:.2} m/s to {}: {:.2} s, {:.3} m, {} steps off track",
-            b.start_speed_mps,
-            match b.end {
-                Some(racecars_control::BrakingEnd::Stopped) => "a standstill",
-                Some(racecars_control::BrakingEnd::Overdue) => "the time bound (D = 0)",
-                Some(racecars_control::BrakingEnd::Cut) | None => "a cut (D = 0)",
-            },
-            b.time_s,
-            b.distance_m,
-            b.off_track_steps
-        )?;
+        let line = crate::output::braking_line(b);
+        writeln!(out, "  braking at the end    {line}")?;
     }
     if let Some(g) = r.min_gap_m {
         writeln!(out, "  min gap to obstacles  {:.4} m", g)?;
