@@ -13,9 +13,16 @@
 //! Per-car step time: the controller's CPU time per step (median and p99 per car), and the
 //! wall time of a whole lock-step round (all N controllers and the plant) per car, to show
 //! how the cost grows with N.
+//!
+//! When the race is over (every car finished or timed out, or `--max-time`), every car brakes
+//! to a standstill along its line (the controller's finish mode, as `vcu run` ends), all at
+//! once; `braking` in the report has each car's braking (off-track steps judged on the truth).
 
 use anyhow::{Context, Result, bail};
-use racecars_control::{CarMeasurement, Histogram, NmpcTracker, Percentiles, Tracker};
+use racecars_control::{
+    BrakingEnd, CarMeasurement, FinishPhase, Histogram, NmpcTracker, Percentiles, StepOutcome,
+    Tracker,
+};
 use racecars_lab::lockstep::{Extras, Scenario, StartAt};
 use racecars_nmpc::SlipNmpc;
 use racecars_protocol::{Command, ObstacleList, Timestamp};
@@ -81,10 +88,28 @@ pub struct RaceReport {
     /// Wall time of a lock-step round (every controller and the plant) divided by the number
     /// of cars, ms.
     pub round_ms_per_car: Percentiles,
+    /// Each car's braking to a standstill after the race, by car id (none: it never drove).
+    pub braking: Vec<Option<CarBraking>>,
     /// Simulation time at the end, s.
     pub sim_time_s: f64,
     /// Wall time, s.
     pub wall_time_s: f64,
+}
+
+/// One car's braking to a standstill after the race.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct CarBraking {
+    /// Its true speed when the race was over, m/s.
+    pub start_speed_mps: f64,
+    /// From the end of the race to its last braking step, s.
+    pub time_s: f64,
+    /// Steps with its body over a border while braking (the truth).
+    pub off_track_steps: u64,
+    /// Contacts with other cars that began while it braked.
+    pub contacts: u64,
+    /// How it ended (`stopped`; `overdue`: its controller's time bound passed, D = 0; `cut`:
+    /// the braking's own bound in this loop).
+    pub end: BrakingEnd,
 }
 
 /// The default paces: 0.7 on pole to 1.0 last, evenly (one car: 1.0).
@@ -95,6 +120,48 @@ pub fn default_paces(n: usize) -> Vec<f64> {
     (0..n)
         .map(|k| 0.7 + 0.3 * k as f64 / (n - 1) as f64)
         .collect()
+}
+
+/// One control step of car `k` at `t` on its freshest estimate, its command sent to the world;
+/// none before its first estimate.
+fn step_car(
+    r: &mut Racer,
+    k: usize,
+    world: &mut World,
+    track: &racecars_track::Track,
+    t: f64,
+) -> Option<StepOutcome> {
+    let truth = world.car_state(k);
+    while let Some(e) = world.pop_estimate_of(k) {
+        r.driver
+            .filter_mut()
+            .on_estimate(&e, e.capture_time.as_secs_f64());
+        let m = racecars_control::state_from_estimate(&e, truth.steering, truth.duty_cycle);
+        r.last = Some((m, e.obstacles));
+    }
+    let (m, list) = r.last.as_ref()?;
+    r.driver.obstacles_from_list(list);
+    let input = StateInput::Estimated {
+        measured: m,
+        latency_s: 0.0,
+    };
+    let (_, o) = r.driver.drive(t, input, track);
+    r.cpu
+        .record(o.answer.cpu_s + o.avoid.avoid_s + o.avoid.plan_s);
+    r.seq += 1;
+    r.driver
+        .on_command(t, o.answer.steering, o.answer.duty_cycle);
+    world.command_car(
+        k,
+        &Command {
+            seq: r.seq,
+            steering: o.answer.steering,
+            duty_cycle: o.answer.duty_cycle,
+            estimate_seq: r.seq,
+            issue_time: Timestamp::from_secs_f64(t),
+        },
+    );
+    Some(o)
 }
 
 struct Racer {
@@ -199,7 +266,6 @@ pub fn race(args: &Args) -> Result<RaceReport> {
         // VCU that gets no estimates until then does in `scripts/race`): D = 0.
         let racing = director.phase() == racecars_simulator::race::Phase::Racing;
         for (k, r) in racers.iter_mut().enumerate() {
-            let truth = world.car_state(k);
             if !racing {
                 while world.pop_estimate_of(k).is_some() {}
                 world.command_car(
@@ -215,38 +281,10 @@ pub fn race(args: &Args) -> Result<RaceReport> {
                 director.on_command(k);
                 continue;
             }
-            while let Some(e) = world.pop_estimate_of(k) {
-                r.driver
-                    .filter_mut()
-                    .on_estimate(&e, e.capture_time.as_secs_f64());
-                let m = racecars_control::state_from_estimate(&e, truth.steering, truth.duty_cycle);
-                r.last = Some((m, e.obstacles));
-            }
-            let Some((m, list)) = &r.last else {
+            let Some(o) = step_car(r, k, &mut world, &track, t) else {
                 continue;
             };
-            r.driver.obstacles_from_list(list);
-            let input = StateInput::Estimated {
-                measured: m,
-                latency_s: 0.0,
-            };
-            let (_, o) = r.driver.drive(t, input, &track);
-            r.cpu
-                .record(o.answer.cpu_s + o.avoid.avoid_s + o.avoid.plan_s);
             active[k] = o.avoid.active;
-            r.seq += 1;
-            r.driver
-                .on_command(t, o.answer.steering, o.answer.duty_cycle);
-            world.command_car(
-                k,
-                &Command {
-                    seq: r.seq,
-                    steering: o.answer.steering,
-                    duty_cycle: o.answer.duty_cycle,
-                    estimate_seq: r.seq,
-                    issue_time: Timestamp::from_secs_f64(t),
-                },
-            );
             director.on_command(k);
         }
         let dt = world.dt();
@@ -278,11 +316,89 @@ pub fn race(args: &Args) -> Result<RaceReport> {
             }
         }
     }
+    // The race is over: every car that drove brakes to a standstill along its line, as `vcu
+    // run` ends (the director has its result already).
+    let result = director.result(&world);
+    let t_end = world.time();
+    let mut braking: Vec<Option<CarBraking>> = racers
+        .iter_mut()
+        .enumerate()
+        .map(|(k, r)| {
+            r.last.as_ref()?;
+            r.driver.finish();
+            let c = world.car_state(k);
+            Some(CarBraking {
+                start_speed_mps: c.vx.hypot(c.vy),
+                time_s: 0.0,
+                off_track_steps: 0,
+                // Counted from the race's total: the difference is the braking's.
+                contacts: world.car_stats(k).collisions,
+                end: BrakingEnd::Cut,
+            })
+        })
+        .collect();
+    let mut over = vec![false; n];
+    // The controllers' own time bounds end it; this one only guards the loop.
+    while over.iter().zip(&braking).any(|(o, b)| !o && b.is_some()) && world.time() < t_end + 60.0 {
+        let t = world.time();
+        for (k, r) in racers.iter_mut().enumerate() {
+            let (false, Some(b)) = (over[k], braking[k].as_mut()) else {
+                continue;
+            };
+            let Some(o) = step_car(r, k, &mut world, &track, t) else {
+                continue;
+            };
+            b.time_s = t - t_end;
+            match o.finish {
+                FinishPhase::Stopped => (over[k], b.end) = (true, BrakingEnd::Stopped),
+                FinishPhase::Overdue => (over[k], b.end) = (true, BrakingEnd::Overdue),
+                _ => {}
+            }
+        }
+        world.advance_to(t + ts);
+        for (k, b) in braking.iter_mut().enumerate() {
+            if let (false, Some(b)) = (over[k], b.as_mut()) {
+                b.off_track_steps += u64::from(world.is_car_off_track(k));
+            }
+        }
+        if let Some(w) = &mut trace {
+            for k in 0..n {
+                let c = world.car_state(k);
+                let (s, off) = world.car_k_on_track(k);
+                writeln!(
+                    w,
+                    "{:.3},{k},{:.5},{:.5},{:.5},{:.4},{:.4},{:.5},{},0",
+                    world.time(),
+                    c.x,
+                    c.y,
+                    c.yaw,
+                    c.vx,
+                    s,
+                    off,
+                    u8::from(world.is_car_off_track(k)),
+                )?;
+            }
+        }
+    }
+    for (k, b) in braking.iter_mut().enumerate() {
+        if let Some(b) = b {
+            b.contacts = world.car_stats(k).collisions - b.contacts;
+        }
+        if let Some(b) = b
+            && b.end != BrakingEnd::Stopped
+        {
+            tracing::warn!(
+                "car {k}: the braking after the race did not reach a standstill ({:?}): D = 0",
+                b.end
+            );
+        }
+    }
     if let Some(w) = &mut trace {
         w.flush()?;
     }
     Ok(RaceReport {
-        race: director.result(&world),
+        race: result,
+        braking,
         paces,
         step_ms: racers.iter().map(|r| Percentiles::from(&r.cpu)).collect(),
         round_ms_per_car: Percentiles::from(&round),
@@ -306,6 +422,17 @@ fn print_report(r: &RaceReport, out: &mut dyn Write) -> Result<()> {
     writeln!(out, "  controller step, ms (median / p99) by car:")?;
     for (k, p) in r.step_ms.iter().enumerate() {
         writeln!(out, "    car {k}: {:.3} / {:.3}", p.median, p.p99)?;
+    }
+    writeln!(out, "  braking after the race by car:")?;
+    for (k, b) in r.braking.iter().enumerate() {
+        match b {
+            Some(b) => writeln!(
+                out,
+                "    car {k}: {:.2} m/s, {:?} after {:.2} s, {} steps off track, {} contacts",
+                b.start_speed_mps, b.end, b.time_s, b.off_track_steps, b.contacts
+            )?,
+            None => writeln!(out, "    car {k}: did not drive")?,
+        }
     }
     writeln!(
         out,
