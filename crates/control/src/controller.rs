@@ -345,15 +345,16 @@ impl<T: Tracker> Controller<T> {
                 r.failures += 1;
             }
         }
-        // A plan with a dynamic optimum's state (the minimum-time plan) is followed from the
-        // car's own speed up to the plan's (see Reference::sample_catching_up): at the limit a
-        // standing start asked for flying-lap speed leaves the line.
+        // Every plan is followed from the car's own speed up to the plan's (see
+        // Reference::sample_catching_up): a plan at the limit starts at flying-lap speed, and a
+        // standing start asked for it falls behind its reference and cuts across the track to
+        // catch up (a plan with a dynamic optimum's state has it scaled to the lower speed).
         let sampled = if self.finish.is_on() {
             // The run is over: the braking profile along the path followed until now.
             let (len, global) = (track.length(), &self.reference);
             self.finish
                 .reference_into(t, m, pr.s, ts, n, len, global, &mut self.buf)
-        } else if reference.has_state() {
+        } else {
             let (model, duty) = (&self.model, self.car.limits.duty_cycle.hi);
             // The model's own v_x' on a straight at full duty (drive force after the friction
             // ellipse, rolling resistance and drag).
@@ -367,8 +368,6 @@ impl<T: Tracker> Controller<T> {
                 wheelbase_m: self.car.chassis.wheelbase_m(),
             };
             reference.sample_catching_up(pr.s, t, ts, n, speed, &catch_up, &mut self.buf)
-        } else {
-            reference.sample_into(pr.s, t, ts, n, &mut self.buf)
         };
         if sampled.is_err() {
             // Only non-finite input fails; the state was checked by the caller, so this is
