@@ -160,6 +160,8 @@ fn a_signal_brakes_and_a_second_one_cuts_the_braking() {
     std::thread::sleep(Duration::from_secs(2));
     vcu.terminate();
     vcu.wait_for_stderr("SIGTERM: braking to a standstill", Duration::from_secs(10));
+    // Some braking steps (the braking from about 1 m/s takes about 0.7 s), then the second.
+    std::thread::sleep(Duration::from_millis(150));
     vcu.terminate();
     let (status, out, err) = vcu.outcome(Duration::from_secs(30));
     sim.terminate();
