@@ -145,7 +145,16 @@ impl<const NG: usize> RowSide<NG> {
         self.z2[i] = l2;
         if is_soft(l1, l2) {
             // The soft slack takes up what the start violates: c = c0 + s = t >= margin.
-            let s = margin.max(margin - c0);
+            // Where the start holds the row, it starts small, at mu0 over its price: with
+            // lambda_s near that price (r_s = 0 below), s lambda_s is then mu0 as every other
+            // pair's, where a slack at `margin` would start the complementarity 1e4 times
+            // higher and cost the IPM several iterations to bring down.
+            let s_holds = (mu0 / (l1 + l2 * margin).max(mu0 / margin)).clamp(1e-9, margin);
+            let s = if c0 >= margin {
+                s_holds
+            } else {
+                margin - c0 + s_holds
+            };
             self.soft[i] = 1.0;
             self.s[i] = s;
             self.t[i] = c0 + s;
