@@ -262,30 +262,17 @@ impl<T: Tracker> Controller<T> {
                 .filter(|p| self.predicted_ok && p[0].is_finite() && p[1].is_finite());
             let q = &self.buf[k];
             let p = predicted.map_or(Vec2::new(q.x, q.y), |p| Vec2::new(p[0], p[1]));
-            let pr = track.project(p, Some(hint));
-            hint = pr.s;
-            let smp = track.sample(pr.s);
-            let mut left = smp.width_left;
-            let mut right = smp.width_right;
+            let (mut b, s) = stage_border(track, p, hint);
+            hint = s;
             if let Some((nw, spacing)) = narrow {
-                let d = track.delta_s(s_car, pr.s).max(0.0) / spacing;
+                let d = track.delta_s(s_car, s).max(0.0) / spacing;
                 let (i0, i1) = (d.floor() as usize, d.ceil() as usize);
                 for w in nw.iter().filter(|w| w.index == i0 || w.index == i1) {
-                    right = right.min(track.offset_of_alpha(pr.s, w.lo) + half_width);
-                    left = left.min(-track.offset_of_alpha(pr.s, w.hi) + half_width);
+                    b.right = b.right.min(track.offset_of_alpha(s, w.lo) + half_width);
+                    b.left = b.left.min(-track.offset_of_alpha(s, w.hi) + half_width);
                 }
             }
-            // The track's normal points right; the tracker's to the left.
-            self.borders.push(racecars_nmpc::StageBorder {
-                x: smp.position.x,
-                y: smp.position.y,
-                nx: -smp.normal.x,
-                ny: -smp.normal.y,
-                left,
-                right,
-                kappa: smp.curvature,
-                margin: 0.0,
-            });
+            self.borders.push(b);
         }
     }
 
@@ -410,6 +397,26 @@ impl<T: Tracker> Controller<T> {
             finish: self.finish.phase(),
         }
     }
+}
+
+/// The track's border slab where `p` projects on `track` (searching from arc length `hint`):
+/// the centre-line point, the normal to the left, the widths and the curvature there; and the
+/// arc length.
+pub fn stage_border(track: &Track, p: Vec2, hint: f64) -> (racecars_nmpc::StageBorder, f64) {
+    let pr = track.project(p, Some(hint));
+    let smp = track.sample(pr.s);
+    // The track's normal points right; the tracker's to the left.
+    let b = racecars_nmpc::StageBorder {
+        x: smp.position.x,
+        y: smp.position.y,
+        nx: -smp.normal.x,
+        ny: -smp.normal.y,
+        left: smp.width_left,
+        right: smp.width_right,
+        kappa: smp.curvature,
+        margin: 0.0,
+    };
+    (b, pr.s)
 }
 
 /// Feed one step's outcome into the run statistics.

@@ -14,7 +14,8 @@ pub mod watchdog;
 
 pub use avoidance::{AvoidStats, AvoidStep, Avoidance, obstacles_into};
 pub use controller::{
-    CarMeasurement, Controller, Replanner, StepOutcome, Tracker, TrackerAnswer, state_from_estimate,
+    CarMeasurement, Controller, Replanner, StepOutcome, Tracker, TrackerAnswer, stage_border,
+    state_from_estimate,
 };
 pub use finish::{Finish, FinishPhase, STOP_SPEED_MPS};
 pub use histogram::{Histogram, Percentiles};

@@ -55,7 +55,7 @@ pub fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank - 1]
 }
 
-/// One row: a model at one horizon.
+/// One row: a model at one horizon, with or without the track's borders as rows of the QP.
 #[derive(Debug, Serialize)]
 pub struct Row {
     /// `slip` or `kinematic`.
@@ -63,6 +63,11 @@ pub struct Row {
     /// The horizon.
     #[serde(rename = "N")]
     pub n: usize,
+    /// Whether the track's borders were rows of the QP (filled every step at the predicted
+    /// stages, as the controller does).
+    pub borders: bool,
+    /// Steps whose plan accepted a border violation (a soft slack above 0.1 mm).
+    pub border_slack_steps: usize,
     /// Steps timed.
     pub steps: usize,
     /// Wall-clock step time, ms: median, p99, max.
@@ -121,6 +126,7 @@ fn run_one<M: TrackingModel<NX>, const NX: usize>(
     track: &Track,
     speed: f64,
     steps: usize,
+    borders: bool,
 ) -> anyhow::Result<Row> {
     let n = nmpc.horizon();
     let ts = nmpc.sample_time();
@@ -142,6 +148,7 @@ fn run_one<M: TrackingModel<NX>, const NX: usize>(
     );
     let mut iters = Vec::with_capacity(steps);
     let mut not_solved = 0;
+    let mut slack_steps = 0;
     let mut err_sum = 0.0;
     for i in 0..steps {
         let c = world.car();
@@ -153,6 +160,23 @@ fn run_one<M: TrackingModel<NX>, const NX: usize>(
         };
         s_hint = track.project(Vec2::new(px, py), Some(s_hint)).s;
         fill_along_path(&mut reference, s_hint, ts, |s| centre(track, s), |_| speed);
+        if borders {
+            // As the controller does: at each stage's predicted position (the last plan one
+            // sample on), the reference's before the first plan.
+            let mut hint = s_hint;
+            for k in 0..=n {
+                let p = if i == 0 {
+                    let r = reference.stages()[k];
+                    Vec2::new(r.x, r.y)
+                } else {
+                    let x = nmpc.predicted_state((k + 1).min(n));
+                    Vec2::new(x[0], x[1])
+                };
+                let (b, s) = racecars_control::stage_border(track, p, hint);
+                hint = s;
+                reference.borders_mut()[k] = b;
+            }
+        }
         let m = Measurement {
             x: c.x,
             y: c.y,
@@ -176,6 +200,9 @@ fn run_one<M: TrackingModel<NX>, const NX: usize>(
         if r.status != StepStatus::Solved {
             not_solved += 1;
         }
+        if r.border_slack_m > 1e-4 {
+            slack_steps += 1;
+        }
         let r0 = reference.stages()[0];
         err_sum += (r0.x - c.x).hypot(r0.y - c.y);
         world.command(&Command {
@@ -194,6 +221,8 @@ fn run_one<M: TrackingModel<NX>, const NX: usize>(
     Ok(Row {
         model: M::NAME,
         n,
+        borders,
+        border_slack_steps: slack_steps,
         steps,
         median_ms: percentile(&wall, 0.5),
         p99_ms: percentile(&wall, 0.99),
@@ -227,26 +256,31 @@ pub fn nmpc(args: &NmpcBench) -> anyhow::Result<Report> {
     let mut rows = Vec::new();
     for model in ["slip", "kinematic"] {
         for &n in &args.horizons {
-            let mut preset = base.clone();
-            preset.horizon = n;
-            let row = if model == "slip" {
-                run_one(
-                    SlipNmpc::new(&car, &preset)?,
-                    &car,
-                    &track,
-                    args.speed,
-                    args.steps,
-                )?
-            } else {
-                run_one(
-                    KinematicNmpc::new(&car, &preset)?,
-                    &car,
-                    &track,
-                    args.speed,
-                    args.steps,
-                )?
-            };
-            rows.push(row);
+            for borders in [false, true] {
+                let mut preset = base.clone();
+                preset.horizon = n;
+                preset.track.enabled = borders;
+                let row = if model == "slip" {
+                    run_one(
+                        SlipNmpc::new(&car, &preset)?,
+                        &car,
+                        &track,
+                        args.speed,
+                        args.steps,
+                        borders,
+                    )?
+                } else {
+                    run_one(
+                        KinematicNmpc::new(&car, &preset)?,
+                        &car,
+                        &track,
+                        args.speed,
+                        args.steps,
+                        borders,
+                    )?
+                };
+                rows.push(row);
+            }
         }
     }
     let report = Report {

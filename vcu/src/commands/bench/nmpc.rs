@@ -92,9 +92,10 @@ pub fn run(args: &NmpcArgs, out: &mut impl Write) -> anyhow::Result<()> {
     )?;
     writeln!(
         out,
-        "{:<10} {:>3} | {:>7} {:>7} {:>7} | {:>7} {:>7} | {:>6} | {:>6} {:>6} | {:>5} {:>4} | {:>6} {:>7} {:>5}",
+        "{:<10} {:>3} {:>7} | {:>7} {:>7} {:>7} | {:>7} {:>7} | {:>6} | {:>6} {:>6} | {:>5} {:>4} | {:>6} {:>7} {:>5} {:>6}",
         "model",
         "N",
+        "borders",
         "median",
         "p99",
         "max",
@@ -107,19 +108,37 @@ pub fn run(args: &NmpcArgs, out: &mut impl Write) -> anyhow::Result<()> {
         "max",
         "failed",
         "E_rr mm",
-        "off"
+        "off",
+        "slack"
     )?;
     writeln!(
         out,
-        "{:<10} {:>3} | {:>7} {:>7} {:>7} | {:>7} {:>7} | {:>6} | {:>6} {:>6} | {:>5} {:>4} | {:>6} {:>7} {:>5}",
-        "", "", "ms", "ms", "ms", "ms", "ms", "%", "ms", "ms", "med", "", "steps", "", "steps"
+        "{:<10} {:>3} {:>7} | {:>7} {:>7} {:>7} | {:>7} {:>7} | {:>6} | {:>6} {:>6} | {:>5} {:>4} | {:>6} {:>7} {:>5} {:>6}",
+        "",
+        "",
+        "",
+        "ms",
+        "ms",
+        "ms",
+        "ms",
+        "ms",
+        "%",
+        "ms",
+        "ms",
+        "med",
+        "",
+        "steps",
+        "",
+        "steps",
+        "steps"
     )?;
     for r in &report.rows {
         writeln!(
             out,
-            "{:<10} {:>3} | {:>7.3} {:>7.3} {:>7.3} | {:>7.3} {:>7.3} | {:>6.2} | {:>6.3} {:>6.3} | {:>5.0} {:>4} | {:>6} {:>7.2} {:>5}",
+            "{:<10} {:>3} {:>7} | {:>7.3} {:>7.3} {:>7.3} | {:>7.3} {:>7.3} | {:>6.2} | {:>6.3} {:>6.3} | {:>5.0} {:>4} | {:>6} {:>7.2} {:>5} {:>6}",
             r.model,
             r.n,
+            if r.borders { "on" } else { "off" },
             r.median_ms,
             r.p99_ms,
             r.max_ms,
@@ -132,7 +151,8 @@ pub fn run(args: &NmpcArgs, out: &mut impl Write) -> anyhow::Result<()> {
             r.qp_iterations_max,
             r.not_solved,
             1e3 * r.err_mean_m,
-            r.off_track_steps
+            r.off_track_steps,
+            r.border_slack_steps
         )?;
     }
     Ok(())
