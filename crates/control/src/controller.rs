@@ -57,6 +57,9 @@ pub struct TrackerAnswer {
     pub qp_iterations: u32,
     /// Whether the tracker is on a fallback (shifted previous solution or stop).
     pub fallback: bool,
+    /// The largest border violation its plan accepts over the horizon, m (0: none, or a
+    /// tracker without borders).
+    pub border_slack_m: f64,
 }
 
 /// A trajectory tracker: the NMPC of thesis section 3.3, or its no-slip baseline.

@@ -90,6 +90,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Tracker for NmpcTracker<M, NX> {
             cpu_s: cpu.max(0.0),
             qp_iterations: r.qp_iterations,
             fallback: !matches!(r.status, StepStatus::Solved) || !self.reference_ok,
+            border_slack_m: r.border_slack_m,
         }
     }
 

@@ -337,7 +337,7 @@ pub fn run_loop<T: Tracker>(
     if let Some(w) = trace.as_deref_mut() {
         writeln!(
             w,
-            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms,avoid_active,avoid_blocked,avoid_stop,gap_m,off_track,obstacle_x_m,obstacle_y_m,braking"
+            "t_s,x_m,y_m,yaw_rad,vx_mps,vy_mps,yaw_rate_radps,x_ref_m,y_ref_m,v_ref_mps,steering_rad,duty_cycle,s_m,offset_m,e_rr_m,step_ms,avoid_active,avoid_blocked,avoid_stop,gap_m,off_track,obstacle_x_m,obstacle_y_m,braking,qp_iterations,fallback,border_slack_m"
         )?;
     }
     loop {
@@ -539,7 +539,7 @@ pub fn run_loop<T: Tracker>(
             });
             writeln!(
                 w,
-                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{},{},{},{:.4},{},{:.5},{:.5},{}",
+                "{:.3},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{},{},{},{:.4},{},{:.5},{:.5},{},{},{},{:.5}",
                 t,
                 car.x,
                 car.y,
@@ -564,6 +564,9 @@ pub fn run_loop<T: Tracker>(
                 nearest.map_or(f64::NAN, |o| o.pose.x),
                 nearest.map_or(f64::NAN, |o| o.pose.y),
                 u8::from(braking),
+                out.answer.qp_iterations,
+                u8::from(out.answer.fallback),
+                out.answer.border_slack_m,
             )?;
         }
         if braking {
@@ -579,7 +582,7 @@ pub fn run_loop<T: Tracker>(
             if let Some(end) = end {
                 if end != BrakingEnd::Stopped {
                     tracing::warn!(
-                        "the braking at the end did not bring the car to a standstill                          ({end:?}, at {:.2} m/s): D = 0",
+                        "the braking at the end did not bring the car to a standstill ({end:?}, at {:.2} m/s): D = 0",
                         world.car().vx
                     );
                 }

@@ -159,7 +159,10 @@ fn a_car_outside_the_border_gets_a_plan_back_inside() {
     nmpc.prepare(&r).expect("reference");
     let rep = nmpc.feedback(&m);
     assert_eq!(rep.status, racecars_nmpc::StepStatus::Solved);
-    assert!(rep.border_slack_m > 0.01, "the plan admits it starts outside");
+    assert!(
+        rep.border_slack_m > 0.01,
+        "the plan admits it starts outside"
+    );
     let y_end = nmpc.predicted_state(n)[1];
     assert!(y_end <= 0.045 + 1e-3, "the plan ends at {y_end} m");
 }
@@ -177,7 +180,12 @@ fn borders_off_in_the_preset_leave_the_rows_out() {
         r.borders_mut()[k] = border_at(x, 0.06, 0.06, 0.0, 0.0);
     }
     nmpc.prepare(&r).expect("reference");
-    assert!(nmpc.qp().stages.iter().all(|s| s.g_lo[0] == f64::NEG_INFINITY));
+    assert!(
+        nmpc.qp()
+            .stages
+            .iter()
+            .all(|s| s.g_lo[0] == f64::NEG_INFINITY)
+    );
     // A bad border is a refused reference, as a NaN in the stages is.
     let mut bad = r.clone();
     bad.borders_mut()[3].nx = f64::NAN;
