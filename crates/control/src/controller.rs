@@ -80,6 +80,17 @@ pub trait Tracker {
     fn set_borders(&mut self, borders: &[racecars_nmpc::StageBorder]) {
         let _ = borders;
     }
+    /// The standard deviations of the state `[X, Y, phi, v_x, v_y, omega]` the coming step
+    /// is given (the estimator's; `None`: it has none), for the borders' uncertainty margin.
+    fn set_state_std(&mut self, std: Option<[f64; 6]>) {
+        let _ = std;
+    }
+    /// The position block `[S_xx, S_xy, S_yy]` of the state covariance the tracker
+    /// propagated to stage `k` (m^2; none for a tracker without an uncertainty margin).
+    fn position_covariance(&self, k: usize) -> Option<[f64; 3]> {
+        let _ = k;
+        None
+    }
     /// The predicted trajectory's stage `k = 0..=N` after the last feedback: x, y (m),
     /// heading (rad), forward speed (m/s); none for a tracker that does not predict (for the
     /// recordings).
@@ -236,6 +247,12 @@ impl<T: Tracker> Controller<T> {
     /// Finish mode: its start, deadline and path.
     pub fn finisher(&self) -> &Finish {
         &self.finish
+    }
+
+    /// The standard deviations of the state the coming steps are given (the estimator's;
+    /// `None`: none), for the tracker's uncertainty margin on the borders.
+    pub fn set_state_std(&mut self, std: Option<[f64; 6]>) {
+        self.tracker.set_state_std(std);
     }
 
     /// The track's borders at the stages of the last step (what the tracker was given).

@@ -98,6 +98,14 @@ impl<M: TrackingModel<NX>, const NX: usize> Tracker for NmpcTracker<M, NX> {
         self.nmpc.reset();
     }
 
+    fn position_covariance(&self, k: usize) -> Option<[f64; 3]> {
+        (k <= self.nmpc.horizon()).then(|| self.nmpc.position_covariance(k))
+    }
+
+    fn set_state_std(&mut self, std: Option<[f64; 6]>) {
+        self.nmpc.set_state_std(std);
+    }
+
     fn set_borders(&mut self, borders: &[racecars_nmpc::StageBorder]) {
         for (b, new) in self.reference.borders_mut().iter_mut().zip(borders) {
             *b = *new;

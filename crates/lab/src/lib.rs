@@ -15,6 +15,7 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod calibration;
 pub mod charts;
 pub mod experiment;
 pub mod identify;

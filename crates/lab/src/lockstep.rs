@@ -288,6 +288,9 @@ pub struct LoopResult {
     /// With [`LoopOptions::keep_path`]: after each step, the time and the true state (t, x,
     /// y, yaw, v_x, v_y, yaw rate) and whether the car was off the track.
     pub path: Vec<([f64; 7], bool)>,
+    /// With a preset's `violation_probability`: the borders' uncertainty margin against
+    /// where the car truly went ([`crate::calibration`]).
+    pub calibration: Option<crate::calibration::CalibrationReport>,
 }
 
 /// Run the closed loop with `tracker` until `laps` laps or `max_time`.
@@ -318,6 +321,9 @@ pub fn run_loop<T: Tracker>(
     let mut avoid_h = racecars_control::Histogram::new();
     let mut plan_h = racecars_control::Histogram::new();
     let ctl = setup.controller(tracker, replan)?;
+    let mut calibration = setup.preset.track.violation_probability.map(|p| {
+        crate::calibration::Calibration::new(p, racecars_nmpc::config::normal_upper_quantile(p), ts)
+    });
     let mut snapshot: Option<serde_json::Value> = None;
     let mut obstacle_track: Vec<[f64; 6]> = Vec::new();
     let mut fallbacks = 0u64;
@@ -354,6 +360,9 @@ pub fn run_loop<T: Tracker>(
         let t = world.time();
         let car = world.car();
         let truth = car;
+        if let Some(c) = &mut calibration {
+            c.truth(t, truth.x, truth.y);
+        }
         let m = if estimates {
             while let Some(e) = world.pop_estimate() {
                 driver
@@ -402,6 +411,23 @@ pub fn run_loop<T: Tracker>(
         } else {
             driver.drive(t, StateInput::Exact(&m), &setup.track).1
         };
+        if let Some(c) = &mut calibration {
+            let ctl = driver.controller();
+            let (tr, borders) = (ctl.tracker(), ctl.last_borders());
+            c.plan(
+                t,
+                (1..=horizon).map(|k| {
+                    let (Some(p), Some(cov), Some(b)) =
+                        (tr.predicted(k), tr.position_covariance(k), borders.get(k))
+                    else {
+                        return [0.0; 5];
+                    };
+                    let var =
+                        b.nx * b.nx * cov[0] + 2.0 * b.nx * b.ny * cov[1] + b.ny * b.ny * cov[2];
+                    [p[0], p[1], b.nx, b.ny, var.max(0.0).sqrt()]
+                }),
+            );
+        }
         let braking = stats.braking().is_some();
         let step_s = step_start.elapsed().as_secs_f64();
         if let Some(g) = grid {
@@ -613,5 +639,8 @@ pub fn run_loop<T: Tracker>(
         min_gap_m: world.stats().min_gap_m,
         avoidance,
         path,
+        calibration: calibration
+            .as_ref()
+            .map(crate::calibration::Calibration::report),
     })
 }

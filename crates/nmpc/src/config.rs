@@ -73,6 +73,15 @@ pub struct TrackRows {
     /// from the state's uncertainty is set for (`violation_probability`; none: no such
     /// margin). The margin is `z sqrt(n' Sigma_k n)` with `z` its normal quantile.
     pub violation_probability: Option<f64>,
+    /// The standard deviations of `[X, Y, phi, v_x, v_y, omega]` assumed for the state when
+    /// the estimator gives none (`state_std`: the pass-through of the VPU's estimate, measured
+    /// offline with `vpu eval`; none: no margin then).
+    pub state_std: Option<[f64; 6]>,
+    /// The model's error as white noise on `[X, Y, phi, v_x, v_y, omega]` per square root of a
+    /// second (`process_std`; default the EKF's: 0.005 m, 0.01 rad, 0.2 m/s^2 twice, 1
+    /// rad/s^2): it grows the covariance along the horizon by `diag(process_std^2) Ts` a
+    /// stage.
+    pub process_std: [f64; 6],
 }
 
 impl Default for TrackRows {
@@ -85,6 +94,8 @@ impl Default for TrackRows {
             soft_l2: 1e6,
             margin_m: 0.0,
             violation_probability: None,
+            state_std: None,
+            process_std: [0.005, 0.005, 0.01, 0.2, 0.2, 1.0],
         }
     }
 }
@@ -152,6 +163,8 @@ struct RawTrack {
     soft_l2: Option<Spanned<f64>>,
     margin_m: Option<Spanned<f64>>,
     violation_probability: Option<Spanned<f64>>,
+    state_std: Option<Spanned<Vec<f64>>>,
+    process_std: Option<Spanned<Vec<f64>>>,
 }
 
 #[derive(Deserialize)]
@@ -432,6 +445,12 @@ impl Preset {
                 }
                 track.violation_probability = Some(p);
             }
+            if let Some(v) = &t.state_std {
+                track.state_std = Some(cx.array::<6>(v, "track.state_std", false)?);
+            }
+            if let Some(v) = &t.process_std {
+                track.process_std = cx.array::<6>(v, "track.process_std", false)?;
+            }
         }
         Ok(Preset {
             name: raw.name,
@@ -525,6 +544,20 @@ impl Preset {
                 return Err(bad(key, format!("{v} is not a finite nonnegative number")));
             }
         }
+        if !t.process_std.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            return Err(bad(
+                "track.process_std",
+                format!("{:?} has a negative or non-finite value", t.process_std),
+            ));
+        }
+        if let Some(sd) = t.state_std
+            && !sd.iter().all(|v| v.is_finite() && *v >= 0.0)
+        {
+            return Err(bad(
+                "track.state_std",
+                format!("{sd:?} has a negative or non-finite value"),
+            ));
+        }
         if let Some(p) = t.violation_probability
             && !(p > 0.0 && p < 0.5)
         {
@@ -556,5 +589,76 @@ pub fn default_qp_settings() -> QpSettings {
         tol_equality: 1e-6,
         tol_complementarity: 1e-6,
         ..QpSettings::default()
+    }
+}
+
+/// The standard normal's upper quantile: `z` with `P(Z > z) = p`, for `0 < p < 0.5` (to
+/// about 1e-9, by bisection on `erfc`).
+pub fn normal_upper_quantile(p: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 40.0f64);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if 0.5 * erfc(mid / std::f64::consts::SQRT_2) > p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The complementary error function, by its continued fraction for large `x` and the Taylor
+/// series of `erf` for small (relative error below 1e-12 on `[0, 30]`).
+pub fn erfc(x: f64) -> f64 {
+    if x < 0.0 {
+        return 2.0 - erfc(-x);
+    }
+    if x < 2.0 {
+        // erf(x) = 2/sqrt(pi) sum (-1)^n x^(2n+1) / (n! (2n+1))
+        let mut term = x;
+        let mut sum = x;
+        let x2 = x * x;
+        for n in 1..200 {
+            term *= -x2 / n as f64;
+            let add = term / (2 * n + 1) as f64;
+            sum += add;
+            if add.abs() < 1e-17 * sum.abs() {
+                break;
+            }
+        }
+        1.0 - 2.0 / std::f64::consts::PI.sqrt() * sum
+    } else {
+        // erfc(x) = exp(-x^2)/sqrt(pi) * 1/(x + 1/2/(x + 1/(x + 3/2/(x + ...))))
+        let mut f = x;
+        for n in (1..120).rev() {
+            f = x + (n as f64 * 0.5) / f;
+        }
+        (-x * x).exp() / std::f64::consts::PI.sqrt() / f
+    }
+}
+
+#[cfg(test)]
+mod quantile_tests {
+    use super::*;
+
+    #[test]
+    fn normal_quantiles_and_erfc() {
+        // Tabulated values of the standard normal.
+        for (p, z) in [
+            (0.05, 1.6448536270),
+            (0.01, 2.3263478740),
+            (0.001, 3.0902323062),
+            (0.25, 0.6744897502),
+        ] {
+            assert!(
+                (normal_upper_quantile(p) - z).abs() < 1e-8,
+                "p {p}: {}",
+                normal_upper_quantile(p)
+            );
+        }
+        // Both branches of erfc meet at 2.
+        assert!((erfc(2.0 - 1e-12) - erfc(2.0)).abs() < 1e-12);
+        assert!((erfc(1.0) - 0.157_299_207_050_285_13).abs() < 1e-14);
+        assert!((erfc(3.0) - 2.209_049_699_858_544e-5).abs() < 1e-17);
     }
 }

@@ -5,7 +5,7 @@
 use std::f64::consts::TAU;
 use std::time::{Duration, Instant};
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 use racecars_model::{Bounds, CarParams, rk4_substeps, rk4_substeps_with_sensitivities};
 
 use crate::config::{ActuatorReference, ConfigError, Preset, TrackRows};
@@ -152,6 +152,15 @@ pub struct Nmpc<M: TrackingModel<NX>, const NX: usize> {
     half_body: (f64, f64),
     /// The border rows' settings (penalties scaled by the weights' scale).
     track: TrackRows,
+    /// The normal quantile of the preset's violation probability (none: no uncertainty
+    /// margin).
+    z: Option<f64>,
+    /// The state's standard deviations for the coming preparation (none: the preset's).
+    state_std: Option<[f64; 6]>,
+    /// Per stage: the position block `[S_xx, S_xy, S_yy]` of the propagated covariance.
+    sigma_xy: Vec<[f64; 3]>,
+    /// Per stage: the uncertainty margin of the border rows of the last preparation, m.
+    margins: Vec<f64>,
     /// Linearisation trajectory, then (after feedback) the solution.
     xs: Vec<SVector<f64, NX>>,
     us: Vec<SVector<f64, 2>>,
@@ -162,6 +171,9 @@ pub struct Nmpc<M: TrackingModel<NX>, const NX: usize> {
     solver: RiccatiIpm<NX, 2, NG>,
     has_reference: bool,
     initialised: bool,
+    /// Whether the solver holds the factorisation of a solved QP of this plan (its gains
+    /// feed the covariance's propagation).
+    solved_once: bool,
     prepared: bool,
     failures: u32,
     command: Command,
@@ -265,7 +277,13 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             w,
             r,
             half_body: (0.5 * body.length_m, 0.5 * body.width_m),
+            z: track
+                .violation_probability
+                .map(crate::config::normal_upper_quantile),
             track,
+            state_std: None,
+            sigma_xy: vec![[0.0; 3]; n + 1],
+            margins: vec![0.0; n + 1],
             xs: vec![SVector::zeros(); n + 1],
             us: vec![SVector::zeros(); n],
             xref: vec![SVector::zeros(); n + 1],
@@ -274,6 +292,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             solver: RiccatiIpm::new(n, preset.qp),
             has_reference: false,
             initialised: false,
+            solved_once: false,
             prepared: false,
             failures: 0,
             command: Command::default(),
@@ -341,10 +360,30 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
         &self.track
     }
 
+    /// The standard deviations of the state `[X, Y, phi, v_x, v_y, omega]` the next
+    /// preparation starts its covariance from (the EKF's); `None`: the preset's
+    /// `[track] state_std` (and no margin without one). Only used with a
+    /// `violation_probability`.
+    pub fn set_state_std(&mut self, std: Option<[f64; 6]>) {
+        self.state_std = std.filter(|s| s.iter().all(|v| v.is_finite() && *v >= 0.0));
+    }
+
+    /// The uncertainty margin `z sqrt(n' Sigma_k n)` of stage `k`'s border rows in the last
+    /// preparation, m (0 without one).
+    pub fn uncertainty_margin(&self, k: usize) -> f64 {
+        self.margins[k]
+    }
+
+    /// The position block `[S_xx, S_xy, S_yy]` of the covariance propagated to stage `k` in
+    /// the last preparation, m^2 (0 without an uncertainty margin).
+    pub fn position_covariance(&self, k: usize) -> [f64; 3] {
+        self.sigma_xy[k]
+    }
+
     /// The border row of the predicted state `x` at `b`: `(C row on X, Y, lo, hi)` of
     /// `lo <= n' (p - c) <= hi` with the body's room and the margin taken off (see the type's
     /// docs); lo > hi (a corridor narrower than the car) meets in the middle.
-    fn border_row(&self, x: &SVector<f64, NX>, b: &StageBorder) -> (f64, f64, f64) {
+    fn border_row(&self, k: usize, x: &SVector<f64, NX>, b: &StageBorder) -> (f64, f64, f64) {
         let (hl, hw) = self.half_body;
         // The border's tangent t = (n_y, -n_x); theta the heading relative to it.
         let (sin_t, cos_t) = {
@@ -369,7 +408,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
         } else {
             (sag(b.left), 0.0)
         };
-        let room = e_n + b.margin + self.track.margin_m;
+        let room = e_n + b.margin + self.track.margin_m + self.margins[k];
         let mut hi = b.left - room - sag_l;
         let mut lo = -(b.right - room - sag_r);
         if lo > hi {
@@ -386,7 +425,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
         let b = self.reference.borders()[k];
         let on = self.track.enabled && b.is_bounded() && k > 0;
         let (cg, g_lo, g_hi, l1, l2) = if on {
-            let (v, lo, hi) = self.border_row(&self.xs[k], &b);
+            let (v, lo, hi) = self.border_row(k, &self.xs[k], &b);
             let mut cg = nalgebra::SMatrix::<f64, NG, NX>::zeros();
             cg[(0, 0)] = b.nx;
             cg[(0, 1)] = b.ny;
@@ -414,6 +453,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
     /// Forgets the plan: the next preparation starts from its reference again.
     pub fn reset(&mut self) {
         self.initialised = false;
+        self.solved_once = false;
         self.prepared = false;
         self.failures = 0;
     }
@@ -495,6 +535,29 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
         }
         let (slo, shi) = (self.steering.lo, self.steering.hi);
         let (dlo, dhi) = (self.duty.lo, self.duty.hi);
+        // The uncertainty margin: the state's covariance from the estimate's standard
+        // deviations (the first states of either model are X, Y, phi and the forward speed,
+        // then v_y and omega for the slip model), propagated open loop along the plan,
+        // Sigma_(k+1) = A_k Sigma_k A_k'.
+        let std0 = self
+            .state_std
+            .or(self.track.state_std)
+            .filter(|_| self.z.is_some());
+        let mut sigma = SMatrix::<f64, NX, NX>::zeros();
+        if let Some(sd) = std0 {
+            for (i, s) in sd.iter().enumerate().take(NX.saturating_sub(2).min(6)) {
+                sigma[(i, i)] = s * s;
+            }
+        }
+        let z = self.z.unwrap_or(0.0);
+        let record_sigma = |k: usize, sigma: &SMatrix<f64, NX, NX>, this: &mut Self| {
+            this.sigma_xy[k] = [sigma[(0, 0)], sigma[(0, 1)], sigma[(1, 1)]];
+            let b = this.reference.borders()[k];
+            let var = b.nx * b.nx * sigma[(0, 0)]
+                + 2.0 * b.nx * b.ny * sigma[(0, 1)]
+                + b.ny * b.ny * sigma[(1, 1)];
+            this.margins[k] = z * var.max(0.0).sqrt();
+        };
         for k in 0..n {
             let (xn, a, b) = rk4_substeps_with_sensitivities(
                 &self.model,
@@ -506,6 +569,29 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
             if k == n - 1 {
                 // The new last stage: the shifted plan continued with its last input.
                 self.xs[n] = xn;
+            }
+            if std0.is_some() {
+                record_sigma(k, &sigma, self);
+                // Closed loop: the plan is re-solved every sample, and the last solve's
+                // Riccati gains (one stage on, as the plan was shifted) say how its input
+                // answers a deviation, A_cl = A + B K.
+                let gain = if self.solved_once {
+                    self.solver.feedback_gain((k + 1).min(n - 1))
+                } else {
+                    SMatrix::zeros()
+                };
+                let a_cl = a + b * gain;
+                sigma = a_cl * sigma * a_cl.transpose();
+                let m = NX.saturating_sub(2).min(6);
+                for (i, q) in self.track.process_std.iter().enumerate().take(m) {
+                    sigma[(i, i)] += q * q * self.ts;
+                }
+                if k == n - 1 {
+                    record_sigma(n, &sigma, self);
+                }
+            } else if k == 0 {
+                self.margins.fill(0.0);
+                self.sigma_xy.fill([0.0; 3]);
             }
             let xk = &self.xs[k];
             let uk = &self.us[k];
@@ -610,6 +696,7 @@ impl<M: TrackingModel<NX>, const NX: usize> Nmpc<M, NX> {
                     self.us[k] += self.solver.u(k);
                 }
                 self.failures = 0;
+                self.solved_once = true;
                 self.command = Command {
                     steering: self.steering.clamp(steering),
                     duty_cycle: self.duty.clamp(duty),

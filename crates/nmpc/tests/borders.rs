@@ -191,3 +191,53 @@ fn borders_off_in_the_preset_leave_the_rows_out() {
     bad.borders_mut()[3].nx = f64::NAN;
     assert!(nmpc.prepare(&bad).is_err());
 }
+
+#[test]
+fn the_uncertainty_margin_backs_the_rows_off_by_z_sigma() {
+    let car = car("orca.toml");
+    let mut p = preset("race");
+    p.track.violation_probability = Some(0.05);
+    let z = racecars_nmpc::config::normal_upper_quantile(0.05);
+    let mut plain = SlipNmpc::new(&car, &preset("race")).expect("nmpc");
+    let mut nmpc = SlipNmpc::new(&car, &p).expect("nmpc");
+    let (n, ts) = (nmpc.horizon(), nmpc.sample_time());
+    let mut r = straight(n, ts, 0.0);
+    for k in 0..=n {
+        let x = r.stages()[k].x;
+        r.borders_mut()[k] = border_at(x, 0.1, 0.1, 0.0, 0.0);
+    }
+    let std = [0.004, 0.003, 0.01, 0.02, 0.02, 0.3];
+    nmpc.set_state_std(Some(std));
+    plain.set_state_std(Some(std));
+    nmpc.prepare(&r).expect("reference");
+    plain.prepare(&r).expect("reference");
+    // Stage 1: the covariance is the state's, moved one sample on (the first plan has no
+    // gains yet: open loop) plus a sample of process noise; the normal is +y.
+    let cov = nmpc.position_covariance(1);
+    let sigma_y = cov[2].sqrt();
+    assert!(sigma_y > std[1], "the y variance grows: {cov:?}");
+    assert!((nmpc.uncertainty_margin(1) - z * sigma_y).abs() < 1e-12);
+    let mut last = 0.0;
+    for k in 1..=n {
+        let m = nmpc.uncertainty_margin(k);
+        assert!(m >= last - 1e-12, "the margin grows along the horizon: {k}");
+        last = m;
+        if k < n {
+            let (a, b) = (&nmpc.qp().stages[k], &plain.qp().stages[k]);
+            assert!(
+                (b.g_hi[0] - a.g_hi[0] - m).abs() < 1e-12,
+                "stage {k}: upper side"
+            );
+            assert!(
+                (a.g_lo[0] - b.g_lo[0] - m).abs() < 1e-12,
+                "stage {k}: lower side"
+            );
+        }
+    }
+    // Without a probability there is no margin, whatever the state's uncertainty.
+    assert!((0..=n).all(|k| plain.uncertainty_margin(k) == 0.0));
+    // Without a standard deviation (and none in the preset) neither.
+    nmpc.set_state_std(None);
+    nmpc.prepare(&r).expect("reference");
+    assert!((0..=n).all(|k| nmpc.uncertainty_margin(k) == 0.0));
+}

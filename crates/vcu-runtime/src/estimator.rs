@@ -166,6 +166,15 @@ impl StateFilter {
         }
     }
 
+    /// The standard deviations of the EKF's state at `now` (`[X, Y, phi, v_x, v_y, omega]`);
+    /// `None` for the pass-through or before the EKF's first pose.
+    pub fn state_std(&self, now: f64) -> Option<[f64; 6]> {
+        self.ekf
+            .as_deref()
+            .and_then(|e| e.state_at(now))
+            .map(|e| e.std)
+    }
+
     /// The state `vcu run` gives its controller (and `vcu replay` again): the EKF's at `now`
     /// once it has a pose, else the estimate `measured` predicted over its latency `lat` with
     /// `model` (the pass-through's latency compensation).

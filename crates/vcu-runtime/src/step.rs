@@ -139,6 +139,10 @@ impl<T: Tracker> Driver<T> {
             self.ctl.reset();
         }
         let m = self.state(t, input);
+        // The estimator's uncertainty, for the borders' margin: the EKF's once it has a
+        // pose (the lock-step loop hands its state in as it is); none for the pass-through
+        // or a state without an EKF (the preset's `state_std` then).
+        self.ctl.set_state_std(self.filter.state_std(t));
         let out = self.ctl.step(t, &m, track, &self.obstacles);
         (m, out)
     }

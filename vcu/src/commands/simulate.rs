@@ -181,6 +181,9 @@ pub struct SimulateReport {
     pub avoidance_steps: u64,
     /// Avoidance's counters and the time of its step, ms (none when it is off).
     pub avoidance: Option<AvoidReport>,
+    /// With a preset's `[track] violation_probability`: the promised border-violation rate
+    /// per side against the observed one (none without).
+    pub calibration: Option<racecars_lab::calibration::CalibrationReport>,
 }
 
 /// [`run_loop`] with the command's options; also returns the tracker's horizon.
@@ -321,6 +324,7 @@ pub fn run(args: &Args, out: &mut dyn Write) -> Result<()> {
         min_gap_m: r.min_gap_m,
         avoidance_steps: r.avoidance.as_ref().map_or(0, |a| a.stats.avoidance_steps),
         avoidance: r.avoidance,
+        calibration: r.calibration,
     };
     if args.json {
         crate::output::print_json(out, &report)?;
@@ -348,6 +352,19 @@ fn print_table(r: &SimulateReport, out: &mut dyn Write) -> Result<()> {
     }
     if let Some(g) = r.min_gap_m {
         writeln!(out, "  min gap to obstacles  {:.4} m", g)?;
+    }
+    if let Some(c) = &r.calibration {
+        writeln!(
+            out,
+            "  border margin         promised {:.4} per side, observed {:.4} (left {:.4}, right {:.4}; +- {:.4}) over {} stages, mean sigma {:.2} mm",
+            c.violation_probability,
+            c.observed,
+            c.observed_left,
+            c.observed_right,
+            c.standard_error,
+            c.samples,
+            1e3 * c.sigma_mean_m
+        )?;
     }
     if let Some(a) = &r.avoidance {
         writeln!(

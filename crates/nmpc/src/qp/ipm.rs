@@ -660,6 +660,21 @@ impl<const NX: usize, const NU: usize, const NG: usize> RiccatiIpm<NX, NU, NG> {
         (SVector::from(lo), SVector::from(hi))
     }
 
+    /// The feedback gain `K_k = -R_uu^-1 R_ux` of stage `k = 0..N` at the last factorisation:
+    /// the Newton step's input is `du_k = K_k dx_k + const` (the LQ problem's optimal
+    /// feedback, the barrier terms included).
+    pub fn feedback_gain(&self, k: usize) -> nalgebra::SMatrix<f64, NU, NX> {
+        let w = &self.w[k];
+        let mut gain = nalgebra::SMatrix::<f64, NU, NX>::zeros();
+        for c in 0..NX {
+            let col = solve_upper(&w.ruu, &w.rux[c]);
+            for j in 0..NU {
+                gain[(j, c)] = -col[j];
+            }
+        }
+        gain
+    }
+
     /// `C x_k + D u_k` of the general rows of stage `k` at the last solve (`C x_N` at `N`).
     pub fn row_values(&self, qp: &LqProblem<NX, NU, NG>, k: usize) -> SVector<f64, NG> {
         SVector::from(self.row_value(qp, k))
