@@ -171,6 +171,8 @@ pub struct Controller<T: Tracker> {
     /// Whether the tracker's prediction is of this run since the last reset (its stages are
     /// where the borders are taken).
     predicted_ok: bool,
+    /// Whether the avoidance's narrowed corridor replaces the borders the tracker gets.
+    narrowed_borders: bool,
     planned_next: Option<Vec2>,
     s_hint: Option<f64>,
     /// The braking to a standstill at the end of a run ([`Controller::finish`]).
@@ -191,6 +193,7 @@ impl<T: Tracker> Controller<T> {
             buf: Vec::with_capacity(n),
             borders: Vec::with_capacity(n),
             predicted_ok: false,
+            narrowed_borders: false,
             planned_next: None,
             s_hint: None,
             finish: Finish::new(car, n),
@@ -208,6 +211,15 @@ impl<T: Tracker> Controller<T> {
     /// in the narrowed borders (see [`crate::avoidance`]).
     pub fn with_avoidance(mut self, avoidance: Avoidance) -> Self {
         self.avoidance = Some(avoidance);
+        self
+    }
+
+    /// Give the tracker the avoidance's narrowed corridor as its borders where it is
+    /// narrower than the track (off by default: measured on the obstacle scenes, the rows
+    /// that the narrowing moves at once, when an obstacle comes onto the grid, made contacts
+    /// more frequent than the horizon plan alone; see docs/control.md).
+    pub fn with_narrowed_borders(mut self, on: bool) -> Self {
+        self.narrowed_borders = on;
         self
     }
 
@@ -272,7 +284,7 @@ impl<T: Tracker> Controller<T> {
         let narrow = self
             .avoidance
             .as_ref()
-            .filter(|_| avoiding)
+            .filter(|_| avoiding && self.narrowed_borders)
             .map(|a| (a.avoider().outcome().narrowings.as_slice(), a.spacing_m()));
         let mut hint = s_car;
         for k in 0..n {
@@ -287,9 +299,19 @@ impl<T: Tracker> Controller<T> {
             if let Some((nw, spacing)) = narrow {
                 let d = track.delta_s(s_car, s).max(0.0) / spacing;
                 let (i0, i1) = (d.floor() as usize, d.ceil() as usize);
+                // Never narrower than the stage's reference point needs: the horizon plan
+                // leads from wherever the car is into the gap (with the planner's re-entry
+                // funnel), and a row that the reference itself breaks asks the NMPC for a
+                // lateral jump, which it answers at full drive.
+                let v_ref = b.nx * (q.x - b.x) + b.ny * (q.y - b.y);
+                let (track_left, track_right) = (b.left, b.right);
                 for w in nw.iter().filter(|w| w.index == i0 || w.index == i1) {
-                    b.right = b.right.min(track.offset_of_alpha(s, w.lo) + half_width);
-                    b.left = b.left.min(-track.offset_of_alpha(s, w.hi) + half_width);
+                    let right =
+                        (track.offset_of_alpha(s, w.lo) + half_width).max(half_width - v_ref);
+                    let left =
+                        (-track.offset_of_alpha(s, w.hi) + half_width).max(v_ref + half_width);
+                    b.right = b.right.min(right.min(track_right));
+                    b.left = b.left.min(left.min(track_left));
                 }
             }
             self.borders.push(b);

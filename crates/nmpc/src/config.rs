@@ -82,6 +82,10 @@ pub struct TrackRows {
     /// rad/s^2): it grows the covariance along the horizon by `diag(process_std^2) Ts` a
     /// stage.
     pub process_std: [f64; 6],
+    /// Whether the avoidance's narrowed corridor replaces the borders while a threat is on
+    /// the grid (`avoidance_corridor`, default false: measured, it made contacts more
+    /// frequent; the horizon plan around the obstacles is tracked inside the track's borders).
+    pub avoidance_corridor: bool,
 }
 
 impl Default for TrackRows {
@@ -96,6 +100,7 @@ impl Default for TrackRows {
             violation_probability: None,
             state_std: None,
             process_std: [0.005, 0.005, 0.01, 0.2, 0.2, 1.0],
+            avoidance_corridor: false,
         }
     }
 }
@@ -165,6 +170,7 @@ struct RawTrack {
     violation_probability: Option<Spanned<f64>>,
     state_std: Option<Spanned<Vec<f64>>>,
     process_std: Option<Spanned<Vec<f64>>>,
+    avoidance_corridor: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -447,6 +453,9 @@ impl Preset {
             }
             if let Some(v) = &t.state_std {
                 track.state_std = Some(cx.array::<6>(v, "track.state_std", false)?);
+            }
+            if let Some(b) = t.avoidance_corridor {
+                track.avoidance_corridor = b;
             }
             if let Some(v) = &t.process_std {
                 track.process_std = cx.array::<6>(v, "track.process_std", false)?;

@@ -300,6 +300,6 @@ impl Setup {
         if let Some(a) = self.avoidance()? {
             ctl = ctl.with_avoidance(a);
         }
-        Ok(ctl)
+        Ok(ctl.with_narrowed_borders(self.preset.track.avoidance_corridor))
     }
 }
