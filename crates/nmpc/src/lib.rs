@@ -25,9 +25,13 @@
 //!
 //! # Parts
 //!
-//! - [`qp`]: the box-constrained LQ problem of one iteration and [`qp::RiccatiIpm`], a
-//!   primal-dual interior-point method whose Newton steps are Riccati recursions (classical,
-//!   or square-root by Householder reflections when the barrier terms grow large).
+//! - [`qp`]: the LQ problem of one iteration (boxes, and general rows `C x + D u` per stage,
+//!   hard or soft) and [`qp::RiccatiIpm`], a primal-dual interior-point method whose Newton
+//!   steps are Riccati recursions (classical, or square-root by Householder reflections when
+//!   the barrier terms grow large).
+//! - [`StageBorder`]: the track's borders at each stage, soft rows of the QP shrunk by the
+//!   body's footprint at its heading and an optional margin from the state's uncertainty
+//!   (preset `[track]`; see [`Nmpc`]).
 //! - [`Nmpc`] ([`SlipNmpc`], [`KinematicNmpc`]): the real-time iteration, fallback and
 //!   timings; [`TrackingModel`] maps references and measurements onto a model's states.
 //! - [`Reference`]: the per-stage reference buffer; [`reference::fill_along_path`] builds
