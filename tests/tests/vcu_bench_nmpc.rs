@@ -9,7 +9,7 @@ fn configs() -> PathBuf {
 }
 
 #[test]
-fn bench_nmpc_json_has_a_row_per_model_and_horizon() {
+fn bench_nmpc_json_has_a_row_per_model_horizon_and_border_setting() {
     let c = configs();
     let out = Command::new(racecars_integration::binary("vcu"))
         .args([
@@ -36,24 +36,26 @@ fn bench_nmpc_json_has_a_row_per_model_and_horizon() {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     let rows = v["rows"].as_array().expect("rows");
-    let keys: Vec<(String, u64)> = rows
+    let keys: Vec<(String, u64, bool)> = rows
         .iter()
         .map(|r| {
             (
                 r["model"].as_str().unwrap().to_string(),
                 r["N"].as_u64().unwrap(),
+                r["borders"].as_bool().unwrap(),
             )
         })
         .collect();
-    assert_eq!(
-        keys,
-        [
-            ("slip".to_string(), 20),
-            ("slip".to_string(), 25),
-            ("kinematic".to_string(), 20),
-            ("kinematic".to_string(), 25)
-        ]
-    );
+    // Every model and horizon with the track's border rows off, then on.
+    let mut want = Vec::new();
+    for model in ["slip", "kinematic"] {
+        for n in [20, 25] {
+            for borders in [false, true] {
+                want.push((model.to_string(), n, borders));
+            }
+        }
+    }
+    assert_eq!(keys, want);
     for r in rows {
         for key in [
             "median_ms",
@@ -70,6 +72,8 @@ fn bench_nmpc_json_has_a_row_per_model_and_horizon() {
         assert_eq!(r["steps"].as_u64(), Some(60));
         assert_eq!(r["not_solved"].as_u64(), Some(0), "every QP solved");
         assert_eq!(r["off_track_steps"].as_u64(), Some(0));
+        // On the centre line at 1 m/s no plan needs to leave the borders.
+        assert_eq!(r["border_slack_steps"].as_u64(), Some(0));
     }
 }
 
