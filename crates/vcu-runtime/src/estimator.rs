@@ -149,10 +149,19 @@ impl StateFilter {
     /// pass-through gives them); `passed` itself for the pass-through or before the EKF's
     /// first pose.
     pub fn state(&self, now: f64, passed: &CarMeasurement) -> CarMeasurement {
+        self.state_and_std(now, passed).0
+    }
+
+    /// [`StateFilter::state`] and [`StateFilter::state_std`] from one prediction of the EKF.
+    fn state_and_std(
+        &self,
+        now: f64,
+        passed: &CarMeasurement,
+    ) -> (CarMeasurement, Option<[f64; 6]>) {
         match self.ekf.as_deref().and_then(|e| e.state_at(now)) {
             Some(e) => {
                 let [x, y, yaw, vx, vy, w] = e.state;
-                CarMeasurement {
+                let m = CarMeasurement {
                     x,
                     y,
                     yaw,
@@ -160,9 +169,10 @@ impl StateFilter {
                     vy,
                     yaw_rate: w,
                     ..*passed
-                }
+                };
+                (m, Some(e.std))
             }
-            None => *passed,
+            None => (*passed, None),
         }
     }
 
@@ -185,10 +195,22 @@ impl StateFilter {
         model: &racecars_model::DynamicModel,
         lat: f64,
     ) -> CarMeasurement {
+        self.controller_state_and_std(now, measured, model, lat).0
+    }
+
+    /// [`StateFilter::controller_state`] and the EKF's standard deviations at `now` (none
+    /// before its first pose or for the pass-through), from one prediction.
+    pub fn controller_state_and_std(
+        &self,
+        now: f64,
+        measured: &CarMeasurement,
+        model: &racecars_model::DynamicModel,
+        lat: f64,
+    ) -> (CarMeasurement, Option<[f64; 6]>) {
         if self.ekf().is_some_and(|k| k.started()) {
-            self.state(now, measured)
+            self.state_and_std(now, measured)
         } else {
-            crate::predict::predict(model, measured, lat)
+            (crate::predict::predict(model, measured, lat), None)
         }
     }
 

@@ -138,11 +138,20 @@ impl<T: Tracker> Driver<T> {
         if std::mem::take(&mut self.held) {
             self.ctl.reset();
         }
-        let m = self.state(t, input);
         // The estimator's uncertainty, for the borders' margin: the EKF's once it has a
         // pose (the lock-step loop hands its state in as it is); none for the pass-through
-        // or a state without an EKF (the preset's `state_std` then).
-        self.ctl.set_state_std(self.filter.state_std(t));
+        // or a state without an EKF (the preset's `state_std` then). An estimate's state and
+        // its uncertainty come from one prediction of the EKF.
+        let (m, std) = match input {
+            StateInput::Exact(m) => (*m, self.filter.state_std(t)),
+            StateInput::Estimated {
+                measured,
+                latency_s,
+            } => self
+                .filter
+                .controller_state_and_std(t, measured, &self.model, latency_s),
+        };
+        self.ctl.set_state_std(std);
         let out = self.ctl.step(t, &m, track, &self.obstacles);
         (m, out)
     }

@@ -298,21 +298,7 @@ pub fn race(args: &Args) -> Result<RaceReport> {
         }
         if let Some(w) = &mut trace {
             for (k, &av) in active.iter().enumerate() {
-                let c = world.car_state(k);
-                let (s, off) = world.car_k_on_track(k);
-                writeln!(
-                    w,
-                    "{:.3},{k},{:.5},{:.5},{:.5},{:.4},{:.4},{:.5},{},{}",
-                    world.time(),
-                    c.x,
-                    c.y,
-                    c.yaw,
-                    c.vx,
-                    s,
-                    off,
-                    u8::from(world.is_car_off_track(k)),
-                    u8::from(av)
-                )?;
+                trace_row(w, &world, k, av)?;
             }
         }
     }
@@ -363,20 +349,7 @@ pub fn race(args: &Args) -> Result<RaceReport> {
         }
         if let Some(w) = &mut trace {
             for k in 0..n {
-                let c = world.car_state(k);
-                let (s, off) = world.car_k_on_track(k);
-                writeln!(
-                    w,
-                    "{:.3},{k},{:.5},{:.5},{:.5},{:.4},{:.4},{:.5},{},0",
-                    world.time(),
-                    c.x,
-                    c.y,
-                    c.yaw,
-                    c.vx,
-                    s,
-                    off,
-                    u8::from(world.is_car_off_track(k)),
-                )?;
+                trace_row(w, &world, k, false)?;
             }
         }
     }
@@ -445,4 +418,23 @@ fn print_report(r: &RaceReport, out: &mut dyn Write) -> Result<()> {
         r.sim_time_s, r.wall_time_s
     )?;
     Ok(())
+}
+
+/// One trace row of car `k` now (`active`: whether it was driven this step).
+fn trace_row(w: &mut impl Write, world: &World, k: usize, active: bool) -> std::io::Result<()> {
+    let c = world.car_state(k);
+    let (s, off) = world.car_k_on_track(k);
+    writeln!(
+        w,
+        "{:.3},{k},{:.5},{:.5},{:.5},{:.4},{:.4},{:.5},{},{}",
+        world.time(),
+        c.x,
+        c.y,
+        c.yaw,
+        c.vx,
+        s,
+        off,
+        u8::from(world.is_car_off_track(k)),
+        u8::from(active)
+    )
 }
